@@ -1,0 +1,197 @@
+//! Pipeline files (`pipelines/*.toml`): parsed once, validated, paths resolved against the
+//! file's directory. Unknown keys are errors, so a typo never falls back to a default.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::surface::wrap::WrapOptions;
+use crate::surface::SurfaceOptions;
+use crate::tissue::Tissue;
+
+/// Which knee: every sign convention depends on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    Left,
+    Right,
+}
+
+/// `[specimen]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Specimen {
+    /// Used for the default output directory `out/<name>/`.
+    pub name: String,
+    pub side: Side,
+}
+
+/// `[input]`: either `labels` with `[input.tissues]`, or `[input.masks]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputSection {
+    /// One label map (NIfTI-1). Relative to the pipeline file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub labels: Option<PathBuf>,
+    /// Tissue → label value in `labels`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tissues: Option<BTreeMap<Tissue, i32>>,
+    /// Tissue → binary mask file (non-zero = tissue); all on one grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub masks: Option<BTreeMap<Tissue, PathBuf>>,
+}
+
+/// A whole pipeline file. Sections other than `[specimen]` and `[input]` are optional and
+/// default to the protocol's values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pipeline {
+    pub specimen: Specimen,
+    pub input: InputSection,
+    #[serde(default)]
+    pub mesh: SurfaceOptions,
+    #[serde(default)]
+    pub wrap: WrapOptions,
+}
+
+/// The resolved form of `[input]`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SegmentationSource {
+    LabelMap {
+        path: PathBuf,
+        tissues: BTreeMap<Tissue, i32>,
+    },
+    Masks(BTreeMap<Tissue, PathBuf>),
+}
+
+/// A pipeline file that failed to parse or validate.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct ConfigError {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+impl Pipeline {
+    /// Read and validate a pipeline file; relative paths become relative to its directory.
+    pub fn load(path: &Path) -> Result<Pipeline, ConfigError> {
+        let err = |message: String| ConfigError {
+            path: path.to_path_buf(),
+            message,
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| err(format!("cannot read pipeline file: {e}")))?;
+        let mut pipeline: Pipeline =
+            toml::from_str(&text).map_err(|e| err(format!("invalid pipeline file: {e}")))?;
+        let base = path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        let resolve = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        if let Some(p) = pipeline.input.labels.as_mut() {
+            resolve(p);
+        }
+        if let Some(masks) = pipeline.input.masks.as_mut() {
+            masks.values_mut().for_each(resolve);
+        }
+        pipeline.validate().map_err(err)?;
+        Ok(pipeline)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        self.segmentation_source()?;
+        let w = &self.wrap;
+        if !(w.gap_closing_mm >= 0.0 && w.gap_closing_mm.is_finite()) {
+            return Err(format!(
+                "[wrap] gap_closing_mm is {}, expected a finite value ≥ 0",
+                w.gap_closing_mm
+            ));
+        }
+        if !(w.smallest_detail_mm >= 0.0 && w.smallest_detail_mm.is_finite()) {
+            return Err(format!(
+                "[wrap] smallest_detail_mm is {}, expected a finite value ≥ 0",
+                w.smallest_detail_mm
+            ));
+        }
+        let sigma = self.mesh.presmooth_sigma_voxels;
+        if !(0.0..=3.0).contains(&sigma) {
+            return Err(format!(
+                "[mesh] presmooth_sigma_voxels is {sigma}, expected 0 to 3 voxels"
+            ));
+        }
+        if self.specimen.name.is_empty()
+            || self
+                .specimen
+                .name
+                .contains(|c: char| c == '/' || c == '\\' || c.is_control())
+        {
+            return Err(format!(
+                "[specimen] name is {:?}, expected a non-empty name usable as a directory",
+                self.specimen.name
+            ));
+        }
+        Ok(())
+    }
+
+    /// Where the segmentation comes from, checked for consistency.
+    pub fn segmentation_source(&self) -> Result<SegmentationSource, String> {
+        let input = &self.input;
+        match (&input.labels, &input.tissues, &input.masks) {
+            (Some(path), Some(tissues), None) => {
+                if tissues.is_empty() {
+                    return Err("[input.tissues] is empty, expected at least one tissue = label".into());
+                }
+                let mut seen: BTreeMap<i32, Tissue> = BTreeMap::new();
+                for (&tissue, &label) in tissues {
+                    if label == 0 {
+                        return Err(format!(
+                            "[input.tissues] {tissue} = 0, expected a non-zero label (0 is background)"
+                        ));
+                    }
+                    if let Some(other) = seen.insert(label, tissue) {
+                        return Err(format!(
+                            "[input.tissues] {other} and {tissue} both have label {label}, expected one tissue per label"
+                        ));
+                    }
+                }
+                check_tibial_cartilage(tissues.keys())?;
+                Ok(SegmentationSource::LabelMap {
+                    path: path.clone(),
+                    tissues: tissues.clone(),
+                })
+            }
+            (None, None, Some(masks)) => {
+                if masks.is_empty() {
+                    return Err("[input.masks] is empty, expected at least one tissue = file".into());
+                }
+                check_tibial_cartilage(masks.keys())?;
+                Ok(SegmentationSource::Masks(masks.clone()))
+            }
+            (Some(_), None, _) => Err("[input] labels is given without [input.tissues], expected the tissue = label table".into()),
+            (None, Some(_), _) => Err("[input.tissues] is given without [input] labels, expected the label map's path".into()),
+            _ => Err(
+                "[input] expected either labels + [input.tissues] or [input.masks], not both and not neither".into(),
+            ),
+        }
+    }
+
+    /// The pipeline as it runs, every default filled in, as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a pipeline always serialises")
+    }
+}
+
+fn check_tibial_cartilage<'a>(tissues: impl Iterator<Item = &'a Tissue>) -> Result<(), String> {
+    let t: Vec<Tissue> = tissues.copied().collect();
+    if t.contains(&Tissue::TibialCartilage)
+        && (t.contains(&Tissue::MedialTibialCartilage) || t.contains(&Tissue::LateralTibialCartilage))
+    {
+        return Err("tibial_cartilage is given together with medial/lateral_tibial_cartilage, expected one or the other".into());
+    }
+    Ok(())
+}

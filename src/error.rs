@@ -1,0 +1,42 @@
+//! The one error type the command line reports. Each stage has its own error; this joins
+//! them and decides the exit code: 2 for bad input, 1 for an internal failure.
+
+use std::path::PathBuf;
+
+use crate::config::ConfigError;
+use crate::io::segmentation::SegmentationError;
+use crate::surface::SurfaceError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Segmentation(#[from] SegmentationError),
+    #[error(transparent)]
+    Surface(#[from] SurfaceError),
+    #[error("cannot write {}: {source}", path.display())]
+    Output {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+impl Error {
+    /// 2 when the input is at fault, 1 when kneeprep or the machine is.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            Error::Config(_) | Error::Segmentation(_) => 2,
+            Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
+            Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
+        }
+    }
+}
+
+/// Attach the path to an I/O error while writing outputs.
+pub fn output(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Output {
+        path: path.to_path_buf(),
+        source,
+    }
+}

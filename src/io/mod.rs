@@ -1,0 +1,6 @@
+//! Everything that touches the file system. Stages never do I/O themselves.
+
+pub mod atomic;
+pub mod nifti;
+pub mod segmentation;
+pub mod stl;

@@ -1,0 +1,114 @@
+//! STL reading and writing. ASCII is the protocol's format and the default; binary is smaller.
+//! STL stores f32: meshes are f64 inside and converted only here.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use crate::mesh::TriMesh;
+
+/// STL flavour for written meshes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StlFormat {
+    #[default]
+    Ascii,
+    Binary,
+}
+
+fn facet_normal(mesh: &TriMesh, t: usize) -> [f32; 3] {
+    let [a, b, c] = mesh.corners(t);
+    let n = (b - a).cross(&(c - a));
+    let len = n.norm();
+    if len > 0.0 {
+        [(n.x / len) as f32, (n.y / len) as f32, (n.z / len) as f32]
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// Encode `mesh` as STL bytes.
+pub fn encode(mesh: &TriMesh, name: &str, format: StlFormat) -> Vec<u8> {
+    match format {
+        StlFormat::Ascii => {
+            let mut s = String::with_capacity(64 + mesh.triangles.len() * 260);
+            let _ = writeln!(s, "solid {name}");
+            for t in 0..mesh.triangles.len() {
+                let n = facet_normal(mesh, t);
+                let _ = writeln!(s, "  facet normal {:e} {:e} {:e}", n[0], n[1], n[2]);
+                s.push_str("    outer loop\n");
+                for p in mesh.corners(t) {
+                    let _ = writeln!(
+                        s,
+                        "      vertex {:e} {:e} {:e}",
+                        p.x as f32, p.y as f32, p.z as f32
+                    );
+                }
+                s.push_str("    endloop\n  endfacet\n");
+            }
+            let _ = writeln!(s, "endsolid {name}");
+            s.into_bytes()
+        }
+        StlFormat::Binary => {
+            let triangles: Vec<stl_io::Triangle> = (0..mesh.triangles.len())
+                .map(|t| {
+                    let c = mesh.corners(t);
+                    let v = |p: Point3<f64>| stl_io::Vertex::new([p.x as f32, p.y as f32, p.z as f32]);
+                    stl_io::Triangle {
+                        normal: stl_io::Normal::new(facet_normal(mesh, t)),
+                        vertices: [v(c[0]), v(c[1]), v(c[2])],
+                    }
+                })
+                .collect();
+            let mut bytes = Vec::with_capacity(84 + 50 * triangles.len());
+            stl_io::write_stl(&mut bytes, triangles.iter()).expect("writing to memory");
+            bytes
+        }
+    }
+}
+
+/// Write `mesh` to `path` atomically.
+pub fn write(path: &Path, mesh: &TriMesh, name: &str, format: StlFormat) -> std::io::Result<()> {
+    crate::io::atomic::write_bytes(path, &encode(mesh, name, format))
+}
+
+/// Read an ASCII or binary STL, welding identical vertices.
+pub fn read(path: &Path) -> std::io::Result<TriMesh> {
+    let mut file = std::io::BufReader::new(std::fs::File::open(path)?);
+    let indexed = stl_io::read_stl(&mut file)?;
+    Ok(TriMesh {
+        vertices: indexed
+            .vertices
+            .iter()
+            .map(|v| Point3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])))
+            .collect(),
+        triangles: indexed
+            .faces
+            .iter()
+            .map(|f| f.vertices.map(|v| v as u32))
+            .collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::measure;
+
+    #[test]
+    fn both_formats_round_trip() {
+        let cube = measure::tests::unit_cube();
+        let dir = std::env::temp_dir().join(format!("kneeprep-stl-{}", std::process::id()));
+        for format in [StlFormat::Ascii, StlFormat::Binary] {
+            let path = dir.join(format!("{format:?}.stl"));
+            write(&path, &cube, "cube", format).unwrap();
+            let back = read(&path).unwrap();
+            assert_eq!(back.triangles.len(), 12);
+            assert_eq!(back.vertices.len(), 8);
+            assert!((measure::signed_volume(&back) - 1.0).abs() < 1e-9);
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

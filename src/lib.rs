@@ -1,0 +1,17 @@
+//! kneeprep: knee MRI segmentations → a simulation-ready multibody knee model.
+//!
+//! Units inside: millimetres, newtons, seconds, radians. Frames are named in every type
+//! that carries coordinates (`scanner_from_voxel`, …). See `ARCHITECTURE.md` for the stage chain.
+
+pub mod config;
+pub mod error;
+pub mod io;
+pub mod mesh;
+pub mod phantom;
+pub mod pipeline;
+pub mod progress;
+pub mod surface;
+pub mod tissue;
+pub mod volume;
+
+pub use error::Error;

@@ -1,0 +1,14 @@
+//! The run order of the stages, and where their outputs go. Stages are pure functions; this
+//! module reads inputs, calls them in order and writes results atomically.
+
+pub mod segment_to_mesh;
+
+use std::path::{Path, PathBuf};
+
+use crate::config::Pipeline;
+
+/// The output directory for a run: `--out` if given, else `out/<specimen name>/`.
+pub fn output_dir(pipeline: &Pipeline, out: Option<&Path>) -> PathBuf {
+    out.map(Path::to_path_buf)
+        .unwrap_or_else(|| Path::new("out").join(&pipeline.specimen.name))
+}

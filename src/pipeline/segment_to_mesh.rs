@@ -1,0 +1,75 @@
+//! `kneeprep segment-to-mesh`: segmentation → one closed surface per tissue.
+//!
+//! Writes under the output directory:
+//! - `meshes/raw/<tissue>.stl`: the wrapped isosurface, scanner frame, mm;
+//! - `meshes/<tissue>.stl`: the stage's final mesh;
+//! - `mesh_report.json`: per tissue, what was measured;
+//! - `resolved.toml`: the pipeline as it ran, every default filled in.
+//!
+//! Every result is computed before the first file is written, so a failing run writes nothing.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::config::Pipeline;
+use crate::error::{output, Error};
+use crate::io;
+use crate::progress::Ui;
+use crate::surface::{self, SurfaceReport, TissueSurface};
+
+/// What the stage produced.
+pub struct MeshStage {
+    pub surfaces: Vec<TissueSurface>,
+    pub warnings: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    kneeprep_version: &'static str,
+    specimen: &'a crate::config::Specimen,
+    warnings: &'a [String],
+    tissues: BTreeMap<&'static str, &'a SurfaceReport>,
+}
+
+/// Run the stage and write its outputs into `out_dir`.
+pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Error> {
+    let source = pipeline
+        .segmentation_source()
+        .map_err(|message| crate::config::ConfigError {
+            path: "pipeline".into(),
+            message,
+        })?;
+    let (segmentation, warnings) = io::segmentation::load(&source)?;
+    for w in &warnings {
+        ui.note(&format!("warning: {w}"));
+    }
+    let bar = ui.bar(segmentation.tissues.len() as u64, "segment-to-mesh");
+    let surfaces = surface::extract_surfaces(&segmentation, &pipeline.wrap, &pipeline.mesh, &|t| {
+        bar.set_message(t.name());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+
+    let meshes = out_dir.join("meshes");
+    for s in &surfaces {
+        let bytes = io::stl::encode(&s.mesh, s.tissue.name(), pipeline.mesh.stl);
+        for dir in [meshes.join("raw"), meshes.clone()] {
+            let path = dir.join(format!("{}.stl", s.tissue.name()));
+            io::atomic::write_bytes(&path, &bytes).map_err(output(&path))?;
+        }
+    }
+    let report = Report {
+        kneeprep_version: env!("CARGO_PKG_VERSION"),
+        specimen: &pipeline.specimen,
+        warnings: &warnings,
+        tissues: surfaces.iter().map(|s| (s.tissue.name(), &s.report)).collect(),
+    };
+    let path = out_dir.join("mesh_report.json");
+    let json = serde_json::to_vec_pretty(&report).expect("report serialises");
+    io::atomic::write_bytes(&path, &json).map_err(output(&path))?;
+    let path = out_dir.join("resolved.toml");
+    io::atomic::write_bytes(&path, pipeline.to_toml().as_bytes()).map_err(output(&path))?;
+    Ok(MeshStage { surfaces, warnings })
+}
