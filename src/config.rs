@@ -84,10 +84,12 @@ impl Pipeline {
             .map_err(|e| err(format!("cannot read pipeline file: {e}")))?;
         let mut pipeline: Pipeline =
             toml::from_str(&text).map_err(|e| err(format!("invalid pipeline file: {e}")))?;
-        let base = path
+        // Absolute, so that resolved.toml runs again from anywhere.
+        let parent = path
             .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default();
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let base = std::path::absolute(parent).unwrap_or_else(|_| parent.to_path_buf());
         let resolve = |p: &mut PathBuf| {
             if p.is_relative() {
                 *p = base.join(&*p);
@@ -189,7 +191,8 @@ impl Pipeline {
 fn check_tibial_cartilage<'a>(tissues: impl Iterator<Item = &'a Tissue>) -> Result<(), String> {
     let t: Vec<Tissue> = tissues.copied().collect();
     if t.contains(&Tissue::TibialCartilage)
-        && (t.contains(&Tissue::MedialTibialCartilage) || t.contains(&Tissue::LateralTibialCartilage))
+        && (t.contains(&Tissue::MedialTibialCartilage)
+            || t.contains(&Tissue::LateralTibialCartilage))
     {
         return Err("tibial_cartilage is given together with medial/lateral_tibial_cartilage, expected one or the other".into());
     }

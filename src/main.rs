@@ -28,6 +28,11 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Print a NIfTI file's header, voxel → scanner transform and value range as JSON.
+    NiftiInfo {
+        /// A .nii, .nii.gz or .hdr file.
+        file: PathBuf,
+    },
     /// Generate the built-in demo specimen and run the pipeline on it.
     Demo {
         /// Output directory; the specimen goes into <out>/specimen.
@@ -50,7 +55,10 @@ enum SideArg {
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
     let ui = Ui { quiet: cli.quiet };
     match cli.command {
-        Command::SegmentToMesh { pipeline: path, out } => {
+        Command::SegmentToMesh {
+            pipeline: path,
+            out,
+        } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             let stage = pipeline::segment_to_mesh::run(&pipeline, &out_dir, &ui)?;
@@ -60,7 +68,19 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 out_dir.join("meshes").display()
             ));
         }
-        Command::Demo { out, side, spacing_mm } => {
+        Command::NiftiInfo { file } => {
+            let info = kneeprep::io::nifti::describe(&file)
+                .map_err(kneeprep::io::segmentation::SegmentationError::from)?;
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&info).expect("info serialises")
+            );
+        }
+        Command::Demo {
+            out,
+            side,
+            spacing_mm,
+        } => {
             let side = match side {
                 SideArg::Left => Side::Left,
                 SideArg::Right => Side::Right,

@@ -47,9 +47,14 @@ pub fn grid(
     rotation: Rotation3<f64>,
     mirror_x: bool,
 ) -> ([usize; 3], Matrix4<f64>) {
-    let dims: [usize; 3] = std::array::from_fn(|a| ((hi[a] - lo[a]) / spacing_mm[a]).ceil() as usize + 1);
+    let dims: [usize; 3] =
+        std::array::from_fn(|a| ((hi[a] - lo[a]) / spacing_mm[a]).ceil() as usize + 1);
     let flip = if mirror_x { -1.0 } else { 1.0 };
-    let scale = Matrix3::from_diagonal(&Vector3::new(flip * spacing_mm[0], spacing_mm[1], spacing_mm[2]));
+    let scale = Matrix3::from_diagonal(&Vector3::new(
+        flip * spacing_mm[0],
+        spacing_mm[1],
+        spacing_mm[2],
+    ));
     let linear = rotation.matrix() * scale;
     // Start at lo (or hi in x when mirrored) of the local box.
     let start = Vector3::new(if mirror_x { hi.x } else { lo.x }, lo.y, lo.z);
@@ -90,7 +95,11 @@ pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
     let (med, lat) = (condyle(-21.0), condyle(21.0));
     let in_femur = (p - med).norm() <= 20.0
         || (p - lat).norm() <= 20.0
-        || in_ellipsoid(p, Vector3::new(0.0, -2.0, 14.0), Vector3::new(38.0, 20.0, 22.0))
+        || in_ellipsoid(
+            p,
+            Vector3::new(0.0, -2.0, 14.0),
+            Vector3::new(38.0, 20.0, 22.0),
+        )
         || (p.z >= 10.0 && p.z <= 75.0 && Vector3::new(p.x, p.y, 0.0).norm() <= 13.0);
     if in_femur {
         return l(Tissue::Femur);
@@ -98,14 +107,21 @@ pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
     let tibia_top = -25.5;
     let in_tibia = (p.z <= tibia_top
         && p.z >= -45.0
-        && in_ellipsoid(&Vector3::new(p.x, p.y, 0.0), Vector3::zeros(), Vector3::new(38.0, 25.0, 1.0)))
-        || (p.z < -45.0 && p.z >= -85.0 && Vector3::new(p.x, p.y + 2.0, 0.0).norm() <= 14.0 + (p.z + 85.0).max(0.0) * 0.3);
+        && in_ellipsoid(
+            &Vector3::new(p.x, p.y, 0.0),
+            Vector3::zeros(),
+            Vector3::new(38.0, 25.0, 1.0),
+        ))
+        || (p.z < -45.0
+            && p.z >= -85.0
+            && Vector3::new(p.x, p.y + 2.0, 0.0).norm() <= 14.0 + (p.z + 85.0).max(0.0) * 0.3);
     if in_tibia {
         return l(Tissue::Tibia);
     }
     let in_fibula = {
         let axis = Vector3::new(p.x - 33.0, p.y + 14.0, 0.0).norm();
-        (p.z < -40.0 && p.z >= -85.0 && axis <= 6.0) || (Vector3::new(p.x - 33.0, p.y + 14.0, p.z + 42.0).norm() <= 8.5)
+        (p.z < -40.0 && p.z >= -85.0 && axis <= 6.0)
+            || (Vector3::new(p.x - 33.0, p.y + 14.0, p.z + 42.0).norm() <= 8.5)
     };
     if in_fibula {
         return l(Tissue::Fibula);
@@ -122,8 +138,18 @@ pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
         return l(Tissue::FemoralCartilage);
     }
     for (x, cartilage, meniscus, open_sign) in [
-        (-20.0, Tissue::MedialTibialCartilage, Tissue::MedialMeniscus, 1.0),
-        (20.0, Tissue::LateralTibialCartilage, Tissue::LateralMeniscus, -1.0),
+        (
+            -20.0,
+            Tissue::MedialTibialCartilage,
+            Tissue::MedialMeniscus,
+            1.0,
+        ),
+        (
+            20.0,
+            Tissue::LateralTibialCartilage,
+            Tissue::LateralMeniscus,
+            -1.0,
+        ),
     ] {
         let r = Vector3::new(p.x - x, p.y, 0.0);
         let ring = r.norm();
@@ -133,7 +159,10 @@ pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
         // Wedge: 0 mm high at the inner radius, 5 mm at the outer; open towards the notch.
         let towards_notch = open_sign * r.x / ring.max(1e-9) > 0.6;
         let height = (ring - 13.0) / 4.0 * 5.0;
-        if (13.0..=17.0).contains(&ring) && !towards_notch && p.z > tibia_top && p.z <= tibia_top + height.max(0.0)
+        if (13.0..=17.0).contains(&ring)
+            && !towards_notch
+            && p.z > tibia_top
+            && p.z <= tibia_top + height.max(0.0)
         {
             return l(meniscus);
         }
@@ -149,13 +178,22 @@ pub fn simple_knee(side: Side, spacing_mm: f64) -> Volume<u8> {
     let hi = Vector3::new(48.0, 52.0, 60.0);
     let (dims, affine) = grid(lo, hi, [spacing_mm; 3], Rotation3::identity(), false);
     voxelize(dims, affine, |p| {
-        let anatomical = if mirror { Vector3::new(-p.x, p.y, p.z) } else { p.coords };
+        let anatomical = if mirror {
+            Vector3::new(-p.x, p.y, p.z)
+        } else {
+            p.coords
+        };
         simple_knee_label(&anatomical)
     })
 }
 
 /// Write a specimen directory: `labels.nii.gz` and a `pipeline.toml` pointing at it.
-pub fn write_specimen(dir: &Path, name: &str, side: Side, labels: &Volume<u8>) -> std::io::Result<()> {
+pub fn write_specimen(
+    dir: &Path,
+    name: &str,
+    side: Side,
+    labels: &Volume<u8>,
+) -> std::io::Result<()> {
     crate::io::nifti::write_label_volume(&dir.join("labels.nii.gz"), labels)?;
     let side_name = match side {
         Side::Left => "left",

@@ -40,7 +40,9 @@ impl<T: Copy> Volume<T> {
 
     /// The 3×3 linear part of the voxel → scanner transform (columns are the voxel axes in mm).
     pub fn linear(&self) -> Matrix3<f64> {
-        self.scanner_from_voxel.fixed_view::<3, 3>(0, 0).into_owned()
+        self.scanner_from_voxel
+            .fixed_view::<3, 3>(0, 0)
+            .into_owned()
     }
 
     /// Length in mm of one voxel step along each index axis.

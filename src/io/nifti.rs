@@ -232,8 +232,19 @@ fn qform(h: &NiftiHeader, warnings: &mut Vec<String>) -> Matrix4<f64> {
     )
 }
 
-/// Read a single-file NIfTI-1 volume (`.nii` / `.nii.gz`, gzip detected by content).
-pub fn read_nifti(path: &Path) -> Result<NiftiVolume, NiftiReadError> {
+/// Every voxel of a single-file NIfTI-1 image of any rank, scaled, first index fastest.
+#[derive(Debug, Clone)]
+pub struct NiftiData {
+    pub header: NiftiHeader,
+    /// `dim[1..=dim[0]]`.
+    pub shape: Vec<usize>,
+    /// Values with `scl_slope`/`scl_inter` applied (when the slope is non-zero).
+    pub values: Vec<f64>,
+}
+
+/// Read a single-file NIfTI-1 image (`.nii` / `.nii.gz`, gzip detected by content) of any
+/// rank. [`read_nifti`] is the 3-D form with its scanner transform.
+pub fn read_nifti_data(path: &Path) -> Result<NiftiData, NiftiReadError> {
     let bytes = read_bytes(path)?;
     check_preamble(path, &bytes)?;
     let header = NiftiHeader::from_reader(Cursor::new(&bytes))
@@ -244,43 +255,74 @@ pub fn read_nifti(path: &Path) -> Result<NiftiVolume, NiftiReadError> {
             "header field magic is \"ni1\" (separate .hdr/.img pair), expected a single-file \"n+1\" volume",
         ));
     }
-    let dims = spatial_dims(path, &header)?;
-    let (scanner_from_voxel, transform_source, warnings) = scanner_from_voxel(path, &header)?;
-    let voxel_count = dims.iter().product::<usize>();
+    let rank = header.dim[0] as usize;
+    if !(1..=7).contains(&rank) {
+        return Err(fail(
+            path,
+            format!("header field dim[0] is {rank}, expected 1..7"),
+        ));
+    }
+    let shape: Vec<usize> = header.dim[1..=rank].iter().map(|&d| d as usize).collect();
+    if let Some(axis) = shape.iter().position(|&d| d == 0) {
+        return Err(fail(
+            path,
+            format!(
+                "header field dim[{}] is 0, expected a positive size",
+                axis + 1
+            ),
+        ));
+    }
+    let voxel_count = shape.iter().product::<usize>();
     let bytes_per_voxel = (header.bitpix.max(8) as usize) / 8;
     let needed = header.vox_offset as usize + voxel_count * bytes_per_voxel;
     if bytes.len() < needed {
         return Err(fail(
             path,
             format!(
-                "data is truncated: {} bytes, expected at least {needed} for dim {:?} and bitpix {}",
+                "data is truncated: {} bytes, expected at least {needed} for dim {shape:?} and bitpix {}",
                 bytes.len(),
-                dims,
                 header.bitpix
             ),
         ));
     }
     let object = InMemNiftiObject::from_reader(Cursor::new(&bytes))
         .map_err(|e| fail(path, format!("cannot decode voxel data: {e}")))?;
-    let array = object
-        .into_volume()
-        .into_ndarray::<f64>()
-        .map_err(|e| fail(path, format!("cannot decode voxel data (datatype {}): {e}", header.datatype)))?;
-    // `.t()` iterates the [i, j, k] array with i fastest, which is the layout of `Volume`.
-    let data: Vec<f64> = array.t().iter().copied().collect();
-    if data.len() != voxel_count {
+    let array = object.into_volume().into_ndarray::<f64>().map_err(|e| {
+        fail(
+            path,
+            format!(
+                "cannot decode voxel data (datatype {}): {e}",
+                header.datatype
+            ),
+        )
+    })?;
+    // `.t()` iterates the [i, j, k, …] array with i fastest, the layout of `Volume`.
+    let values: Vec<f64> = array.t().iter().copied().collect();
+    if values.len() != voxel_count {
         return Err(fail(
             path,
-            format!("decoded {} voxels, expected {voxel_count}", data.len()),
+            format!("decoded {} voxels, expected {voxel_count}", values.len()),
         ));
     }
+    Ok(NiftiData {
+        header,
+        shape,
+        values,
+    })
+}
+
+/// Read a single 3-D volume with its voxel → scanner transform.
+pub fn read_nifti(path: &Path) -> Result<NiftiVolume, NiftiReadError> {
+    let data = read_nifti_data(path)?;
+    let dims = spatial_dims(path, &data.header)?;
+    let (scanner_from_voxel, transform_source, warnings) = scanner_from_voxel(path, &data.header)?;
     Ok(NiftiVolume {
         volume: Volume {
             dims,
-            data,
+            data: data.values,
             scanner_from_voxel,
         },
-        header,
+        header: data.header,
         transform_source,
         warnings,
     })
@@ -336,5 +378,55 @@ pub fn write_label_volume(path: &Path, volume: &Volume<u8>) -> std::io::Result<(
             .compress(gz)
             .write_nifti(&array)
             .map_err(|e| std::io::Error::other(e.to_string()))
+    })
+}
+
+/// What `kneeprep nifti-info` prints: the header as kneeprep reads it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct NiftiInfo {
+    pub shape: Vec<usize>,
+    pub datatype: i16,
+    pub big_endian: bool,
+    pub transform_source: TransformSource,
+    /// Voxel → scanner mm, row-major 4×4.
+    pub scanner_from_voxel: [[f64; 4]; 4],
+    pub spacing_mm: [f64; 3],
+    /// Scaled values (only for files with voxel data).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nan_count: Option<usize>,
+    pub warnings: Vec<String>,
+}
+
+/// Describe a NIfTI-1 file: header, transform and (for single files) value range.
+pub fn describe(path: &Path) -> Result<NiftiInfo, NiftiReadError> {
+    let header = read_header(path)?;
+    let rank = (header.dim[0] as usize).clamp(1, 7);
+    let (affine, transform_source, warnings) = scanner_from_voxel(path, &header)?;
+    let values = if &header.magic == b"n+1\0" {
+        Some(read_nifti_data(path)?.values)
+    } else {
+        None
+    };
+    let finite = values
+        .as_ref()
+        .map(|v| v.iter().copied().filter(|x| !x.is_nan()));
+    let linear = affine.fixed_view::<3, 3>(0, 0);
+    Ok(NiftiInfo {
+        shape: header.dim[1..=rank].iter().map(|&d| d as usize).collect(),
+        datatype: header.datatype,
+        big_endian: header.endianness == nifti::Endianness::Big,
+        transform_source,
+        scanner_from_voxel: std::array::from_fn(|r| std::array::from_fn(|c| affine[(r, c)])),
+        spacing_mm: std::array::from_fn(|c| linear.column(c).norm()),
+        min: finite.clone().map(|f| f.fold(f64::INFINITY, f64::min)),
+        max: finite.map(|f| f.fold(f64::NEG_INFINITY, f64::max)),
+        nan_count: values
+            .as_ref()
+            .map(|v| v.iter().filter(|x| x.is_nan()).count()),
+        warnings,
     })
 }

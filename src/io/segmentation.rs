@@ -42,14 +42,12 @@ fn load_label_map(
     let membership: Vec<u16> = volume
         .data
         .iter()
-        .map(|&label| {
-            match order.iter().position(|&(_, l)| l == label) {
-                Some(n) => {
-                    counts[n] += 1;
-                    1 << n
-                }
-                None => 0,
+        .map(|&label| match order.iter().position(|&(_, l)| l == label) {
+            Some(n) => {
+                counts[n] += 1;
+                1 << n
             }
+            None => 0,
         })
         .collect();
     for (n, &(tissue, label)) in order.iter().enumerate() {
@@ -72,7 +70,9 @@ fn load_label_map(
     ))
 }
 
-fn load_masks(masks: &BTreeMap<Tissue, PathBuf>) -> Result<(Segmentation, Vec<String>), SegmentationError> {
+fn load_masks(
+    masks: &BTreeMap<Tissue, PathBuf>,
+) -> Result<(Segmentation, Vec<String>), SegmentationError> {
     let mut grid: Option<(PathBuf, [usize; 3], nalgebra::Matrix4<f64>)> = None;
     let mut membership: Vec<u16> = Vec::new();
     let mut warnings = Vec::new();
@@ -107,7 +107,10 @@ fn load_masks(masks: &BTreeMap<Tissue, PathBuf>) -> Result<(Segmentation, Vec<St
             }
         }
         if count == 0 {
-            return Err(content(path, format!("[input.masks] {tissue}: the mask is empty, expected non-zero voxels")));
+            return Err(content(
+                path,
+                format!("[input.masks] {tissue}: the mask is empty, expected non-zero voxels"),
+            ));
         }
     }
     let (_, dims, scanner_from_voxel) = grid.expect("validated: at least one mask");

@@ -55,7 +55,8 @@ pub fn encode(mesh: &TriMesh, name: &str, format: StlFormat) -> Vec<u8> {
             let triangles: Vec<stl_io::Triangle> = (0..mesh.triangles.len())
                 .map(|t| {
                     let c = mesh.corners(t);
-                    let v = |p: Point3<f64>| stl_io::Vertex::new([p.x as f32, p.y as f32, p.z as f32]);
+                    let v =
+                        |p: Point3<f64>| stl_io::Vertex::new([p.x as f32, p.y as f32, p.z as f32]);
                     stl_io::Triangle {
                         normal: stl_io::Normal::new(facet_normal(mesh, t)),
                         vertices: [v(c[0]), v(c[1]), v(c[2])],

@@ -23,7 +23,9 @@ pub fn signed_volume(mesh: &TriMesh) -> f64 {
 
 /// Surface area (mm²).
 pub fn area(mesh: &TriMesh) -> f64 {
-    (0..mesh.triangles.len()).map(|t| triangle_area(mesh, t)).sum()
+    (0..mesh.triangles.len())
+        .map(|t| triangle_area(mesh, t))
+        .sum()
 }
 
 /// Area of triangle `t` (mm²).
@@ -35,9 +37,11 @@ pub fn triangle_area(mesh: &TriMesh, t: usize) -> f64 {
 /// Axis-aligned bounds `[min, max]`, or `None` for an empty mesh.
 pub fn bounds(mesh: &TriMesh) -> Option<[Point3<f64>; 2]> {
     let first = *mesh.vertices.first()?;
-    Some(mesh.vertices.iter().fold([first, first], |[lo, hi], v| {
-        [lo.inf(v), hi.sup(v)]
-    }))
+    Some(
+        mesh.vertices
+            .iter()
+            .fold([first, first], |[lo, hi], v| [lo.inf(v), hi.sup(v)]),
+    )
 }
 
 #[cfg(test)]
@@ -50,14 +54,23 @@ pub(crate) mod tests {
             .map(|c| Point3::new((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64))
             .collect();
         let triangles = vec![
-            [0, 2, 1], [1, 2, 3], // z = 0
-            [4, 5, 6], [5, 7, 6], // z = 1
-            [0, 1, 4], [1, 5, 4], // y = 0
-            [2, 6, 3], [3, 6, 7], // y = 1
-            [0, 4, 2], [2, 4, 6], // x = 0
-            [1, 3, 5], [3, 7, 5], // x = 1
+            [0, 2, 1],
+            [1, 2, 3], // z = 0
+            [4, 5, 6],
+            [5, 7, 6], // z = 1
+            [0, 1, 4],
+            [1, 5, 4], // y = 0
+            [2, 6, 3],
+            [3, 6, 7], // y = 1
+            [0, 4, 2],
+            [2, 4, 6], // x = 0
+            [1, 3, 5],
+            [3, 7, 5], // x = 1
         ];
-        TriMesh { vertices, triangles }
+        TriMesh {
+            vertices,
+            triangles,
+        }
     }
 
     #[test]

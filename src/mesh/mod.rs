@@ -1,5 +1,6 @@
 //! Triangle meshes in millimetres, f64 inside.
 
+pub mod distance;
 pub mod measure;
 pub mod topology;
 

@@ -78,13 +78,13 @@ pub fn triangle_components(mesh: &TriMesh) -> (Vec<u32>, usize) {
     let mut id = vec![u32::MAX; n_tri];
     let mut count = 0;
     let mut component = vec![0u32; n_tri];
-    for t in 0..n_tri {
+    for (t, c) in component.iter_mut().enumerate() {
         let root = find(&mut parent, t as u32) as usize;
         if id[root] == u32::MAX {
             id[root] = count;
             count += 1;
         }
-        component[t] = id[root];
+        *c = id[root];
     }
     (component, count as usize)
 }
@@ -273,7 +273,9 @@ mod tests {
         let second = unit_cube();
         let offset = pinched.vertices.len() as u32 - 1; // reuse vertex 7 as the other's 0
         for p in &second.vertices[1..] {
-            pinched.vertices.push(p + nalgebra::Vector3::new(1.0, 1.0, 1.0));
+            pinched
+                .vertices
+                .push(p + nalgebra::Vector3::new(1.0, 1.0, 1.0));
         }
         for t in &second.triangles {
             pinched

@@ -41,16 +41,25 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             path: "pipeline".into(),
             message,
         })?;
-    let (segmentation, warnings) = io::segmentation::load(&source)?;
+    let (segmentation, mut warnings) = io::segmentation::load(&source)?;
     for w in &warnings {
         ui.note(&format!("warning: {w}"));
     }
     let bar = ui.bar(segmentation.tissues.len() as u64, "segment-to-mesh");
-    let surfaces = surface::extract_surfaces(&segmentation, &pipeline.wrap, &pipeline.mesh, &|t| {
-        bar.set_message(t.name());
-        bar.inc(1);
-    })?;
+    let surfaces =
+        surface::extract_surfaces(&segmentation, &pipeline.wrap, &pipeline.mesh, &|t| {
+            bar.set_message(t.name());
+            bar.inc(1);
+        })?;
     bar.finish_and_clear();
+    for s in surfaces.iter().filter(|s| s.report.wrap.shared_voxels > 0) {
+        let w = format!(
+            "{}: {} voxels of its wrapped mask belong to other tissues, so its surface may cross theirs",
+            s.tissue, s.report.wrap.shared_voxels
+        );
+        ui.note(&format!("warning: {w}"));
+        warnings.push(w);
+    }
 
     let meshes = out_dir.join("meshes");
     for s in &surfaces {
@@ -64,7 +73,10 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
         kneeprep_version: env!("CARGO_PKG_VERSION"),
         specimen: &pipeline.specimen,
         warnings: &warnings,
-        tissues: surfaces.iter().map(|s| (s.tissue.name(), &s.report)).collect(),
+        tissues: surfaces
+            .iter()
+            .map(|s| (s.tissue.name(), &s.report))
+            .collect(),
     };
     let path = out_dir.join("mesh_report.json");
     let json = serde_json::to_vec_pretty(&report).expect("report serialises");

@@ -16,10 +16,8 @@ pub fn squared_distance(feature: &[bool], dims: [usize; 3], spacing_mm: [f64; 3]
         .collect();
     let w = spacing_mm.map(|s| (s * s) as f32);
     // x lines are contiguous.
-    d.par_chunks_mut(nx).for_each_init(
-        || Scratch::new(nx),
-        |s, line| s.transform(line, w[0]),
-    );
+    d.par_chunks_mut(nx)
+        .for_each_init(|| Scratch::new(nx), |s, line| s.transform(line, w[0]));
     // y lines: stride nx inside each z-slab.
     d.par_chunks_mut(nx * ny).for_each_init(
         || (Scratch::new(ny), vec![0f32; ny]),

@@ -81,7 +81,11 @@ fn fan(lap: &[u8], triangles: &mut Vec<[u8; 3]>) {
         .find(|&o| (2..n - 1).all(|i| faces_of_edge(lap[o]) & faces_of_edge(lap[(o + i) % n]) == 0))
         .expect("every marching-cubes loop has a fan origin without same-face diagonals");
     for i in 1..n - 1 {
-        triangles.push([lap[origin], lap[(origin + i) % n], lap[(origin + i + 1) % n]]);
+        triangles.push([
+            lap[origin],
+            lap[(origin + i) % n],
+            lap[(origin + i + 1) % n],
+        ]);
     }
 }
 
@@ -204,8 +208,11 @@ pub fn marching_cubes(field: &Field<'_>, iso: f32) -> TriMesh {
                     }
                 }
                 for tri in case {
-                    mesh.triangles
-                        .push([ids[tri[0] as usize], ids[tri[1] as usize], ids[tri[2] as usize]]);
+                    mesh.triangles.push([
+                        ids[tri[0] as usize],
+                        ids[tri[1] as usize],
+                        ids[tri[2] as usize],
+                    ]);
                 }
             }
         }
@@ -243,11 +250,16 @@ mod tests {
             let mut values = vec![0f32; 64];
             for c in 0..8 {
                 if config >> c & 1 == 1 {
-                    values[(1 + (c & 1)) + 4 * ((1 + (c >> 1 & 1)) + 4 * (1 + (c >> 2 & 1)))] =
-                        1.0;
+                    values[(1 + (c & 1)) + 4 * ((1 + (c >> 1 & 1)) + 4 * (1 + (c >> 2 & 1)))] = 1.0;
                 }
             }
-            let mesh = marching_cubes(&Field { dims: [4, 4, 4], values: &values }, 0.5);
+            let mesh = marching_cubes(
+                &Field {
+                    dims: [4, 4, 4],
+                    values: &values,
+                },
+                0.5,
+            );
             let check = topology::check(&mesh);
             assert!(check.is_closed_manifold(), "config {config}: {check:?}");
             assert!(measure::signed_volume(&mesh) > 0.0, "config {config}");
@@ -271,7 +283,13 @@ mod tests {
                     }
                 }
             }
-            let mesh = marching_cubes(&Field { dims: [n, n, n], values: &values }, 0.5);
+            let mesh = marching_cubes(
+                &Field {
+                    dims: [n, n, n],
+                    values: &values,
+                },
+                0.5,
+            );
             let check = topology::check(&mesh);
             assert!(check.is_closed_manifold(), "{check:?}");
             assert!(measure::signed_volume(&mesh) > 0.0);

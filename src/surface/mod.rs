@@ -5,6 +5,11 @@
 //! scanner millimetres. Padding outside the volume counts as background, so a bone cut by the
 //! scan's edge gets a flat cap and a closed surface. A left–right flip in the affine
 //! (negative determinant) reverses the winding, which is undone here.
+//!
+//! Neighbouring tissues: where two wrapped masks are disjoint, their blurred indicators sum to
+//! at most 1, so no grid point is above 0.5 in both and the two surfaces can touch (they share
+//! vertices' positions along common edges) but never cross. The wrap reports any voxel it gives
+//! a tissue that the segmentation gave to another (`shared_voxels`), and the stage warns.
 
 pub mod distance_transform;
 pub mod gaussian;
@@ -34,6 +39,11 @@ pub struct Segmentation {
 }
 
 impl Segmentation {
+    /// Length in mm of one voxel step along each index axis.
+    pub fn spacing_mm(&self) -> [f64; 3] {
+        self.volume_view().spacing_mm()
+    }
+
     fn volume_view(&self) -> crate::volume::Volume<()> {
         crate::volume::Volume {
             dims: self.dims,
@@ -162,7 +172,9 @@ fn extract_one(
     // Padding: room for the closing ball, the blur kernel and one empty layer.
     let sigma = options.presmooth_sigma_voxels;
     let pad: [i64; 3] = std::array::from_fn(|a| {
-        ((wrap_options.gap_closing_mm / 2.0) / spacing[a]).ceil() as i64 + (3.0 * sigma).ceil() as i64 + 2
+        ((wrap_options.gap_closing_mm / 2.0) / spacing[a]).ceil() as i64
+            + (3.0 * sigma).ceil() as i64
+            + 2
     });
     let origin: [i64; 3] = std::array::from_fn(|a| lo[a] as i64 - pad[a]);
     let bdims: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a] + 1 + 2 * pad[a] as usize);

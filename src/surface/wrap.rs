@@ -54,6 +54,9 @@ pub struct WrapReport {
     pub components_removed: usize,
     pub component_voxels_removed: usize,
     pub voxels_after: usize,
+    /// Voxels of the result that the segmentation gives to another tissue (from cavity
+    /// filling, or overlapping input masks). Where this is 0 the surfaces cannot interpenetrate.
+    pub shared_voxels: usize,
 }
 
 /// A boolean grid cropped from the segmentation (layout as in [`crate::volume`]).
@@ -119,7 +122,11 @@ pub fn components(mask: &[bool], dims: [usize; 3]) -> (Vec<u32>, Vec<(usize, [us
 }
 
 /// Wrap one tissue's mask (see the module docs). Returns the new mask and what changed.
-pub fn wrap(input: &MaskBox<'_>, options: &WrapOptions, keep_all_components: bool) -> (Vec<bool>, WrapReport) {
+pub fn wrap(
+    input: &MaskBox<'_>,
+    options: &WrapOptions,
+    keep_all_components: bool,
+) -> (Vec<bool>, WrapReport) {
     let dims = input.dims;
     let mut report = WrapReport::default();
     let mut mask = input.mask.to_vec();
@@ -168,7 +175,8 @@ pub fn wrap(input: &MaskBox<'_>, options: &WrapOptions, keep_all_components: boo
         for k in 0..nz {
             for j in 0..ny {
                 for i in 0..nx {
-                    let on_border = i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
+                    let on_border =
+                        i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
                     let l = label[i + nx * (j + ny * k)];
                     if on_border && l > 0 {
                         touches_border[l as usize - 1] = true;
@@ -198,6 +206,11 @@ pub fn wrap(input: &MaskBox<'_>, options: &WrapOptions, keep_all_components: boo
         }
     }
     report.voxels_after = mask.iter().filter(|&&m| m).count();
+    report.shared_voxels = mask
+        .iter()
+        .zip(input.others)
+        .filter(|(&m, &o)| m && o)
+        .count();
     (mask, report)
 }
 
@@ -223,11 +236,18 @@ mod tests {
         let lo = 10;
         let hi = lo + 8 + slit;
         let mask = boxed(dims, |i, j, k| {
-            (5..15).contains(&j) && (5..15).contains(&k) && ((lo..lo + 8).contains(&i) || (hi..hi + 8).contains(&i))
+            (5..15).contains(&j)
+                && (5..15).contains(&k)
+                && ((lo..lo + 8).contains(&i) || (hi..hi + 8).contains(&i))
         });
         let others = vec![false; mask.len()];
         let (out, _) = wrap(
-            &MaskBox { dims, spacing_mm: [0.5; 3], mask: &mask, others: &others },
+            &MaskBox {
+                dims,
+                spacing_mm: [0.5; 3],
+                mask: &mask,
+                others: &others,
+            },
             &WrapOptions::default(),
             true,
         );
@@ -244,11 +264,18 @@ mod tests {
     fn refuses_other_tissue_voxels() {
         let dims = [40, 20, 20];
         let mask = boxed(dims, |i, j, k| {
-            (5..15).contains(&j) && (5..15).contains(&k) && ((10..18).contains(&i) || (22..30).contains(&i))
+            (5..15).contains(&j)
+                && (5..15).contains(&k)
+                && ((10..18).contains(&i) || (22..30).contains(&i))
         });
         let others = boxed(dims, |i, _, _| (18..22).contains(&i));
         let (out, report) = wrap(
-            &MaskBox { dims, spacing_mm: [0.5; 3], mask: &mask, others: &others },
+            &MaskBox {
+                dims,
+                spacing_mm: [0.5; 3],
+                mask: &mask,
+                others: &others,
+            },
             &WrapOptions::default(),
             true,
         );

@@ -1,0 +1,226 @@
+//! Bad input exits with code 2 and one message naming the file and what was expected; no
+//! panic, no partial output.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use kneeprep::volume::Volume;
+use nalgebra::{Matrix3, Vector3};
+
+fn affine() -> nalgebra::Matrix4<f64> {
+    kneeprep::volume::affine(&Matrix3::from_diagonal_element(0.5), &Vector3::zeros())
+}
+
+/// A 12³ label map with a cube of label 1.
+fn good_labels() -> Volume<u8> {
+    let mut v = Volume::filled([12, 12, 12], 0u8, affine());
+    for k in 3..9 {
+        for j in 3..9 {
+            for i in 3..9 {
+                let n = v.index(i, j, k);
+                v.data[n] = 1;
+            }
+        }
+    }
+    v
+}
+
+fn pipeline(dir: &Path, labels: &str, tissues: &str) -> PathBuf {
+    let path = dir.join("pipeline.toml");
+    std::fs::write(
+        &path,
+        format!("[specimen]\nname = \"t\"\nside = \"left\"\n[input]\nlabels = \"{labels}\"\n[input.tissues]\n{tissues}\n"),
+    )
+    .unwrap();
+    path
+}
+
+/// Run segment-to-mesh and expect exit 2 with every `needle` in the message, and no output.
+fn expect_bad_input(dir: &Path, labels: &str, tissues: &str, needles: &[&str]) {
+    let p = pipeline(dir, labels, tissues);
+    let out = dir.join("out");
+    let (code, _, stderr) = common::kneeprep(&[
+        "segment-to-mesh",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{labels}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    for n in needles {
+        assert!(
+            stderr.contains(n),
+            "{labels}: {stderr:?} should mention {n:?}"
+        );
+    }
+    assert!(!out.exists(), "a failed run must write nothing");
+}
+
+fn write_raw_nii(path: &Path, patch: impl FnOnce(&mut Vec<u8>)) {
+    kneeprep::io::nifti::write_label_volume(path, &good_labels()).unwrap();
+    let mut bytes = std::fs::read(path).unwrap();
+    patch(&mut bytes);
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn bad_inputs_exit_2_with_a_clear_message() {
+    let dir = common::temp_dir("cli-errors");
+    let femur = "femur = 1";
+
+    kneeprep::io::nifti::write_label_volume(&dir.join("good.nii.gz"), &good_labels()).unwrap();
+    let gz = std::fs::read(dir.join("good.nii.gz")).unwrap();
+    std::fs::write(dir.join("truncated.nii.gz"), &gz[..gz.len() / 2]).unwrap();
+    expect_bad_input(
+        &dir,
+        "truncated.nii.gz",
+        femur,
+        &["truncated.nii.gz", "gzip"],
+    );
+
+    write_raw_nii(&dir.join("magic.nii"), |b| {
+        b[344..348].copy_from_slice(b"abc\0")
+    });
+    expect_bad_input(&dir, "magic.nii", femur, &["magic.nii", "magic", "n+1"]);
+
+    write_raw_nii(&dir.join("zero.nii"), |b| {
+        b[42..44].copy_from_slice(&0i16.to_le_bytes())
+    });
+    expect_bad_input(&dir, "zero.nii", femur, &["zero.nii", "dim[1] is 0"]);
+
+    let four_d = ndarray::Array4::<u8>::zeros((4, 4, 4, 2));
+    ::nifti::writer::WriterOptions::new(dir.join("4d.nii"))
+        .write_nifti(&four_d)
+        .unwrap();
+    expect_bad_input(
+        &dir,
+        "4d.nii",
+        femur,
+        &["4d.nii", "expected one 3-D volume"],
+    );
+
+    let floats = ndarray::Array3::<f32>::from_elem((4, 4, 4), 0.5);
+    ::nifti::writer::WriterOptions::new(dir.join("float.nii"))
+        .write_nifti(&floats)
+        .unwrap();
+    expect_bad_input(
+        &dir,
+        "float.nii",
+        femur,
+        &["float.nii", "0.5", "integer label"],
+    );
+
+    expect_bad_input(
+        &dir,
+        "good.nii.gz",
+        "femur = 7",
+        &["good.nii.gz", "femur = 7", "no voxel has label 7"],
+    );
+    expect_bad_input(
+        &dir,
+        "good.nii.gz",
+        "femurr = 1",
+        &["pipeline.toml", "femurr", "femur"],
+    );
+    expect_bad_input(
+        &dir,
+        "missing.nii.gz",
+        femur,
+        &["missing.nii.gz", "cannot read"],
+    );
+    expect_bad_input(
+        &dir,
+        "good.nii.gz",
+        "femur = 1\ntibia = 1",
+        &["pipeline.toml", "label 1"],
+    );
+
+    // A typo in a section name is an error too, not a silent default.
+    let p = pipeline(&dir, "good.nii.gz", femur);
+    let mut text = std::fs::read_to_string(&p).unwrap();
+    text.push_str("[wrapp]\ngap_closing_mm = 2.0\n");
+    std::fs::write(&p, text).unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "segment-to-mesh",
+        p.to_str().unwrap(),
+        "--out",
+        dir.join("o").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("wrapp"), "{stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn good_input_writes_everything_atomically_and_quiet_is_quiet() {
+    let dir = common::temp_dir("cli-good");
+    kneeprep::io::nifti::write_label_volume(&dir.join("good.nii.gz"), &good_labels()).unwrap();
+    let p = pipeline(&dir, "good.nii.gz", "femur = 1");
+    let out = dir.join("out");
+    let (code, stdout, stderr) = common::kneeprep(&[
+        "--quiet",
+        "segment-to-mesh",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stderr.is_empty() && stdout.is_empty(),
+        "--quiet must print nothing: {stderr}"
+    );
+    for f in [
+        "meshes/raw/femur.stl",
+        "meshes/femur.stl",
+        "mesh_report.json",
+        "resolved.toml",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let stl = std::fs::read_to_string(out.join("meshes/femur.stl")).unwrap();
+    assert!(stl.starts_with("solid femur"), "ASCII STL by default");
+    let leftovers: Vec<_> = walk(&out)
+        .into_iter()
+        .filter(|p| p.to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("mesh_report.json")).unwrap())
+            .unwrap();
+    let femur = &report["tissues"]["femur"];
+    assert_eq!(femur["label"], 1);
+    assert_eq!(femur["voxels"], 216);
+    assert_eq!(femur["watertight"], true);
+    // 6³ voxels of 0.5 mm = 27 mm³. The anti-aliasing blur rounds the 12 edges of so small a
+    // cube (3 mm) off by a few per cent (measured 25.05 mm³); it never adds volume.
+    let v = femur["volume_mm3"].as_f64().unwrap();
+    assert!(v > 24.5 && v < 27.0, "volume {v}");
+    // resolved.toml is a pipeline file that runs again.
+    let (code, _, stderr) = common::kneeprep(&[
+        "--quiet",
+        "segment-to-mesh",
+        out.join("resolved.toml").to_str().unwrap(),
+        "--out",
+        dir.join("again").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(
+        std::fs::read(out.join("meshes/femur.stl")).unwrap(),
+        std::fs::read(dir.join("again/meshes/femur.stl")).unwrap()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

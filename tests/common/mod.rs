@@ -1,0 +1,40 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+/// A fresh, empty directory under the system temp dir, unique to `name` and this process.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("kneeprep-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `../shared/data` beside the checkout, when it is there. Tests that need it call this and
+/// return early when it is `None`; with `KNEEPREP_REQUIRE_SHARED=1` (set by `.ci/run`) a
+/// missing folder is a failure instead.
+pub fn shared_data() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    if std::env::var("KNEEPREP_REQUIRE_SHARED").as_deref() == Ok("1") {
+        panic!("../shared/data is required (KNEEPREP_REQUIRE_SHARED=1) but missing");
+    }
+    eprintln!("skipped: needs ../shared/data beside the checkout");
+    None
+}
+
+/// Run the kneeprep binary; returns (exit code, stdout, stderr).
+pub fn kneeprep(args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_kneeprep"))
+        .args(args)
+        .output()
+        .expect("run kneeprep");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
