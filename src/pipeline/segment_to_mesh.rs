@@ -31,6 +31,8 @@ struct Report<'a> {
     specimen: &'a crate::config::Specimen,
     warnings: &'a [String],
     tissues: BTreeMap<&'static str, &'a SurfaceReport>,
+    /// Wall-clock seconds per step of this stage.
+    timings_s: BTreeMap<&'static str, f64>,
 }
 
 /// Run the stage and write its outputs into `out_dir`.
@@ -41,10 +43,14 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             path: "pipeline".into(),
             message,
         })?;
+    let mut timings = BTreeMap::new();
+    let clock = std::time::Instant::now();
     let (segmentation, mut warnings) = io::segmentation::load(&source)?;
+    timings.insert("read_segmentation", clock.elapsed().as_secs_f64());
     for w in &warnings {
         ui.note(&format!("warning: {w}"));
     }
+    let clock = std::time::Instant::now();
     let bar = ui.bar(segmentation.tissues.len() as u64, "segment-to-mesh");
     let surfaces =
         surface::extract_surfaces(&segmentation, &pipeline.wrap, &pipeline.mesh, &|t| {
@@ -52,6 +58,7 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             bar.inc(1);
         })?;
     bar.finish_and_clear();
+    timings.insert("extract_surfaces", clock.elapsed().as_secs_f64());
     for s in surfaces.iter().filter(|s| s.report.wrap.shared_voxels > 0) {
         let w = format!(
             "{}: {} voxels of its wrapped mask belong to other tissues, so its surface may cross theirs",
@@ -61,6 +68,7 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
         warnings.push(w);
     }
 
+    let clock = std::time::Instant::now();
     let meshes = out_dir.join("meshes");
     for s in &surfaces {
         let bytes = io::stl::encode(&s.mesh, s.tissue.name(), pipeline.mesh.stl);
@@ -69,6 +77,7 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             io::atomic::write_bytes(&path, &bytes).map_err(output(&path))?;
         }
     }
+    timings.insert("write_meshes", clock.elapsed().as_secs_f64());
     let report = Report {
         kneeprep_version: env!("CARGO_PKG_VERSION"),
         specimen: &pipeline.specimen,
@@ -77,6 +86,7 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             .iter()
             .map(|s| (s.tissue.name(), &s.report))
             .collect(),
+        timings_s: timings,
     };
     let path = out_dir.join("mesh_report.json");
     let json = serde_json::to_vec_pretty(&report).expect("report serialises");

@@ -72,7 +72,7 @@ pub struct MaskBox<'a> {
 /// Face-connected components of `mask`: per-voxel label (0 = background, 1.. = component)
 /// and, per component, its voxel count and bounding-box extent in voxels.
 pub fn components(mask: &[bool], dims: [usize; 3]) -> (Vec<u32>, Vec<(usize, [usize; 3])>) {
-    let [nx, ny, nz] = dims;
+    let [nx, ny, _] = dims;
     let mut label = vec![0u32; mask.len()];
     let mut info = Vec::new();
     let mut stack = Vec::new();
@@ -91,34 +91,60 @@ pub fn components(mask: &[bool], dims: [usize; 3]) -> (Vec<u32>, Vec<(usize, [us
                 lo[a] = lo[a].min(c[a]);
                 hi[a] = hi[a].max(c[a]);
             }
-            let mut visit = |n: usize| {
+            for n in face_neighbours(v, dims) {
                 if mask[n] && label[n] == 0 {
                     label[n] = id;
                     stack.push(n);
                 }
-            };
-            if c[0] > 0 {
-                visit(v - 1);
-            }
-            if c[0] + 1 < nx {
-                visit(v + 1);
-            }
-            if c[1] > 0 {
-                visit(v - nx);
-            }
-            if c[1] + 1 < ny {
-                visit(v + nx);
-            }
-            if c[2] > 0 {
-                visit(v - nx * ny);
-            }
-            if c[2] + 1 < nz {
-                visit(v + nx * ny);
             }
         }
         info.push((count, [0, 1, 2].map(|a| hi[a] - lo[a] + 1)));
     }
     (label, info)
+}
+
+/// The up to six voxels sharing a face with voxel `v`.
+fn face_neighbours(v: usize, [nx, ny, nz]: [usize; 3]) -> impl Iterator<Item = usize> {
+    let c = [v % nx, (v / nx) % ny, v / (nx * ny)];
+    [
+        (c[0] > 0).then(|| v - 1),
+        (c[0] + 1 < nx).then(|| v + 1),
+        (c[1] > 0).then(|| v - nx),
+        (c[1] + 1 < ny).then(|| v + nx),
+        (c[2] > 0).then(|| v - nx * ny),
+        (c[2] + 1 < nz).then(|| v + nx * ny),
+    ]
+    .into_iter()
+    .flatten()
+}
+
+/// Background voxels face-connected to the box border.
+fn reachable_from_border(mask: &[bool], dims: [usize; 3]) -> Vec<bool> {
+    let [nx, ny, nz] = dims;
+    let mut reached = vec![false; mask.len()];
+    let mut stack = Vec::new();
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let on_border =
+                    i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
+                let v = i + nx * (j + ny * k);
+                if on_border && !mask[v] && !reached[v] {
+                    reached[v] = true;
+                    stack.push(v);
+                }
+            }
+        }
+    }
+    while let Some(v) = stack.pop() {
+        for n in face_neighbours(v, dims) {
+            if !mask[n] && !reached[n] {
+                reached[n] = true;
+                stack.push(n);
+            }
+        }
+    }
+    reached
 }
 
 /// Wrap one tissue's mask (see the module docs). Returns the new mask and what changed.
@@ -166,34 +192,21 @@ pub fn wrap(
         }
     }
 
-    // 3. Cavities: background components that do not touch the box border.
+    // 3. Cavities: background that the box border cannot reach.
     if options.fill_cavities {
-        let background: Vec<bool> = mask.iter().map(|m| !m).collect();
-        let (label, info) = components(&background, dims);
-        let mut touches_border = vec![false; info.len()];
-        let [nx, ny, nz] = dims;
-        for k in 0..nz {
-            for j in 0..ny {
-                for i in 0..nx {
-                    let on_border =
-                        i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz;
-                    let l = label[i + nx * (j + ny * k)];
-                    if on_border && l > 0 {
-                        touches_border[l as usize - 1] = true;
-                    }
-                }
-            }
-        }
-        for (v, m) in mask.iter_mut().enumerate() {
-            if !*m && !touches_border[label[v] as usize - 1] {
+        let outside = reachable_from_border(&mask, dims);
+        for (m, &o) in mask.iter_mut().zip(&outside) {
+            if !*m && !o {
                 *m = true;
                 report.cavity_voxels_filled += 1;
             }
         }
     }
 
-    // 4. Largest component only.
-    if !keep_all_components {
+    // 4. Largest component only. Closing and filling only merge components, so when one
+    //    survived step 1 there is nothing to do.
+    let survivors = is_island.iter().filter(|&&i| !i).count();
+    if !keep_all_components && survivors > 1 {
         let (label, info) = components(&mask, dims);
         if let Some(largest) = (0..info.len()).max_by_key(|&c| (info[c].0, std::cmp::Reverse(c))) {
             for (v, m) in mask.iter_mut().enumerate() {
