@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::smooth::{Recipe, SmoothOptions};
 use crate::surface::wrap::WrapOptions;
 use crate::surface::SurfaceOptions;
 use crate::tissue::Tissue;
@@ -53,6 +54,8 @@ pub struct Pipeline {
     pub mesh: SurfaceOptions,
     #[serde(default)]
     pub wrap: WrapOptions,
+    #[serde(default)]
+    pub smooth: SmoothOptions,
 }
 
 /// The resolved form of `[input]`.
@@ -102,6 +105,18 @@ impl Pipeline {
             masks.values_mut().for_each(resolve);
         }
         pipeline.validate().map_err(err)?;
+        // Every tissue's recipe goes into resolved.toml, defaults included.
+        let tissues: Vec<Tissue> = match pipeline.segmentation_source().map_err(err)? {
+            SegmentationSource::LabelMap { tissues, .. } => tissues.into_keys().collect(),
+            SegmentationSource::Masks(masks) => masks.into_keys().collect(),
+        };
+        for t in tissues {
+            pipeline
+                .smooth
+                .tissues
+                .entry(t)
+                .or_insert_with(|| Recipe::default_for(t));
+        }
         Ok(pipeline)
     }
 
@@ -118,6 +133,12 @@ impl Pipeline {
             return Err(format!(
                 "[wrap] smallest_detail_mm is {}, expected a finite value ≥ 0",
                 w.smallest_detail_mm
+            ));
+        }
+        let guard = self.smooth.max_volume_change_percent;
+        if !(guard > 0.0 && guard.is_finite()) {
+            return Err(format!(
+                "[smooth] max_volume_change_percent is {guard}, expected a positive percentage"
             ));
         }
         let sigma = self.mesh.presmooth_sigma_voxels;

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use crate::config::ConfigError;
 use crate::io::segmentation::SegmentationError;
+use crate::smooth::SmoothError;
 use crate::surface::SurfaceError;
 
 #[derive(Debug, thiserror::Error)]
@@ -15,6 +16,8 @@ pub enum Error {
     Segmentation(#[from] SegmentationError),
     #[error(transparent)]
     Surface(#[from] SurfaceError),
+    #[error(transparent)]
+    Smooth(#[from] SmoothError),
     #[error("cannot write {}: {source}", path.display())]
     Output {
         path: PathBuf,
@@ -26,7 +29,7 @@ impl Error {
     /// 2 when the input is at fault, 1 when kneeprep or the machine is.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Config(_) | Error::Segmentation(_) => 2,
+            Error::Config(_) | Error::Segmentation(_) | Error::Smooth(_) => 2,
             Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
             Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
         }

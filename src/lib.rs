@@ -10,6 +10,7 @@ pub mod mesh;
 pub mod phantom;
 pub mod pipeline;
 pub mod progress;
+pub mod smooth;
 pub mod surface;
 pub mod tissue;
 pub mod volume;

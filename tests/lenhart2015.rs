@@ -96,25 +96,45 @@ fn check_bones(name: &str, mean_max: f64, p99_max: f64, volume_change_max: f64) 
         (Tissue::Patella, "lenhart2015-R-patella-bone.stl"),
         (Tissue::Fibula, "lenhart2015-R-fibula-bone.stl"),
     ] {
-        let ours = &stage
+        let n = stage
             .surfaces
             .iter()
-            .find(|s| s.tissue == tissue)
-            .unwrap()
-            .mesh;
+            .position(|s| s.tissue == tissue)
+            .unwrap();
         let field = DistanceField::new(&source_mesh(&knee, file)).unwrap();
-        let mut kept = ours.clone();
-        kept.vertices
-            .retain(|p| p.z > s_lo + 1.5 && p.z < s_hi - 1.5);
-        kept.triangles.clear();
-        let mut d = field.distances(&kept);
-        let mean = d.iter().sum::<f64>() / d.len() as f64;
-        let p99 = percentile(&mut d, 0.99);
-        eprintln!("{name} {tissue:<8} distance to source: mean {mean:.3} mm, p99 {p99:.3} mm ({} vertices)", d.len());
-        assert!(
-            mean < mean_max && p99 < p99_max,
-            "{tissue}: mean {mean:.3}, p99 {p99:.3}"
+        for (what, mesh, mean_bound) in [
+            ("raw", &stage.surfaces[n].mesh, mean_max),
+            // The bound for smoothed bones: 0.3 mm mean.
+            ("smoothed", &stage.smoothed[n].0, mean_max.max(0.3)),
+        ] {
+            let mut kept = mesh.clone();
+            kept.vertices
+                .retain(|p| p.z > s_lo + 1.5 && p.z < s_hi - 1.5);
+            kept.triangles.clear();
+            let mut d = field.distances(&kept);
+            let mean = d.iter().sum::<f64>() / d.len() as f64;
+            let p99 = percentile(&mut d, 0.99);
+            eprintln!("{name} {tissue:<8} {what:<8} distance to source: mean {mean:.3} mm, p99 {p99:.3} mm ({} vertices)", d.len());
+            assert!(
+                mean < mean_bound && p99 < p99_max,
+                "{tissue} {what}: mean {mean:.3}, p99 {p99:.3}"
+            );
+        }
+    }
+    // Every cartilage and meniscus passed the smoothing guard (the run would have failed
+    // otherwise); the figures go to the log.
+    for (s, (_, smoothing)) in stage.surfaces.iter().zip(&stage.smoothed) {
+        eprintln!(
+            "{name} {:<26} smoothing {:+.3} % in {} steps, self-intersections {:?}",
+            s.tissue.name(),
+            smoothing.volume_change_percent,
+            smoothing.steps.len(),
+            smoothing.self_intersections
         );
+        assert!(smoothing.volume_change_percent.abs() < 4.0);
+        if !s.tissue.is_bone() {
+            assert_eq!(smoothing.self_intersections, Some(0), "{}", s.tissue);
+        }
     }
     std::fs::remove_dir_all(&out).unwrap();
 }

@@ -1,7 +1,10 @@
 //! Triangle meshes in millimetres, f64 inside.
 
+pub mod adjacency;
 pub mod distance;
 pub mod measure;
+pub mod self_intersection;
+pub mod subdivide;
 pub mod topology;
 
 use nalgebra::Point3;

@@ -2,7 +2,7 @@
 //!
 //! Writes under the output directory:
 //! - `meshes/raw/<tissue>.stl`: the wrapped isosurface, scanner frame, mm;
-//! - `meshes/<tissue>.stl`: the stage's final mesh;
+//! - `meshes/<tissue>.stl`: the smoothed mesh (stage 2), scanner frame, mm;
 //! - `mesh_report.json`: per tissue, what was measured;
 //! - `resolved.toml`: the pipeline as it ran, every default filled in.
 //!
@@ -16,13 +16,26 @@ use serde::Serialize;
 use crate::config::Pipeline;
 use crate::error::{output, Error};
 use crate::io;
+use crate::mesh::TriMesh;
 use crate::progress::Ui;
+use crate::smooth::{self, SmoothError, SmoothingReport};
 use crate::surface::{self, SurfaceReport, TissueSurface};
+use rayon::prelude::*;
 
 /// What the stage produced.
 pub struct MeshStage {
+    /// Raw surfaces (stage 1).
     pub surfaces: Vec<TissueSurface>,
+    /// The smoothed mesh of each surface, in the same order.
+    pub smoothed: Vec<(TriMesh, SmoothingReport)>,
     pub warnings: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct TissueEntry<'a> {
+    #[serde(flatten)]
+    surface: &'a SurfaceReport,
+    smoothing: &'a SmoothingReport,
 }
 
 #[derive(Serialize)]
@@ -30,7 +43,7 @@ struct Report<'a> {
     kneeprep_version: &'static str,
     specimen: &'a crate::config::Specimen,
     warnings: &'a [String],
-    tissues: BTreeMap<&'static str, &'a SurfaceReport>,
+    tissues: BTreeMap<&'static str, TissueEntry<'a>>,
     /// Wall-clock seconds per step of this stage.
     timings_s: BTreeMap<&'static str, f64>,
 }
@@ -69,13 +82,35 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
     }
 
     let clock = std::time::Instant::now();
+    let bar = ui.bar(surfaces.len() as u64, "smooth");
+    let smoothed: Vec<(TriMesh, SmoothingReport)> = surfaces
+        .par_iter()
+        .map(|s| {
+            let recipe = pipeline.smooth.recipe(s.tissue);
+            let result = smooth::smooth(
+                &s.mesh,
+                &recipe,
+                pipeline.smooth.max_volume_change_percent,
+                !s.tissue.is_bone(),
+            );
+            bar.inc(1);
+            result.map_err(|failure| SmoothError {
+                tissue: s.tissue,
+                failure,
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    bar.finish_and_clear();
+    timings.insert("smooth", clock.elapsed().as_secs_f64());
+
+    let clock = std::time::Instant::now();
     let meshes = out_dir.join("meshes");
-    for s in &surfaces {
-        let bytes = io::stl::encode(&s.mesh, s.tissue.name(), pipeline.mesh.stl);
-        for dir in [meshes.join("raw"), meshes.clone()] {
-            let path = dir.join(format!("{}.stl", s.tissue.name()));
-            io::atomic::write_bytes(&path, &bytes).map_err(output(&path))?;
-        }
+    for (s, (mesh, _)) in surfaces.iter().zip(&smoothed) {
+        let name = s.tissue.name();
+        let raw = meshes.join("raw").join(format!("{name}.stl"));
+        io::stl::write(&raw, &s.mesh, name, pipeline.mesh.stl).map_err(output(&raw))?;
+        let path = meshes.join(format!("{name}.stl"));
+        io::stl::write(&path, mesh, name, pipeline.mesh.stl).map_err(output(&path))?;
     }
     timings.insert("write_meshes", clock.elapsed().as_secs_f64());
     let report = Report {
@@ -84,7 +119,16 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
         warnings: &warnings,
         tissues: surfaces
             .iter()
-            .map(|s| (s.tissue.name(), &s.report))
+            .zip(&smoothed)
+            .map(|(s, (_, smoothing))| {
+                (
+                    s.tissue.name(),
+                    TissueEntry {
+                        surface: &s.report,
+                        smoothing,
+                    },
+                )
+            })
             .collect(),
         timings_s: timings,
     };
@@ -93,5 +137,9 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
     io::atomic::write_bytes(&path, &json).map_err(output(&path))?;
     let path = out_dir.join("resolved.toml");
     io::atomic::write_bytes(&path, pipeline.to_toml().as_bytes()).map_err(output(&path))?;
-    Ok(MeshStage { surfaces, warnings })
+    Ok(MeshStage {
+        surfaces,
+        smoothed,
+        warnings,
+    })
 }
