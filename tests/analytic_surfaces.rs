@@ -74,13 +74,11 @@ fn surface_of(
             &(case.rotation.inverse() * (p.coords - case.rotation * centre)),
         ))
     });
-    let segmentation = Segmentation {
-        dims,
-        scanner_from_voxel: affine,
-        tissues: vec![Tissue::Femur],
-        membership: labels.data.iter().map(|&l| u16::from(l)).collect(),
-        labels: vec![Some(1)],
-    };
+    let segmentation = Segmentation::from_labels(
+        &labels,
+        &std::collections::BTreeMap::from([(Tissue::Femur, 1)]),
+    )
+    .unwrap();
     let surfaces = extract_surfaces(
         &segmentation,
         &WrapOptions::default(),

@@ -19,13 +19,11 @@ fn surface(spacing: f64, half: f64, inside: impl Fn(&Vector3<f64>) -> bool + Syn
         false,
     );
     let labels = phantom::voxelize(dims, affine, |p| u8::from(inside(&p.coords)));
-    let segmentation = Segmentation {
-        dims,
-        scanner_from_voxel: affine,
-        tissues: vec![Tissue::FemoralCartilage],
-        membership: labels.data.iter().map(|&l| u16::from(l)).collect(),
-        labels: vec![None],
-    };
+    let segmentation = Segmentation::from_labels(
+        &labels,
+        &std::collections::BTreeMap::from([(Tissue::FemoralCartilage, 1)]),
+    )
+    .unwrap();
     extract_surfaces(
         &segmentation,
         &WrapOptions::default(),

@@ -17,13 +17,11 @@ fn extract(
     let affine =
         kneeprep::volume::affine(&Matrix3::from_diagonal_element(spacing), &Vector3::zeros());
     let labels = phantom::voxelize(dims, affine, |p| u8::from(inside(p)));
-    let segmentation = Segmentation {
-        dims,
-        scanner_from_voxel: affine,
-        tissues: vec![Tissue::Tibia],
-        membership: labels.data.iter().map(|&l| u16::from(l)).collect(),
-        labels: vec![Some(1)],
-    };
+    let segmentation = Segmentation::from_labels(
+        &labels,
+        &std::collections::BTreeMap::from([(Tissue::Tibia, 1)]),
+    )
+    .unwrap();
     extract_surfaces(
         &segmentation,
         &WrapOptions::default(),

@@ -37,37 +37,13 @@ fn load_label_map(
     tissues: &BTreeMap<Tissue, i32>,
 ) -> Result<(Segmentation, Vec<String>), SegmentationError> {
     let (volume, warnings) = read_label_volume(path)?;
-    let order: Vec<(Tissue, i32)> = tissues.iter().map(|(&t, &l)| (t, l)).collect();
-    let mut counts = vec![0usize; order.len()];
-    let membership: Vec<u16> = volume
-        .data
-        .iter()
-        .map(|&label| match order.iter().position(|&(_, l)| l == label) {
-            Some(n) => {
-                counts[n] += 1;
-                1 << n
-            }
-            None => 0,
-        })
-        .collect();
-    for (n, &(tissue, label)) in order.iter().enumerate() {
-        if counts[n] == 0 {
-            return Err(content(
-                path,
-                format!("[input.tissues] {tissue} = {label}, but no voxel has label {label}"),
-            ));
-        }
-    }
-    Ok((
-        Segmentation {
-            dims: volume.dims,
-            scanner_from_voxel: volume.scanner_from_voxel,
-            tissues: order.iter().map(|&(t, _)| t).collect(),
-            membership,
-            labels: order.iter().map(|&(_, l)| Some(l)).collect(),
-        },
-        warnings,
-    ))
+    let segmentation = Segmentation::from_labels(&volume, tissues).map_err(|(tissue, label)| {
+        content(
+            path,
+            format!("[input.tissues] {tissue} = {label}, but no voxel has label {label}"),
+        )
+    })?;
+    Ok((segmentation, warnings))
 }
 
 fn load_masks(

@@ -39,6 +39,40 @@ pub struct Segmentation {
 }
 
 impl Segmentation {
+    /// From a label volume and the label of each tissue. Fails with the first tissue whose
+    /// label no voxel has.
+    pub fn from_labels<T: Copy + Into<i64>>(
+        volume: &crate::volume::Volume<T>,
+        tissues: &std::collections::BTreeMap<Tissue, i32>,
+    ) -> Result<Self, (Tissue, i32)> {
+        let order: Vec<(Tissue, i32)> = tissues.iter().map(|(&t, &l)| (t, l)).collect();
+        let mut counts = vec![0usize; order.len()];
+        let membership: Vec<u16> = volume
+            .data
+            .iter()
+            .map(|&label| {
+                let label: i64 = label.into();
+                match order.iter().position(|&(_, l)| i64::from(l) == label) {
+                    Some(n) => {
+                        counts[n] += 1;
+                        1 << n
+                    }
+                    None => 0,
+                }
+            })
+            .collect();
+        if let Some(n) = counts.iter().position(|&c| c == 0) {
+            return Err(order[n]);
+        }
+        Ok(Self {
+            dims: volume.dims,
+            scanner_from_voxel: volume.scanner_from_voxel,
+            tissues: order.iter().map(|&(t, _)| t).collect(),
+            membership,
+            labels: order.iter().map(|&(_, l)| Some(l)).collect(),
+        })
+    }
+
     /// Length in mm of one voxel step along each index axis.
     pub fn spacing_mm(&self) -> [f64; 3] {
         self.volume_view().spacing_mm()
