@@ -6,6 +6,7 @@
 pub mod config;
 pub mod error;
 pub mod io;
+pub mod mechanics;
 pub mod mesh;
 pub mod phantom;
 pub mod pipeline;

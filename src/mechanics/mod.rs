@@ -1,0 +1,7 @@
+//! Force laws and the functions they are written with. Each module holds one law: its
+//! equation in the docs, units in every parameter, value and derivatives.
+
+pub mod akima;
+pub mod impact;
+pub mod ligament;
+pub mod step;
