@@ -58,9 +58,10 @@ impl Akima {
         if n < 4 {
             return Err(AkimaError::TooFewPoints(n));
         }
-        if let Some(i) =
-            (1..n).find(|&i| !(x[i] > x[i - 1]) || !x[i].is_finite() || !y[i].is_finite())
-        {
+        if let Some(i) = (0..n).find(|&i| !x[i].is_finite() || !y[i].is_finite()) {
+            return Err(AkimaError::NotIncreasing(i));
+        }
+        if let Some(i) = (1..n).find(|&i| x[i] <= x[i - 1]) {
             return Err(AkimaError::NotIncreasing(i));
         }
         // m[k + 2] is the slope of segment k, k = −2 … n.

@@ -2,6 +2,8 @@
 //! equation in the docs, units in every parameter, value and derivatives.
 
 pub mod akima;
+pub mod contact;
 pub mod impact;
 pub mod ligament;
 pub mod step;
+pub mod wedge_joint;

@@ -50,27 +50,7 @@ pub(crate) mod tests {
 
     /// The unit cube [0, 1]³ as 12 outward triangles.
     pub(crate) fn unit_cube() -> TriMesh {
-        let vertices = (0..8)
-            .map(|c| Point3::new((c & 1) as f64, ((c >> 1) & 1) as f64, ((c >> 2) & 1) as f64))
-            .collect();
-        let triangles = vec![
-            [0, 2, 1],
-            [1, 2, 3], // z = 0
-            [4, 5, 6],
-            [5, 7, 6], // z = 1
-            [0, 1, 4],
-            [1, 5, 4], // y = 0
-            [2, 6, 3],
-            [3, 6, 7], // y = 1
-            [0, 4, 2],
-            [2, 4, 6], // x = 0
-            [1, 3, 5],
-            [3, 7, 5], // x = 1
-        ];
-        TriMesh {
-            vertices,
-            triangles,
-        }
+        crate::mesh::shapes::cuboid(Point3::origin(), Point3::new(1.0, 1.0, 1.0))
     }
 
     #[test]

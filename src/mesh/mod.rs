@@ -4,6 +4,7 @@ pub mod adjacency;
 pub mod distance;
 pub mod measure;
 pub mod self_intersection;
+pub mod shapes;
 pub mod subdivide;
 pub mod topology;
 

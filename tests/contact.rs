@@ -1,0 +1,200 @@
+//! Mesh–mesh contact against analytic overlaps and the IMPACT formula.
+
+use kneeprep::mechanics::contact::{
+    evaluate, BodyState, Contact, ContactCache, ContactParams, ContactSurface,
+};
+use kneeprep::mesh::shapes::{cuboid, icosphere};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+
+fn at(x: f64, y: f64, z: f64) -> BodyState {
+    BodyState::at_rest(Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        nalgebra::UnitQuaternion::identity(),
+    ))
+}
+
+fn sphere(r: f64) -> ContactSurface {
+    // Level 6: 81 920 triangles, edges ≈ 0.03 r; the polyhedron lies within 0.0003 r of the sphere.
+    ContactSurface::new(icosphere(Point3::origin(), r, 6)).unwrap()
+}
+
+fn slab(z0: f64, z1: f64) -> ContactSurface {
+    ContactSurface::new(cuboid(
+        Point3::new(-20.0, -20.0, z0),
+        Point3::new(20.0, 20.0, z1),
+    ))
+    .unwrap()
+}
+
+fn contact(a: &ContactSurface, sa: &BodyState, b: &ContactSurface, sb: &BodyState) -> Contact {
+    evaluate(
+        a,
+        sa,
+        b,
+        sb,
+        &ContactParams::protocol(250.0),
+        &mut ContactCache::default(),
+    )
+}
+
+fn impact_force(depth: f64) -> f64 {
+    250.0 * depth.powf(2.2)
+}
+
+#[test]
+fn two_spheres_overlap_as_the_geometry_says() {
+    let (a, b) = (sphere(10.0), sphere(8.0));
+    let c = contact(&a, &at(0.0, 0.0, 0.0), &b, &at(17.5, 0.0, 0.0));
+    assert_eq!(c.patches.len(), 1, "{:?}", c.patches);
+    let p = &c.patches[0];
+    assert!((p.depth_mm - 0.5).abs() < 0.01, "depth {}", p.depth_mm);
+    assert!((p.force_n - impact_force(0.5)).abs() < 0.05 * impact_force(0.5));
+    assert!(
+        c.force_on_a[0] < 0.0 && c.force_on_a[1].abs() < 1e-3 * p.force_n,
+        "{:?}",
+        c.force_on_a
+    );
+    // The contact point lies between the centres, near x = 10 − 0.25.
+    assert!((p.point_mm[0] - 9.75).abs() < 0.1, "{:?}", p.point_mm);
+}
+
+#[test]
+fn sphere_on_a_plane_follows_the_formula() {
+    let (s, plane) = (sphere(10.0), slab(-5.0, 0.0));
+    for depth in [0.05, 0.2, 0.5] {
+        let c = contact(&s, &at(0.0, 0.0, 10.0 - depth), &plane, &at(0.0, 0.0, 0.0));
+        assert_eq!(c.patches.len(), 1);
+        let f = c.force_on_a[2];
+        assert!(
+            (c.patches[0].depth_mm - depth).abs() < 0.005,
+            "{}",
+            c.patches[0].depth_mm
+        );
+        assert!(
+            (f - impact_force(depth)).abs() < 0.03 * impact_force(depth),
+            "depth {depth}: {f} vs {}",
+            impact_force(depth)
+        );
+    }
+}
+
+#[test]
+fn a_thin_shell_pushes_back_from_either_side() {
+    let (s, shell) = (sphere(10.0), slab(0.0, 2.0));
+    let above = contact(&s, &at(0.0, 0.0, 12.0 - 0.3), &shell, &at(0.0, 0.0, 0.0));
+    let below = contact(&s, &at(0.0, 0.0, -10.0 + 0.3), &shell, &at(0.0, 0.0, 0.0));
+    assert!(above.force_on_a[2] > 0.0 && below.force_on_a[2] < 0.0);
+    assert!((above.force_on_a[2] + below.force_on_a[2]).abs() < 1e-6 * above.force_on_a[2].abs());
+    assert!((above.force_on_a[2] - impact_force(0.3)).abs() < 0.03 * impact_force(0.3));
+}
+
+#[test]
+fn no_force_when_apart_by_10_microns() {
+    let (s, plane) = (sphere(10.0), slab(-5.0, 0.0));
+    let c = contact(&s, &at(0.0, 0.0, 10.01), &plane, &at(0.0, 0.0, 0.0));
+    assert!(c.patches.is_empty() && c.depths.is_empty());
+    assert_eq!(c.force_on_a, [0.0; 3]);
+}
+
+#[test]
+fn swapping_the_pair_swaps_the_force() {
+    let (a, b) = (sphere(10.0), sphere(8.0));
+    let (sa, sb) = (at(0.0, 0.0, 0.0), at(12.0, 12.0, 3.0));
+    let ab = contact(&a, &sa, &b, &sb);
+    let ba = contact(&b, &sb, &a, &sa);
+    assert!(!ab.patches.is_empty());
+    for k in 0..3 {
+        assert!(
+            (ab.force_on_a[k] + ba.force_on_a[k]).abs() < 1e-9 * (1.0 + ab.force_on_a[k].abs()),
+            "{:?} {:?}",
+            ab.force_on_a,
+            ba.force_on_a
+        );
+    }
+}
+
+#[test]
+fn force_is_continuous_through_touch_down() {
+    let (s, plane) = (sphere(10.0), slab(-5.0, 0.0));
+    let mut previous = 0.0;
+    let mut cache = ContactCache::default();
+    let params = ContactParams::protocol(250.0);
+    for step in 0..=200 {
+        let z = 10.05 - step as f64 * 1e-3; // from 50 µm apart to 150 µm deep, 1 µm per step
+        let c = evaluate(
+            &s,
+            &at(0.0, 0.0, z),
+            &plane,
+            &at(0.0, 0.0, 0.0),
+            &params,
+            &mut cache,
+        );
+        let f = c.force_on_a[2];
+        let depth = (10.0 - z).max(0.0);
+        // The steepest honest slope: dF/dδ = k e δ^(e−1) at the deepest point reached.
+        let bound = 250.0 * 2.2 * (depth + 0.002).powf(1.2) * 1e-3 * 1.5 + 1e-6;
+        assert!(
+            (f - previous).abs() <= bound,
+            "step {step}: ΔF {} > {bound}",
+            f - previous
+        );
+        previous = f;
+    }
+}
+
+#[test]
+fn stiffness_matches_finite_differences() {
+    let (s, plane) = (sphere(10.0), slab(-5.0, 0.0));
+    let params = ContactParams::protocol(250.0);
+    let f = |x: f64, z: f64| {
+        evaluate(
+            &s,
+            &at(x, 0.0, z),
+            &plane,
+            &at(0.0, 0.0, 0.0),
+            &params,
+            &mut ContactCache::default(),
+        )
+    };
+    let base = f(0.0, 9.7);
+    let k = base.translation_stiffness_on_a();
+    let h = 1e-4;
+    let dfz = (f(0.0, 9.7 + h).force_on_a[2] - f(0.0, 9.7 - h).force_on_a[2]) / (2.0 * h);
+    assert!(
+        (k[(2, 2)] - dfz).abs() < 0.02 * dfz.abs(),
+        "analytic {} vs FD {dfz}",
+        k[(2, 2)]
+    );
+    let dfx = (f(h, 9.7).force_on_a[2] - f(-h, 9.7).force_on_a[2]) / (2.0 * h);
+    assert!(dfx.abs() < 0.02 * dfz.abs() && k[(2, 0)].abs() < 1e-9);
+}
+
+#[test]
+fn damping_ramps_in_with_depth() {
+    let (s, plane) = (sphere(10.0), slab(-5.0, 0.0));
+    let params = ContactParams::protocol(250.0);
+    let moving = |depth: f64| {
+        let mut state = at(0.0, 0.0, 10.0 - depth);
+        state.linear_mm_per_s = Vector3::new(0.0, 0.0, -1.0); // into the plane at 1 mm/s
+        evaluate(
+            &s,
+            &state,
+            &plane,
+            &at(0.0, 0.0, 0.0),
+            &params,
+            &mut ContactCache::default(),
+        )
+    };
+    for depth in [0.1, 0.25, 0.6] {
+        let c = moving(depth);
+        let still = contact(&s, &at(0.0, 0.0, 10.0 - depth), &plane, &at(0.0, 0.0, 0.0));
+        let d = depth.min(0.5) / 0.5;
+        let expected = 6.0 * d * d * (3.0 - 2.0 * d) * 1.0;
+        let extra = c.force_on_a[2] - still.force_on_a[2];
+        assert!((c.patches[0].depth_rate_mm_per_s - 1.0).abs() < 0.01);
+        assert!(
+            (extra - expected).abs() < 0.05 * expected + 1e-3,
+            "depth {depth}: {extra} vs {expected}"
+        );
+    }
+}
