@@ -279,47 +279,20 @@ pub fn evaluate(
     cache: &mut ContactCache,
 ) -> Contact {
     let b_from_a = state_b.world_from_body.inverse() * state_a.world_from_body;
-    let a_from_b = b_from_a.inverse();
     if !cache.valid_for(&b_from_a) {
         cache.sweep(a, b, &b_from_a, params.search_mm);
     }
     let search = params.search_mm;
-    let mut hits: Vec<Hit> = cache
-        .candidates_a
-        .par_iter()
-        .filter_map(|&v| {
-            let p_a = a.mesh.vertices[v as usize];
-            let (depth, n_b) = b.penetration(&(b_from_a * p_a), search)?;
-            let point = state_a.world_from_body * p_a
-                + state_b.world_from_body.rotation * n_b * (depth / 2.0);
-            Some(Hit {
-                on_a: true,
-                vertex: v,
-                depth,
-                point,
-                normal_on_a: state_b.world_from_body.rotation * n_b,
-            })
-        })
-        .collect();
-    hits.extend(
-        cache
-            .candidates_b
-            .par_iter()
-            .filter_map(|&v| {
-                let p_b = b.mesh.vertices[v as usize];
-                let (depth, n_a) = a.penetration(&(a_from_b * p_b), search)?;
-                let point = state_b.world_from_body * p_b
-                    + state_a.world_from_body.rotation * n_a * (depth / 2.0);
-                Some(Hit {
-                    on_a: false,
-                    vertex: v,
-                    depth,
-                    point,
-                    normal_on_a: -(state_a.world_from_body.rotation * n_a),
-                })
-            })
-            .collect::<Vec<_>>(),
-    );
+    let mut hits = side_hits(a, state_a, b, state_b, &cache.candidates_a, search, true);
+    hits.extend(side_hits(
+        b,
+        state_b,
+        a,
+        state_a,
+        &cache.candidates_b,
+        search,
+        false,
+    ));
 
     let groups = patches(a, b, &hits);
     let origin_a = Point3::from(state_a.world_from_body.translation.vector);
@@ -375,6 +348,35 @@ pub fn evaluate(
             })
             .collect(),
     }
+}
+
+/// The `candidates` of `from` that lie inside `into`. `on_a` says whether `from` is A; normals
+/// are turned to give the direction of the force on A.
+fn side_hits(
+    from: &ContactSurface,
+    state_from: &BodyState,
+    into: &ContactSurface,
+    state_into: &BodyState,
+    candidates: &[u32],
+    search: f64,
+    on_a: bool,
+) -> Vec<Hit> {
+    let into_from_from = state_into.world_from_body.inverse() * state_from.world_from_body;
+    candidates
+        .par_iter()
+        .filter_map(|&v| {
+            let p = from.mesh.vertices[v as usize];
+            let (depth, n_into) = into.penetration(&(into_from_from * p), search)?;
+            let outward = state_into.world_from_body.rotation * n_into;
+            Some(Hit {
+                on_a,
+                vertex: v,
+                depth,
+                point: state_from.world_from_body * p + outward * (depth / 2.0),
+                normal_on_a: if on_a { outward } else { -outward },
+            })
+        })
+        .collect()
 }
 
 /// Group hits into patches: connected on each mesh, then an A-side and a B-side group merged
