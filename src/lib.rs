@@ -5,6 +5,8 @@
 
 pub mod config;
 pub mod error;
+pub mod frames;
+pub mod geometry;
 pub mod io;
 pub mod mechanics;
 pub mod mesh;
