@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::frames::femur::FemurFrameOptions;
+use crate::frames::tibia::TibiaFrameOptions;
 use crate::smooth::{Recipe, SmoothOptions};
 use crate::surface::wrap::WrapOptions;
 use crate::surface::SurfaceOptions;
@@ -41,6 +43,21 @@ pub struct InputSection {
     /// Tissue → binary mask file (non-zero = tissue); all on one grid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub masks: Option<BTreeMap<Tissue, PathBuf>>,
+    /// Landmarks CSV (`name,x_mm,y_mm,z_mm`, scanner mm); `coords` needs `medial_sulcus` and
+    /// `lateral_epicondyle`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub landmarks: Option<PathBuf>,
+    /// Ligament insertions CSV (`fiber,body,x_mm,y_mm,z_mm`, scanner mm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub insertions: Option<PathBuf>,
+}
+
+/// `[frames]`: options of the coordinate systems.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FramesOptions {
+    pub femur: FemurFrameOptions,
+    pub tibia: TibiaFrameOptions,
 }
 
 /// A whole pipeline file. Sections other than `[specimen]` and `[input]` are optional and
@@ -56,6 +73,8 @@ pub struct Pipeline {
     pub wrap: WrapOptions,
     #[serde(default)]
     pub smooth: SmoothOptions,
+    #[serde(default)]
+    pub frames: FramesOptions,
 }
 
 /// The resolved form of `[input]`.
@@ -104,6 +123,15 @@ impl Pipeline {
         if let Some(masks) = pipeline.input.masks.as_mut() {
             masks.values_mut().for_each(resolve);
         }
+        for p in [
+            pipeline.input.landmarks.as_mut(),
+            pipeline.input.insertions.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            resolve(p);
+        }
         pipeline.validate().map_err(err)?;
         // Every tissue's recipe goes into resolved.toml, defaults included.
         let tissues: Vec<Tissue> = match pipeline.segmentation_source().map_err(err)? {
@@ -139,6 +167,20 @@ impl Pipeline {
         if !(guard > 0.0 && guard.is_finite()) {
             return Err(format!(
                 "[smooth] max_volume_change_percent is {guard}, expected a positive percentage"
+            ));
+        }
+        let t = &self.frames.tibia;
+        if !(t.slice_step_mm > 0.0 && t.search_depth_mm > t.slice_step_mm) {
+            return Err(format!(
+                "[frames.tibia] slice_step_mm = {} and search_depth_mm = {}: expected 0 < slice_step_mm < search_depth_mm",
+                t.slice_step_mm, t.search_depth_mm
+            ));
+        }
+        let f = &self.frames.femur;
+        if !(f.shaft_fraction > 0.0 && f.shaft_fraction <= 0.5) {
+            return Err(format!(
+                "[frames.femur] shaft_fraction is {}, expected 0 < fraction ≤ 0.5",
+                f.shaft_fraction
             ));
         }
         let sigma = self.mesh.presmooth_sigma_voxels;

@@ -18,6 +18,10 @@ pub enum Error {
     Surface(#[from] SurfaceError),
     #[error(transparent)]
     Smooth(#[from] SmoothError),
+    #[error(transparent)]
+    Points(#[from] crate::io::points::PointsError),
+    #[error("coordinate systems: {0}")]
+    Frame(#[from] FrameError),
     #[error("cannot write {}: {source}", path.display())]
     Output {
         path: PathBuf,
@@ -29,11 +33,24 @@ impl Error {
     /// 2 when the input is at fault, 1 when kneeprep or the machine is.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Config(_) | Error::Segmentation(_) | Error::Smooth(_) => 2,
+            Error::Config(_)
+            | Error::Segmentation(_)
+            | Error::Smooth(_)
+            | Error::Points(_)
+            | Error::Frame(_) => 2,
             Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
             Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
         }
     }
+}
+
+/// A bone frame that could not be built from the geometry.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    #[error("femur: {0}")]
+    Femur(#[from] crate::frames::femur::FemurFrameError),
+    #[error("tibia: {0}")]
+    Tibia(#[from] crate::frames::tibia::TibiaFrameError),
 }
 
 /// Attach the path to an I/O error while writing outputs.

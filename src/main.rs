@@ -28,6 +28,15 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The mesh stages, then the femoral and tibial coordinate systems; every mesh,
+    /// landmark and insertion in FemCS.
+    Coords {
+        /// The pipeline file (TOML).
+        pipeline: PathBuf,
+        /// Output directory [default: out/<specimen name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print a NIfTI file's header, voxel → scanner transform and value range as JSON.
     NiftiInfo {
         /// A .nii, .nii.gz or .hdr file.
@@ -67,6 +76,14 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 stage.surfaces.len(),
                 out_dir.join("meshes").display()
             ));
+        }
+        Command::Coords {
+            pipeline: path,
+            out,
+        } => {
+            let pipeline = Pipeline::load(&path)?;
+            let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
+            pipeline::coords::run(&pipeline, &path, &out_dir, &ui)?;
         }
         Command::NiftiInfo { file } => {
             let info = kneeprep::io::nifti::describe(&file)

@@ -2,5 +2,7 @@
 
 pub mod atomic;
 pub mod nifti;
+pub mod picture;
+pub mod points;
 pub mod segmentation;
 pub mod stl;

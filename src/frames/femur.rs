@@ -1,0 +1,184 @@
+//! FemCS (SPEC section 3): Y along the transepicondylar axis from the medial sulcus to the
+//! lateral epicondyle; X along the long axis, from the centre of the most proximal available
+//! femoral cross-section (cut perpendicular to the shaft) to the TEA midpoint, so pointing
+//! distally; Z = X × Y (posterior on a right knee, anterior on a left); origin at the TEA
+//! midpoint. Y is kept exactly (it is the flexion axis); X is made perpendicular to it.
+//!
+//! The shaft axis is the line through the centroids of sections 1 mm apart over the proximal
+//! `shaft_fraction` of the femur (section centroids, unlike the surface points of a short
+//! shaft, fix the axis even where the shaft is shorter than it is wide); sections smaller than
+//! 80 % of the median, which cross the scan's tilted cut face, are left out. The first guess
+//! of its direction is the major principal axis of the vertices projected onto the plane
+//! perpendicular to the TEA (in 3-D the condyles' width competes with the length). The
+//! proximal section is the first full one: stepping in from the proximal end by 0.5 mm, the
+//! first whose area is at least 95 % of the section 3 mm further in.
+
+use nalgebra::Point3;
+use serde::Serialize;
+
+use super::{Frame, LongAxis};
+use crate::geometry::pca::principal_axes;
+use crate::geometry::section::{section, Plane};
+use crate::mesh::TriMesh;
+
+/// Why FemCS could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FemurFrameError {
+    #[error("the femur mesh has too few vertices for a long axis")]
+    TooSmall,
+    #[error("the transepicondylar landmarks coincide")]
+    DegenerateTea,
+    #[error(
+        "no femoral cross-section found {0:.1} mm from the proximal end; is the femur cut off?"
+    )]
+    NoSection(f64),
+}
+
+/// Options for FemCS.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FemurFrameOptions {
+    /// Part of the femur's length, from the proximal end, taken as shaft. Default 0.25.
+    pub shaft_fraction: f64,
+    /// How far inside the proximal end the proximal section is first tried (mm). Default 1.
+    pub proximal_section_inset_mm: f64,
+    /// Long-axis definition. Default `"protocol"`.
+    pub long_axis: LongAxis,
+}
+
+impl Default for FemurFrameOptions {
+    fn default() -> Self {
+        Self {
+            shaft_fraction: 0.25,
+            proximal_section_inset_mm: 1.0,
+            long_axis: LongAxis::Protocol,
+        }
+    }
+}
+
+/// What was measured on the way, for `frames.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct FemurDiagnostics {
+    pub tea_midpoint_mm: [f64; 3],
+    pub tea_length_mm: f64,
+    pub shaft_axis: [f64; 3],
+    pub shaft_sections: usize,
+    pub proximal_section_centre_mm: [f64; 3],
+    pub proximal_section_area_mm2: f64,
+    /// Angle between the measured long axis and the TEA's perpendicular that X became (deg).
+    pub long_axis_adjustment_deg: f64,
+    /// Angle between X and the shaft axis (deg). On a scan cropped near the knee the TEA
+    /// midpoint lies posterior of the shaft line, so X leans back from the shaft.
+    pub x_to_shaft_axis_deg: f64,
+}
+
+/// The most proximal projection of the femur on `axis` from `origin`, and its length (mm).
+fn extent(femur: &TriMesh, origin: &Point3<f64>, axis: &nalgebra::Vector3<f64>) -> (f64, f64) {
+    let t = femur.vertices.iter().map(|p| (p - origin).dot(axis));
+    let (lo, hi) = t.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    (lo, hi - lo)
+}
+
+/// The centroid and area of the largest loop of `mesh` in `plane`.
+fn section_centre(mesh: &TriMesh, plane: &Plane) -> Option<(Point3<f64>, f64)> {
+    let loops = section(mesh, plane);
+    let largest = loops.first()?;
+    Some((plane.lift(&largest.centroid()), largest.signed_area().abs()))
+}
+
+/// Build FemCS from the femur mesh (scanner mm) and the two TEA landmarks.
+pub fn femur_frame(
+    femur: &TriMesh,
+    medial_sulcus: Point3<f64>,
+    lateral_epicondyle: Point3<f64>,
+    options: &FemurFrameOptions,
+) -> Result<(Frame, FemurDiagnostics), FemurFrameError> {
+    let tea = lateral_epicondyle - medial_sulcus;
+    let y = tea
+        .try_normalize(1e-9)
+        .ok_or(FemurFrameError::DegenerateTea)?;
+    let midpoint = nalgebra::center(&medial_sulcus, &lateral_epicondyle);
+    // First guess: the major axis of the vertices projected onto the plane ⊥ TEA.
+    let flat: Vec<Point3<f64>> = femur
+        .vertices
+        .iter()
+        .map(|p| p - y * (p - midpoint).dot(&y))
+        .collect();
+    let pca = principal_axes(&flat).ok_or(FemurFrameError::TooSmall)?;
+    let mut axis = pca.axes[0];
+    if (midpoint - pca.centroid).dot(&axis) < 0.0 {
+        axis = -axis; // distal
+    }
+    // Refine on the centroids of full shaft sections, twice.
+    let mut sections = 0;
+    for _ in 0..2 {
+        let (proximal, length) = extent(femur, &midpoint, &axis);
+        let mut found = Vec::new();
+        let mut s = proximal + options.proximal_section_inset_mm;
+        while s < proximal + options.shaft_fraction * length {
+            if let Some(c) = section_centre(femur, &Plane::new(midpoint + axis * s, axis)) {
+                found.push(c);
+            }
+            s += 1.0;
+        }
+        // Sections that cross a tilted cut face are partial: keep those near the median area.
+        let mut areas: Vec<f64> = found.iter().map(|c| c.1).collect();
+        areas.sort_by(f64::total_cmp);
+        let median = areas.get(areas.len() / 2).copied().unwrap_or(0.0);
+        let centres: Vec<Point3<f64>> = found
+            .iter()
+            .filter(|c| c.1 >= 0.8 * median)
+            .map(|c| c.0)
+            .collect();
+        sections = centres.len();
+        if let Some(line) = principal_axes(&centres) {
+            axis = if line.axes[0].dot(&axis) < 0.0 {
+                -line.axes[0]
+            } else {
+                line.axes[0]
+            };
+        }
+    }
+    // The most proximal full section: stepping in from the proximal end, the first whose area
+    // is at least 95 % of the section 3 mm further in (a section through the cut face is not).
+    let (proximal, _) = extent(femur, &midpoint, &axis);
+    let at = |s: f64| section_centre(femur, &Plane::new(midpoint + axis * s, axis));
+    let mut inset = options.proximal_section_inset_mm;
+    let (centre, area) = loop {
+        let here = at(proximal + inset);
+        let further = at(proximal + inset + 3.0);
+        match (here, further) {
+            (Some(h), Some(f)) if h.1 >= 0.95 * f.1 => break h,
+            (_, None) => return Err(FemurFrameError::NoSection(inset)),
+            _ => inset += 0.5,
+        }
+        if inset > 20.0 {
+            return Err(FemurFrameError::NoSection(inset));
+        }
+    };
+    let x0 = match options.long_axis {
+        LongAxis::Protocol => (midpoint - centre).normalize(),
+        LongAxis::Shaft => axis,
+    };
+    let z = x0.cross(&y).normalize();
+    let x = y.cross(&z);
+    let frame = Frame {
+        origin: midpoint,
+        x,
+        y,
+        z,
+    };
+    let diagnostics = FemurDiagnostics {
+        tea_midpoint_mm: midpoint.coords.into(),
+        tea_length_mm: tea.norm(),
+        shaft_axis: axis.into(),
+        shaft_sections: sections,
+        proximal_section_centre_mm: centre.coords.into(),
+        proximal_section_area_mm2: area,
+        long_axis_adjustment_deg: x0.dot(&x).clamp(-1.0, 1.0).acos().to_degrees(),
+        x_to_shaft_axis_deg: x.dot(&axis).clamp(-1.0, 1.0).acos().to_degrees(),
+    };
+    Ok((frame, diagnostics))
+}

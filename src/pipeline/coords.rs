@@ -1,0 +1,219 @@
+//! `kneeprep coords`: the mesh stages, then FemCS and TibCS, and everything in FemCS.
+//!
+//! Writes, besides the mesh stage's outputs:
+//! - `frames.json`: origins and unit axes in scanner mm, `femur_from_scanner` and
+//!   `tibia_from_scanner` (row-major 4×4: the protocol's SCN2FemCS and SCN2TibCS), the side,
+//!   and the diagnostics (femoral sections, every tibial slice's ellipse);
+//! - `femcs/<tissue>.stl`: every smoothed mesh in FemCS; `femcs/landmarks.csv` and
+//!   `femcs/insertions.csv` likewise;
+//! - `qc/tibial_ellipses.png`: left, each slice's major + minor axis against depth (the chosen
+//!   slice in red); right, the chosen slice's contour (blue) and its ellipse (red), in TibCS.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Point3;
+use serde::Serialize;
+
+use crate::config::Pipeline;
+use crate::error::{output, Error};
+use crate::frames::femur::{femur_frame, FemurDiagnostics};
+use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
+use crate::frames::Frame;
+use crate::io;
+use crate::io::picture::{self, Panel};
+use crate::pipeline::segment_to_mesh::{self, MeshStage};
+use crate::progress::Ui;
+use crate::tissue::Tissue;
+
+/// What the stage produced.
+pub struct CoordsStage {
+    pub meshes: MeshStage,
+    pub femur: Frame,
+    pub tibia: Frame,
+    pub femur_diagnostics: FemurDiagnostics,
+    pub tibia_diagnostics: TibiaDiagnostics,
+}
+
+#[derive(Serialize)]
+struct FrameJson {
+    origin_mm: [f64; 3],
+    x: [f64; 3],
+    y: [f64; 3],
+    z: [f64; 3],
+}
+
+impl From<&Frame> for FrameJson {
+    fn from(f: &Frame) -> Self {
+        Self {
+            origin_mm: f.origin.coords.into(),
+            x: f.x.into(),
+            y: f.y.into(),
+            z: f.z.into(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct FramesJson<'a> {
+    side: crate::config::Side,
+    femur: FrameJson,
+    tibia: FrameJson,
+    femur_from_scanner: [[f64; 4]; 4],
+    tibia_from_scanner: [[f64; 4]; 4],
+    femur_diagnostics: &'a FemurDiagnostics,
+    tibia_diagnostics: &'a TibiaDiagnostics,
+}
+
+fn input_error(path: PathBuf, message: String) -> Error {
+    Error::Config(crate::config::ConfigError { path, message })
+}
+
+/// Run the mesh stages and the frames, and write all outputs into `out_dir`.
+pub fn run(
+    pipeline: &Pipeline,
+    pipeline_path: &Path,
+    out_dir: &Path,
+    ui: &Ui,
+) -> Result<CoordsStage, Error> {
+    let landmarks_path = pipeline.input.landmarks.clone().ok_or_else(|| {
+        input_error(
+            pipeline_path.to_path_buf(),
+            "[input] landmarks is missing: coords needs medial_sulcus and lateral_epicondyle"
+                .into(),
+        )
+    })?;
+    let landmarks = io::points::read_landmarks(&landmarks_path)?;
+    let landmark = |name: &str| {
+        landmarks.get(name).copied().ok_or_else(|| {
+            Error::Points(io::points::PointsError {
+                path: landmarks_path.clone(),
+                message: format!(
+                    "landmark {name:?} is missing, expected a row `{name},x_mm,y_mm,z_mm`"
+                ),
+            })
+        })
+    };
+    let (medial_sulcus, lateral_epicondyle) =
+        (landmark("medial_sulcus")?, landmark("lateral_epicondyle")?);
+    let insertions = match &pipeline.input.insertions {
+        Some(path) => Some(io::points::read_insertions(path)?),
+        None => None,
+    };
+
+    let meshes = segment_to_mesh::run(pipeline, out_dir, ui)?;
+    let smoothed = |t: Tissue| {
+        meshes
+            .surfaces
+            .iter()
+            .position(|s| s.tissue == t)
+            .map(|n| &meshes.smoothed[n].0)
+            .ok_or_else(|| {
+                input_error(
+                    pipeline_path.to_path_buf(),
+                    format!("[input] has no {t}: coords needs the femur and the tibia"),
+                )
+            })
+    };
+    let (femur, femur_diagnostics) = femur_frame(
+        smoothed(Tissue::Femur)?,
+        medial_sulcus,
+        lateral_epicondyle,
+        &pipeline.frames.femur,
+    )
+    .map_err(|e| Error::Frame(e.into()))?;
+    let (tibia, tibia_diagnostics) =
+        tibia_frame(smoothed(Tissue::Tibia)?, &femur, &pipeline.frames.tibia)
+            .map_err(|e| Error::Frame(e.into()))?;
+
+    let femur_from_scanner = femur.frame_from_scanner();
+    let json = FramesJson {
+        side: pipeline.specimen.side,
+        femur: (&femur).into(),
+        tibia: (&tibia).into(),
+        femur_from_scanner: femur.frame_from_scanner_rows(),
+        tibia_from_scanner: tibia.frame_from_scanner_rows(),
+        femur_diagnostics: &femur_diagnostics,
+        tibia_diagnostics: &tibia_diagnostics,
+    };
+    let path = out_dir.join("frames.json");
+    io::atomic::write_bytes(
+        &path,
+        &serde_json::to_vec_pretty(&json).expect("frames serialise"),
+    )
+    .map_err(output(&path))?;
+
+    let femcs = out_dir.join("femcs");
+    for (s, (mesh, _)) in meshes.surfaces.iter().zip(&meshes.smoothed) {
+        let mut m = mesh.clone();
+        m.map_vertices(|p| femur_from_scanner * p);
+        let path = femcs.join(format!("{}.stl", s.tissue.name()));
+        io::stl::write(&path, &m, s.tissue.name(), pipeline.mesh.stl).map_err(output(&path))?;
+    }
+    let in_femcs: BTreeMap<String, Point3<f64>> = landmarks
+        .iter()
+        .map(|(n, p)| (n.clone(), femur_from_scanner * p))
+        .collect();
+    let path = femcs.join("landmarks.csv");
+    io::atomic::write_bytes(&path, io::points::landmarks_csv(&in_femcs).as_bytes())
+        .map_err(output(&path))?;
+    if let Some((header, rows)) = &insertions {
+        let moved: Vec<_> = rows
+            .iter()
+            .map(|r| io::points::Insertion {
+                point_mm: femur_from_scanner * r.point_mm,
+                ..r.clone()
+            })
+            .collect();
+        let path = femcs.join("insertions.csv");
+        io::atomic::write_bytes(&path, io::points::insertions_csv(header, &moved).as_bytes())
+            .map_err(output(&path))?;
+    }
+    let path = out_dir.join("qc").join("tibial_ellipses.png");
+    io::atomic::write_bytes(&path, &ellipse_picture(&tibia_diagnostics)).map_err(output(&path))?;
+    ui.note(&format!(
+        "frames written to {}",
+        out_dir.join("frames.json").display()
+    ));
+    Ok(CoordsStage {
+        meshes,
+        femur,
+        tibia,
+        femur_diagnostics,
+        tibia_diagnostics,
+    })
+}
+
+/// The tibial ellipse picture (see the module docs), 1000 × 480 px.
+fn ellipse_picture(d: &TibiaDiagnostics) -> Vec<u8> {
+    let mut image = image::RgbImage::from_pixel(1000, 480, picture::WHITE);
+    let sums: Vec<(f64, f64)> = d
+        .slices
+        .iter()
+        .map(|s| (s.depth_mm, 2.0 * (s.semi_major_mm + s.semi_minor_mm)))
+        .collect();
+    let left = Panel::fit(40, 40, 440, 400, sums.iter().copied(), false);
+    left.frame(&mut image);
+    left.line(&mut image, &sums, picture::BLUE);
+    if let Some(&(x, y)) = sums.get(d.chosen) {
+        left.marker(&mut image, x, y, 4, picture::RED);
+    }
+    let contour: Vec<(f64, f64)> = d.chosen_contour.iter().map(|p| (p[0], p[1])).collect();
+    let right = Panel::fit(520, 40, 440, 400, contour.iter().copied(), true);
+    right.frame(&mut image);
+    let mut closed = contour.clone();
+    closed.extend(contour.first());
+    right.line(&mut image, &closed, picture::BLUE);
+    if let Some(e) = &d.chosen_ellipse {
+        // In TibCS the ellipse is centred at the origin with its major axis along Y.
+        let outline: Vec<(f64, f64)> = (0..=360)
+            .map(|i| {
+                let t = f64::from(i).to_radians();
+                (e.semi_major * t.cos(), e.semi_minor * t.sin())
+            })
+            .collect();
+        right.line(&mut image, &outline, picture::RED);
+        right.marker(&mut image, 0.0, 0.0, 3, picture::RED);
+    }
+    picture::png(&image)
+}

@@ -1,0 +1,189 @@
+//! Bone frames: the real lenhart2015 knee (needs ../shared/data), and equivariance under a
+//! rigid motion of the input.
+
+mod common;
+
+use std::path::Path;
+
+use kneeprep::config::Pipeline;
+use kneeprep::frames::femur::{femur_frame, FemurFrameOptions};
+use kneeprep::frames::grood_suntay;
+use kneeprep::frames::tibia::{tibia_frame, TibiaFrameOptions};
+use kneeprep::frames::{Frame, LongAxis};
+use kneeprep::mesh::TriMesh;
+use kneeprep::progress::Ui;
+use kneeprep::tissue::Tissue;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.normalize()
+        .dot(&b.normalize())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+fn assert_orthonormal(f: &Frame) {
+    for (a, b) in [(f.x, f.y), (f.y, f.z), (f.z, f.x)] {
+        assert!(a.dot(&b).abs() < 1e-9);
+    }
+    for v in [f.x, f.y, f.z] {
+        assert!((v.norm() - 1.0).abs() < 1e-9);
+    }
+    assert!((f.x.cross(&f.y) - f.z).norm() < 1e-9, "right-handed");
+}
+
+#[test]
+fn lenhart2015_frames_and_equivariance() {
+    let Some(shared) = common::shared_data() else {
+        return;
+    };
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml");
+    let pipeline = Pipeline::load(&path).unwrap();
+    let out = common::temp_dir("frames-lenhart");
+    let stage =
+        kneeprep::pipeline::coords::run(&pipeline, &path, &out, &Ui { quiet: true }).unwrap();
+    let (femur, tibia) = (stage.femur, stage.tibia);
+    assert_orthonormal(&femur);
+    assert_orthonormal(&tibia);
+    let landmarks =
+        kneeprep::io::points::read_landmarks(&shared.join("knees/lenhart2015/landmarks.csv"))
+            .unwrap();
+    let d = &stage.femur_diagnostics;
+    // The proximal section: where the data's own method found it (1 mm inside the top face).
+    let centre = Point3::from(d.proximal_section_centre_mm);
+    let reference = landmarks["femoral_shaft_center_proximal"];
+    eprintln!(
+        "proximal femoral section: {centre} vs landmark {reference} ({:.2} mm), area {:.0} mm²",
+        (centre - reference).norm(),
+        d.proximal_section_area_mm2
+    );
+    assert!((centre - reference).norm() < 1.5);
+    // The shaft axes against the scanner's S (the data README: femur 5.8°, tibia 6.0°).
+    let s = -Vector3::z();
+    let shaft = Vector3::from(d.shaft_axis);
+    eprintln!(
+        "femoral shaft {:.1}° from S; X {:.1}° from the shaft; tibial X {:.1}° from S",
+        angle_deg(&shaft, &s),
+        d.x_to_shaft_axis_deg,
+        angle_deg(&tibia.x, &s)
+    );
+    assert!(angle_deg(&shaft, &s) < 9.0);
+    // X runs to the TEA midpoint, posterior of the shaft line on this 80 mm crop: 17.7°.
+    assert!(d.x_to_shaft_axis_deg < 20.0);
+    assert!(angle_deg(&tibia.x, &s) < 16.0);
+    // Anatomical directions of a right knee in RAS: Y lateral (+R), Z = X × Y posterior.
+    assert!(femur.y.x > 0.95 && tibia.y.x > 0.95 && femur.z.y < -0.9 && tibia.z.y < -0.9);
+    // The tibial origin sits on the proximal tibia below the femoral origin.
+    let drop = (tibia.origin - femur.origin).dot(&femur.x);
+    assert!(
+        (20.0..60.0).contains(&drop),
+        "tibial origin {drop:.1} mm distal of the femoral one"
+    );
+    let ellipse = &stage.tibia_diagnostics.slices[stage.tibia_diagnostics.chosen];
+    eprintln!(
+        "most contoured slice {:.1} mm below the top: axes {:.1} × {:.1} mm",
+        ellipse.depth_mm,
+        2.0 * ellipse.semi_major_mm,
+        2.0 * ellipse.semi_minor_mm
+    );
+    assert!(
+        (60.0..90.0).contains(&(2.0 * ellipse.semi_major_mm))
+            && (40.0..60.0).contains(&(2.0 * ellipse.semi_minor_mm))
+    );
+    // The joint at the fixture pose is at full extension (knee_r flexion 0, adduction −1°).
+    // The protocol's axes, on this crop, lean 31° apart; the shaft axes read extension.
+    let c = grood_suntay::coordinates(
+        &femur.scanner_from_frame(),
+        &tibia.scanner_from_frame(),
+        pipeline.specimen.side,
+    );
+    eprintln!(
+        "fixture pose, protocol axes: flexion {:.1}°, varus {:.1}°, internal {:.1}°",
+        c.flexion_rad.to_degrees(),
+        c.varus_rad.to_degrees(),
+        c.internal_rad.to_degrees()
+    );
+    assert!((-35.0..-25.0).contains(&c.flexion_rad.to_degrees()));
+    let smoothed = |t: Tissue| {
+        &stage.meshes.smoothed[stage
+            .meshes
+            .surfaces
+            .iter()
+            .position(|s| s.tissue == t)
+            .unwrap()]
+        .0
+    };
+    let shaft_femur = FemurFrameOptions {
+        long_axis: LongAxis::Shaft,
+        ..Default::default()
+    };
+    let shaft_tibia = TibiaFrameOptions {
+        long_axis: LongAxis::Shaft,
+        ..Default::default()
+    };
+    let (fs, _) = femur_frame(
+        smoothed(Tissue::Femur),
+        landmarks["medial_sulcus"],
+        landmarks["lateral_epicondyle"],
+        &shaft_femur,
+    )
+    .unwrap();
+    let (ts, _) = tibia_frame(smoothed(Tissue::Tibia), &fs, &shaft_tibia).unwrap();
+    let c = grood_suntay::coordinates(
+        &fs.scanner_from_frame(),
+        &ts.scanner_from_frame(),
+        pipeline.specimen.side,
+    );
+    eprintln!("fixture pose, shaft axes: flexion {:.1}°, varus {:.1}°, internal {:.1}°; tibial shaft {:.1}° from S", c.flexion_rad.to_degrees(), c.varus_rad.to_degrees(), c.internal_rad.to_degrees(), angle_deg(&ts.x, &s));
+    assert!(c.flexion_rad.to_degrees().abs() < 8.0 && c.varus_rad.to_degrees().abs() < 8.0);
+    for f in [
+        "frames.json",
+        "femcs/femur.stl",
+        "femcs/tibia.stl",
+        "femcs/landmarks.csv",
+        "femcs/insertions.csv",
+        "qc/tibial_ellipses.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+
+    // Equivariance: move the smoothed meshes and landmarks rigidly; the frames move with them.
+    let motion = Isometry3::from_parts(
+        Translation3::new(12.0, -30.0, 7.5),
+        UnitQuaternion::from_euler_angles(0.4, -0.3, 0.9),
+    );
+    let moved = |t: Tissue| -> TriMesh {
+        let n = stage
+            .meshes
+            .surfaces
+            .iter()
+            .position(|s| s.tissue == t)
+            .unwrap();
+        let mut m = stage.meshes.smoothed[n].0.clone();
+        m.map_vertices(|p| motion * p);
+        m
+    };
+    let (f2, _) = femur_frame(
+        &moved(Tissue::Femur),
+        motion * landmarks["medial_sulcus"],
+        motion * landmarks["lateral_epicondyle"],
+        &FemurFrameOptions::default(),
+    )
+    .unwrap();
+    let (t2, _) = tibia_frame(&moved(Tissue::Tibia), &f2, &TibiaFrameOptions::default()).unwrap();
+    for (before, after, what) in [(&femur, &f2, "femur"), (&tibia, &t2, "tibia")] {
+        let expected = motion * before.scanner_from_frame();
+        let got = after.scanner_from_frame();
+        let dangle = (expected.rotation.inverse() * got.rotation)
+            .angle()
+            .to_degrees();
+        let dorigin = (expected.translation.vector - got.translation.vector).norm();
+        eprintln!("equivariance {what}: {dangle:.3}°, {dorigin:.3} mm");
+        assert!(
+            dangle < 0.5 && dorigin < 0.5,
+            "{what}: {dangle}° {dorigin} mm"
+        );
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
