@@ -31,10 +31,10 @@ fn fail(path: &Path, message: String) -> PointsError {
     }
 }
 
-fn rows(
-    path: &Path,
-    first: &str,
-) -> Result<(Vec<String>, Vec<(usize, csv::StringRecord)>), PointsError> {
+/// A CSV header and its records, each with its line number.
+type Table = (Vec<String>, Vec<(usize, csv::StringRecord)>);
+
+fn rows(path: &Path, first: &str) -> Result<Table, PointsError> {
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .flexible(false)
