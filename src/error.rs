@@ -22,6 +22,10 @@ pub enum Error {
     Points(#[from] crate::io::points::PointsError),
     #[error("coordinate systems: {0}")]
     Frame(#[from] FrameError),
+    #[error(transparent)]
+    PoseTable(#[from] crate::io::poses::PoseTableError),
+    #[error(transparent)]
+    Kinematics(#[from] crate::pipeline::kinematics::KinematicsError),
     #[error("cannot write {}: {source}", path.display())]
     Output {
         path: PathBuf,
@@ -37,7 +41,9 @@ impl Error {
             | Error::Segmentation(_)
             | Error::Smooth(_)
             | Error::Points(_)
-            | Error::Frame(_) => 2,
+            | Error::Frame(_)
+            | Error::PoseTable(_)
+            | Error::Kinematics(_) => 2,
             Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
             Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
         }

@@ -37,6 +37,29 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Measured body poses (OpenSim .sto or CSV) → Grood–Suntay kinematics CSV, in the
+    /// frames of a `coords` run.
+    Kinematics {
+        /// The pose table: `time` and `<body>_T11 … <body>_T44` per body.
+        poses: PathBuf,
+        /// `frames.json` from `kneeprep coords`.
+        #[arg(long)]
+        frames: PathBuf,
+        /// JSON `{"<body>": 4×4 rows}`: each body's pose in that scan (body coordinates in the
+        /// pose unit → scanner mm).
+        #[arg(long)]
+        bodies: PathBuf,
+        #[arg(long)]
+        femur_body: String,
+        #[arg(long)]
+        tibia_body: String,
+        /// Length unit of the pose table and the body coordinates.
+        #[arg(long, value_enum, default_value = "m")]
+        pose_unit: Unit,
+        /// The kinematics CSV to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Print a NIfTI file's header, voxel → scanner transform and value range as JSON.
     NiftiInfo {
         /// A .nii, .nii.gz or .hdr file.
@@ -53,6 +76,12 @@ enum Command {
         #[arg(long, default_value_t = 0.6)]
         spacing_mm: f64,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Unit {
+    M,
+    Mm,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -84,6 +113,55 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             pipeline::coords::run(&pipeline, &path, &out_dir, &ui)?;
+        }
+        Command::Kinematics {
+            poses,
+            frames,
+            bodies,
+            femur_body,
+            tibia_body,
+            pose_unit,
+            out,
+        } => {
+            use kneeprep::pipeline::kinematics as k;
+            let unit_mm = match pose_unit {
+                Unit::M => 1000.0,
+                Unit::Mm => 1.0,
+            };
+            let rows = kneeprep::io::poses::read(&poses)?;
+            let (side, femur, tibia) = k::read_frames(&frames)?;
+            let bad = |message: String| k::KinematicsError {
+                path: bodies.clone(),
+                message,
+            };
+            let text =
+                std::fs::read_to_string(&bodies).map_err(|e| bad(format!("cannot read: {e}")))?;
+            let raw: std::collections::BTreeMap<String, [[f64; 4]; 4]> =
+                serde_json::from_str(&text)
+                    .map_err(|e| bad(format!("expected {{\"<body>\": 4×4 rows}}: {e}")))?;
+            let mut scanner_from_body = std::collections::BTreeMap::new();
+            for (body, rows4) in raw {
+                let m = nalgebra::Matrix4::from_fn(|r, c| rows4[r][c]);
+                let rigid = k::rigid_mm(&m, unit_mm, 1.0)
+                    .map_err(|e| bad(format!("body {body:?}: the matrix {e}")))?;
+                scanner_from_body.insert(body, rigid);
+            }
+            let coordinates = k::kinematics(
+                &rows,
+                &poses,
+                (&femur_body, &tibia_body),
+                unit_mm,
+                &scanner_from_body,
+                (&femur, &tibia),
+                side,
+            )?;
+            kneeprep::io::atomic::write_bytes(&out, k::csv(&coordinates).as_bytes())
+                .map_err(kneeprep::error::output(&out))?;
+            ui.note(&format!(
+                "{} rows written to {}",
+                coordinates.len(),
+                out.display()
+            ));
         }
         Command::NiftiInfo { file } => {
             let info = kneeprep::io::nifti::describe(&file)

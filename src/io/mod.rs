@@ -4,5 +4,6 @@ pub mod atomic;
 pub mod nifti;
 pub mod picture;
 pub mod points;
+pub mod poses;
 pub mod segmentation;
 pub mod stl;

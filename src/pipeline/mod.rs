@@ -2,6 +2,7 @@
 //! module reads inputs, calls them in order and writes results atomically.
 
 pub mod coords;
+pub mod kinematics;
 pub mod segment_to_mesh;
 
 use std::path::{Path, PathBuf};

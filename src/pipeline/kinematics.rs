@@ -1,0 +1,148 @@
+//! `kneeprep kinematics`: a table of measured body poses → Grood–Suntay coordinates, with the
+//! same columns as the simulation's `kinematics.csv`.
+//!
+//! Inputs: the pose table (world ← body, per row, in `pose_unit`), the frames a `coords` run
+//! wrote (`frames.json`: scanner ← FemCS, scanner ← TibCS, the side), and for each of the two
+//! bodies its pose in that scan (`scanner_from_body`, body coordinates in `pose_unit` → scanner
+//! mm; for lenhart2015 the `mesh_to_world_mm` of its bone mesh). Then for every row
+//! world ← FemCS = (world ← body) · (body ← scanner) · (scanner ← FemCS), likewise the tibia.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
+
+use crate::config::Side;
+use crate::frames::grood_suntay::{coordinates, JointCoordinates};
+use crate::frames::Frame;
+use crate::io::poses::PoseRow;
+
+/// Why the kinematics could not be computed; names the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct KinematicsError {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+fn fail(path: &Path, message: String) -> KinematicsError {
+    KinematicsError {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+/// A 4×4 taking `scale`-unit coordinates to mm, as a rigid mm → mm transform.
+pub fn rigid_mm(
+    m: &Matrix4<f64>,
+    input_unit_mm: f64,
+    output_unit_mm: f64,
+) -> Result<Isometry3<f64>, String> {
+    let linear: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0) * (output_unit_mm / input_unit_mm);
+    if (linear.transpose() * linear - Matrix3::identity())
+        .abs()
+        .max()
+        > 1e-3
+        || linear.determinant() < 0.0
+    {
+        return Err("is not a rotation (after the unit conversion) and a translation".into());
+    }
+    let t: Vector3<f64> = m.fixed_view::<3, 1>(0, 3) * output_unit_mm;
+    let r = Rotation3::from_matrix(&linear);
+    Ok(Isometry3::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::from_rotation_matrix(&r),
+    ))
+}
+
+/// Read `frames.json`: the side and scanner ← FemCS, scanner ← TibCS.
+pub fn read_frames(path: &Path) -> Result<(Side, Frame, Frame), KinematicsError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| fail(path, format!("cannot read: {e}")))?;
+    let json: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| fail(path, format!("not JSON: {e}")))?;
+    let side: Side = serde_json::from_value(json["side"].clone())
+        .map_err(|_| fail(path, "field side: expected \"left\" or \"right\"".into()))?;
+    let frame = |name: &str| -> Result<Frame, KinematicsError> {
+        let v = |k: &str| -> Result<Vector3<f64>, KinematicsError> {
+            let a: [f64; 3] = serde_json::from_value(json[name][k].clone())
+                .map_err(|_| fail(path, format!("field {name}.{k}: expected three numbers")))?;
+            Ok(Vector3::from(a))
+        };
+        Ok(Frame {
+            origin: Point3::from(v("origin_mm")?),
+            x: v("x")?,
+            y: v("y")?,
+            z: v("z")?,
+        })
+    };
+    Ok((side, frame("femur")?, frame("tibia")?))
+}
+
+/// Grood–Suntay coordinates for every row.
+pub fn kinematics(
+    rows: &[PoseRow],
+    poses_path: &Path,
+    (femur_body, tibia_body): (&str, &str),
+    pose_unit_mm: f64,
+    scanner_from_body: &BTreeMap<String, Isometry3<f64>>,
+    (femur, tibia): (&Frame, &Frame),
+    side: Side,
+) -> Result<Vec<JointCoordinates>, KinematicsError> {
+    let body_from = |body: &str| {
+        scanner_from_body
+            .get(body)
+            .map(Isometry3::inverse)
+            .ok_or_else(|| {
+                fail(
+                    poses_path,
+                    format!("no scanner pose given for body {body:?}"),
+                )
+            })
+    };
+    let femur_in_body = body_from(femur_body)? * femur.scanner_from_frame();
+    let tibia_in_body = body_from(tibia_body)? * tibia.scanner_from_frame();
+    rows.iter()
+        .map(|row| {
+            let pose = |body: &str| -> Result<Isometry3<f64>, KinematicsError> {
+                let m = row.poses.get(body).ok_or_else(|| {
+                    fail(
+                        poses_path,
+                        format!("row {}: no columns for body {body:?}", row.time),
+                    )
+                })?;
+                rigid_mm(m, pose_unit_mm, pose_unit_mm).map_err(|e| {
+                    fail(
+                        poses_path,
+                        format!("row {}: the pose of {body} {e}", row.time),
+                    )
+                })
+            };
+            Ok(coordinates(
+                &(pose(femur_body)? * femur_in_body),
+                &(pose(tibia_body)? * tibia_in_body),
+                side,
+            ))
+        })
+        .collect()
+}
+
+/// The kinematics CSV: `flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm`.
+pub fn csv(rows: &[JointCoordinates]) -> String {
+    let mut s =
+        String::from("flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm\n");
+    for c in rows {
+        s.push_str(&format!(
+            "{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
+            c.flexion_rad.to_degrees(),
+            c.varus_rad.to_degrees(),
+            c.internal_rad.to_degrees(),
+            c.medial_mm,
+            c.anterior_mm,
+            c.proximal_mm
+        ));
+    }
+    s
+}
