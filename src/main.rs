@@ -65,6 +65,23 @@ enum Command {
         /// A .nii, .nii.gz or .hdr file.
         file: PathBuf,
     },
+    /// Generate a phantom knee specimen with known truth (labels, landmarks, truth.json,
+    /// pipeline.toml).
+    Phantom {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "right")]
+        side: SideArg,
+        /// In-plane voxel size (mm); slices are 1.2 × thicker.
+        #[arg(long, default_value_t = 0.6)]
+        spacing_mm: f64,
+        /// Tilt of the voxel grid about the scanner's R axis (deg).
+        #[arg(long, default_value_t = 0.0)]
+        oblique_deg: f64,
+        /// 0: nominal sizes; other seeds vary each dimension within ±5 %.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Generate the built-in demo specimen and run the pipeline on it.
     Demo {
         /// Output directory; the specimen goes into <out>/specimen.
@@ -88,6 +105,17 @@ enum Unit {
 enum SideArg {
     Left,
     Right,
+}
+
+/// A phantom's voxel size must give a grid that is neither empty nor huge.
+fn check_spacing(spacing_mm: f64) -> Result<(), kneeprep::Error> {
+    if (0.2..=2.0).contains(&spacing_mm) {
+        return Ok(());
+    }
+    Err(kneeprep::Error::Config(kneeprep::config::ConfigError {
+        path: "--spacing-mm".into(),
+        message: format!("{spacing_mm} mm, expected 0.2 to 2 mm"),
+    }))
 }
 
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
@@ -171,6 +199,28 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 serde_json::to_string_pretty(&info).expect("info serialises")
             );
         }
+        Command::Phantom {
+            out,
+            side,
+            spacing_mm,
+            oblique_deg,
+            seed,
+        } => {
+            let side = match side {
+                SideArg::Left => Side::Left,
+                SideArg::Right => Side::Right,
+            };
+            check_spacing(spacing_mm)?;
+            let generated = phantom::knee(&phantom::PhantomOptions {
+                side,
+                spacing_mm,
+                oblique_deg,
+                seed,
+            });
+            phantom::write_specimen(&out, "phantom", &generated)
+                .map_err(kneeprep::error::output(&out))?;
+            ui.note(&format!("phantom written to {}", out.display()));
+        }
         Command::Demo {
             out,
             side,
@@ -180,17 +230,22 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 SideArg::Left => Side::Left,
                 SideArg::Right => Side::Right,
             };
+            check_spacing(spacing_mm)?;
             let specimen = out.join("specimen");
-            let labels = phantom::simple_knee(side, spacing_mm);
-            phantom::write_specimen(&specimen, "demo", side, &labels)
+            let generated = phantom::knee(&phantom::PhantomOptions {
+                side,
+                spacing_mm,
+                ..Default::default()
+            });
+            phantom::write_specimen(&specimen, "demo", &generated)
                 .map_err(kneeprep::error::output(&specimen))?;
-            let pipeline = Pipeline::load(&specimen.join("pipeline.toml"))?;
-            let stage = pipeline::segment_to_mesh::run(&pipeline, &out, &ui)?;
+            let path = specimen.join("pipeline.toml");
+            let pipeline = Pipeline::load(&path)?;
+            pipeline::coords::run(&pipeline, &path, &out, &ui)?;
             ui.note(&format!(
-                "demo specimen in {}; {} surfaces written to {}",
+                "demo specimen in {}; results in {}",
                 specimen.display(),
-                stage.surfaces.len(),
-                out.join("meshes").display()
+                out.display()
             ));
         }
     }

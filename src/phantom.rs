@@ -82,48 +82,140 @@ fn in_ellipsoid(p: &Vector3<f64>, c: Vector3<f64>, r: Vector3<f64>) -> bool {
     d.norm_squared() <= 1.0
 }
 
-/// A simple knee in an anatomical frame (x lateral, y anterior, z superior, mm), joint line at
-/// z ≈ −24 mm. Dimensions (adult-sized): femoral condyles two spheres of radius 20 mm, 42 mm
-/// apart with a notch between; shaft radius 13 mm; cartilage 2.5 mm (femur), 2 mm (tibia,
-/// patella); tibial plateau 76 × 50 mm; menisci C-shaped rings 12–17 mm from each plateau
-/// centre, open towards the notch; patella anterior; fibular head posterolateral.
-/// Returns the label (standard numbering) at a point.
-pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
+/// Options of the demo phantom (`kneeprep phantom`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhantomOptions {
+    pub side: Side,
+    /// In-plane voxel size (mm); slices are 1.2 × thicker, so that the grid is anisotropic.
+    pub spacing_mm: f64,
+    /// The voxel grid is tilted by this angle about the scanner's R axis (oblique-sagittal
+    /// acquisitions), so that nothing downstream can assume axis-aligned input.
+    pub oblique_deg: f64,
+    /// 0 gives the nominal sizes; any other seed scales each dimension by a factor in
+    /// [0.95, 1.05], deterministically.
+    pub seed: u64,
+}
+
+impl Default for PhantomOptions {
+    fn default() -> Self {
+        Self {
+            side: Side::Right,
+            spacing_mm: 0.6,
+            oblique_deg: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+/// The phantom's dimensions (mm), in its anatomical frame: x lateral (patient right on a
+/// right knee), y anterior, z superior; the femoral condyles' distal ends at z = −20.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Dimensions {
+    pub medial_condyle_radius: f64,
+    pub lateral_condyle_radius: f64,
+    pub condyle_offset: f64,
+    pub femoral_shaft_radius: f64,
+    pub femoral_cartilage: f64,
+    /// Plateau semi-axes at their widest (medial–lateral, anterior–posterior).
+    pub plateau_semi_ml: f64,
+    pub plateau_semi_ap: f64,
+    /// Height of the widest plateau section (z).
+    pub plateau_widest_z: f64,
+    pub plateau_top_z: f64,
+    pub tibial_cartilage: f64,
+}
+
+impl Dimensions {
+    fn from_seed(seed: u64) -> Self {
+        let mut state = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        let mut jitter = || {
+            if seed == 0 {
+                return 1.0;
+            }
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            0.95 + 0.1 * (state % 10_000) as f64 / 10_000.0
+        };
+        Self {
+            medial_condyle_radius: 21.0 * jitter(),
+            lateral_condyle_radius: 19.5 * jitter(),
+            condyle_offset: 21.75 * jitter(),
+            femoral_shaft_radius: 13.0 * jitter(),
+            femoral_cartilage: 2.5,
+            plateau_semi_ml: 38.0 * jitter(),
+            plateau_semi_ap: 25.0 * jitter(),
+            plateau_widest_z: -28.0,
+            plateau_top_z: -25.5,
+            tibial_cartilage: 2.0,
+        }
+    }
+
+    fn condyles(&self) -> [(Vector3<f64>, f64); 2] {
+        let (rm, rl) = (self.medial_condyle_radius, self.lateral_condyle_radius);
+        [
+            (
+                Vector3::new(-self.condyle_offset - 0.25, 0.0, rm - 20.0),
+                rm,
+            ),
+            (Vector3::new(self.condyle_offset - 0.25, 0.0, rl - 20.0), rl),
+        ]
+    }
+
+    /// Plateau semi-axes at height z: widest at `plateau_widest_z`, narrowing by 0.3 and
+    /// 0.2 mm per mm above and below — a rim sharp enough that the most contoured slice is
+    /// well defined at 0.3 mm steps.
+    fn plateau(&self, z: f64) -> (f64, f64) {
+        let d = (z - self.plateau_widest_z).abs();
+        (
+            self.plateau_semi_ml - 0.3 * d,
+            self.plateau_semi_ap - 0.2 * d,
+        )
+    }
+}
+
+/// Top of the femoral shaft and bottom of the tibial shaft (z, mm): inside any grid, so the
+/// proximal femoral section is a full circle on the shaft axis.
+pub const FEMORAL_SHAFT_TOP: f64 = 55.0;
+const TIBIAL_SHAFT_BOTTOM: f64 = -110.0;
+
+/// The label (standard numbering) at a point of the anatomical frame of a right knee.
+/// Sizes are adult (plateau 76 × 50 mm, condyles 42 and 39 mm across, cartilage 2–2.5 mm);
+/// the medial condyle is the larger, a notch separates the condyles, the menisci are C-shaped
+/// wedges 13–17 mm from each plateau centre (the lateral one more closed), the patella lies
+/// anterior with its cartilage behind, the fibular head posterolateral. Not modelled: the
+/// trochlear groove, the tibial spines, the plateaus' concavity.
+pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
     let labels = standard_labels();
     let l = |t: Tissue| labels[&t] as u8;
-    let condyle = |x: f64| Vector3::new(x, 0.0, 0.0);
-    let (med, lat) = (condyle(-21.0), condyle(21.0));
-    let in_femur = (p - med).norm() <= 20.0
-        || (p - lat).norm() <= 20.0
+    let condyles = d.condyles();
+    let in_femur = condyles.iter().any(|(c, r)| (p - c).norm() <= *r)
         || in_ellipsoid(
             p,
             Vector3::new(0.0, -2.0, 14.0),
             Vector3::new(38.0, 20.0, 22.0),
         )
-        || (p.z >= 10.0 && p.z <= 75.0 && Vector3::new(p.x, p.y, 0.0).norm() <= 13.0);
+        || (p.z >= 10.0
+            && p.z <= FEMORAL_SHAFT_TOP
+            && Vector3::new(p.x, p.y, 0.0).norm() <= d.femoral_shaft_radius);
     if in_femur {
         return l(Tissue::Femur);
     }
-    let tibia_top = -25.5;
-    let in_tibia = (p.z <= tibia_top
-        && p.z >= -45.0
-        && in_ellipsoid(
-            &Vector3::new(p.x, p.y, 0.0),
-            Vector3::zeros(),
-            Vector3::new(38.0, 25.0, 1.0),
-        ))
-        || (p.z < -45.0
-            && p.z >= -85.0
-            && Vector3::new(p.x, p.y + 2.0, 0.0).norm() <= 14.0 + (p.z + 85.0).max(0.0) * 0.3);
+    let in_tibia = if p.z <= d.plateau_top_z && p.z >= -45.0 {
+        let (a, b) = d.plateau(p.z);
+        (p.x / a).powi(2) + (p.y / b).powi(2) <= 1.0
+    } else {
+        p.z < -45.0
+            && p.z >= TIBIAL_SHAFT_BOTTOM
+            && Vector3::new(p.x, p.y, 0.0).norm() <= 14.0 + 0.107 * (p.z - TIBIAL_SHAFT_BOTTOM)
+    };
     if in_tibia {
         return l(Tissue::Tibia);
     }
-    let in_fibula = {
-        let axis = Vector3::new(p.x - 33.0, p.y + 14.0, 0.0).norm();
-        (p.z < -40.0 && p.z >= -85.0 && axis <= 6.0)
-            || (Vector3::new(p.x - 33.0, p.y + 14.0, p.z + 42.0).norm() <= 8.5)
-    };
-    if in_fibula {
+    let fibula_axis = Vector3::new(p.x - 36.0, p.y + 18.0, 0.0).norm();
+    if (p.z < -42.0 && p.z >= TIBIAL_SHAFT_BOTTOM && fibula_axis <= 5.0)
+        || Vector3::new(p.x - 36.0, p.y + 18.0, p.z + 42.0).norm() <= 7.0
+    {
         return l(Tissue::Fibula);
     }
     let patella_c = Vector3::new(0.0, 40.0, 12.0);
@@ -133,36 +225,38 @@ pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
     if p.y < patella_c.y && in_ellipsoid(p, patella_c, Vector3::new(21.0, 10.0, 19.0)) {
         return l(Tissue::PatellarCartilage);
     }
-    let near_condyle = |c: Vector3<f64>| (p - c).norm() <= 22.5 && p.z <= 4.0;
-    if near_condyle(med) || near_condyle(lat) {
+    if condyles
+        .iter()
+        .any(|(c, r)| (p - c).norm() <= r + d.femoral_cartilage && p.z <= 4.0)
+    {
         return l(Tissue::FemoralCartilage);
     }
-    for (x, cartilage, meniscus, open_sign) in [
+    let top = d.plateau_top_z;
+    for (x, cartilage, meniscus, opening_cos) in [
         (
             -20.0,
             Tissue::MedialTibialCartilage,
             Tissue::MedialMeniscus,
-            1.0,
+            0.6,
         ),
         (
             20.0,
             Tissue::LateralTibialCartilage,
             Tissue::LateralMeniscus,
-            -1.0,
+            0.9,
         ),
     ] {
         let r = Vector3::new(p.x - x, p.y, 0.0);
         let ring = r.norm();
-        if p.z > tibia_top && p.z <= tibia_top + 2.0 && ring <= 13.0 {
+        if p.z > top && p.z <= top + d.tibial_cartilage && ring <= 13.0 {
             return l(cartilage);
         }
-        // Wedge: 0 mm high at the inner radius, 5 mm at the outer; open towards the notch.
-        let towards_notch = open_sign * r.x / ring.max(1e-9) > 0.6;
+        let towards_notch = -x.signum() * r.x / ring.max(1e-9) > opening_cos;
         let height = (ring - 13.0) / 4.0 * 5.0;
         if (13.0..=17.0).contains(&ring)
             && !towards_notch
-            && p.z > tibia_top
-            && p.z <= tibia_top + height.max(0.0)
+            && p.z > top
+            && p.z <= top + height.max(0.0)
         {
             return l(meniscus);
         }
@@ -170,37 +264,236 @@ pub fn simple_knee_label(p: &Vector3<f64>) -> u8 {
     0
 }
 
-/// The simple knee voxelised for `side` at `spacing_mm`, in a scanner frame whose axes are
-/// the anatomical ones (mirrored in x for a left knee so that lateral stays lateral).
-pub fn simple_knee(side: Side, spacing_mm: f64) -> Volume<u8> {
-    let mirror = side == Side::Left;
-    let lo = Vector3::new(-48.0, -32.0, -82.0);
-    let hi = Vector3::new(48.0, 52.0, 60.0);
-    let (dims, affine) = grid(lo, hi, [spacing_mm; 3], Rotation3::identity(), false);
-    voxelize(dims, affine, |p| {
-        let anatomical = if mirror {
-            Vector3::new(-p.x, p.y, p.z)
-        } else {
-            p.coords
-        };
-        simple_knee_label(&anatomical)
-    })
+/// What `truth.json` holds: what the pipeline should recover, in scanner mm.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Truth {
+    pub side: Side,
+    pub dimensions: Dimensions,
+    /// Volumes (mm³): closed forms for the tibial plates, menisci, patella and patellar
+    /// cartilage; for the femur, tibia, fibula and femoral cartilage (unions of primitives),
+    /// voxels on a label boundary sampled 4 × 4 × 4 and the others whole (within 1 % for these
+    /// large or thick tissues at the default spacing).
+    pub volumes_mm3: BTreeMap<Tissue, f64>,
+    pub femur_frame: TruthFrame,
+    pub tibia_frame: TruthFrame,
+    /// The most contoured tibial ellipse's full axes (mm).
+    pub tibial_ellipse_axes_mm: [f64; 2],
+    /// Femoral cartilage split plane: point and normal (the notch's mid-plane).
+    pub cartilage_split_point_mm: [f64; 3],
+    pub cartilage_split_normal: [f64; 3],
 }
 
-/// Write a specimen directory: `labels.nii.gz` and a `pipeline.toml` pointing at it.
-pub fn write_specimen(
-    dir: &Path,
-    name: &str,
-    side: Side,
-    labels: &Volume<u8>,
-) -> std::io::Result<()> {
-    crate::io::nifti::write_label_volume(&dir.join("labels.nii.gz"), labels)?;
-    let side_name = match side {
+/// A frame's origin and axes in scanner mm.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct TruthFrame {
+    pub origin_mm: [f64; 3],
+    pub x: [f64; 3],
+    pub y: [f64; 3],
+    pub z: [f64; 3],
+}
+
+/// A generated specimen.
+pub struct Specimen {
+    pub labels: Volume<u8>,
+    pub landmarks: BTreeMap<String, nalgebra::Point3<f64>>,
+    pub truth: Truth,
+}
+
+/// Generate the phantom knee.
+pub fn knee(options: &PhantomOptions) -> Specimen {
+    let d = Dimensions::from_seed(options.seed);
+    let mirror = if options.side == Side::Left {
+        -1.0
+    } else {
+        1.0
+    };
+    // Anatomical → scanner: the left knee is the mirror image in x, then a fixed offset.
+    let offset = Vector3::new(4.0, -11.0, 23.0);
+    let to_scanner = |a: Vector3<f64>| Point3::from(Vector3::new(mirror * a.x, a.y, a.z) + offset);
+    let to_anatomical = |p: &Point3<f64>| {
+        let q = p.coords - offset;
+        Vector3::new(mirror * q.x, q.y, q.z)
+    };
+    // An oblique, anisotropic grid covering the anatomical box with 3 mm to spare.
+    let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), options.oblique_deg.to_radians());
+    let spacing = [
+        options.spacing_mm,
+        options.spacing_mm,
+        1.2 * options.spacing_mm,
+    ];
+    let (lo, hi) = (
+        Vector3::new(-46.0, -34.0, -113.0),
+        Vector3::new(46.0, 51.0, 58.0),
+    );
+    let corners: Vec<Vector3<f64>> = (0..8)
+        .map(|c| {
+            let a = Vector3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            );
+            tilt.inverse() * to_scanner(a).coords
+        })
+        .collect();
+    let (glo, ghi) = corners.iter().fold(
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
+        |(l, h), c| (l.inf(c), h.sup(c)),
+    );
+    let (dims, affine) = grid(glo, ghi, spacing, tilt, false);
+    let labels = voxelize(dims, affine, |p| knee_label(&to_anatomical(p), &d));
+
+    // Landmarks, analytic, in the anatomical frame then the scanner's.
+    let [(cm, rm), (cl, rl)] = d.condyles();
+    let medial_epicondyle = cm - Vector3::x() * rm;
+    let lateral_epicondyle = cl + Vector3::x() * rl;
+    let sulcus_dir = (medial_epicondyle + Vector3::new(0.0, -4.8, 3.2) - cm).normalize();
+    let medial_sulcus = cm + sulcus_dir * rm;
+    let shaft_top = Vector3::new(0.0, 0.0, FEMORAL_SHAFT_TOP - 1.0);
+    let landmarks: BTreeMap<String, Point3<f64>> = [
+        ("medial_sulcus", medial_sulcus),
+        ("medial_epicondyle", medial_epicondyle),
+        ("lateral_epicondyle", lateral_epicondyle),
+        ("femoral_shaft_center_proximal", shaft_top),
+        (
+            "tibial_shaft_center_distal",
+            Vector3::new(0.0, 0.0, TIBIAL_SHAFT_BOTTOM + 1.0),
+        ),
+        ("fibular_head_tip", Vector3::new(36.0, -18.0, -35.0)),
+    ]
+    .into_iter()
+    .map(|(n, a)| (n.to_string(), to_scanner(a)))
+    .collect();
+
+    // Frames by the protocol's definitions, from the analytic geometry.
+    let s = |a: Vector3<f64>| Vector3::new(mirror * a.x, a.y, a.z);
+    let y = (lateral_epicondyle - medial_sulcus).normalize();
+    let midpoint = (lateral_epicondyle + medial_sulcus) / 2.0;
+    let x0 = (midpoint - shaft_top).normalize();
+    let z = x0.cross(&y).normalize();
+    let x = y.cross(&z);
+    // Mirroring flips handedness, so Z = X × Y is recomputed in the scanner frame.
+    let frame = |origin: Vector3<f64>, x: Vector3<f64>, y: Vector3<f64>| {
+        let (xs, ys) = (s(x), s(y));
+        TruthFrame {
+            origin_mm: to_scanner(origin).coords.into(),
+            x: xs.into(),
+            y: ys.into(),
+            z: xs.cross(&ys).into(),
+        }
+    };
+    let (a, b) = d.plateau(d.plateau_widest_z);
+    // Volumes: interior voxels whole, voxels on a label boundary by 4 × 4 × 4 sub-samples.
+    let sub = 4u32;
+    let whole = spacing[0] * spacing[1] * spacing[2];
+    let part = whole / f64::from(sub * sub * sub);
+    let [nx, ny, nz] = dims;
+    let per_slab: Vec<[f64; 11]> = (0..nz)
+        .into_par_iter()
+        .map(|k| {
+            let mut v = [0.0; 11];
+            for j in 0..ny {
+                for i in 0..nx {
+                    let here = labels.get(i, j, k);
+                    let neighbours = [
+                        (i > 0).then(|| labels.get(i - 1, j, k)),
+                        (i + 1 < nx).then(|| labels.get(i + 1, j, k)),
+                        (j > 0).then(|| labels.get(i, j - 1, k)),
+                        (j + 1 < ny).then(|| labels.get(i, j + 1, k)),
+                        (k > 0).then(|| labels.get(i, j, k - 1)),
+                        (k + 1 < nz).then(|| labels.get(i, j, k + 1)),
+                    ];
+                    if neighbours.iter().flatten().all(|&n| n == here) {
+                        v[here as usize] += whole;
+                        continue;
+                    }
+                    for n in 0..sub * sub * sub {
+                        let o = |m: u32| (f64::from(m) + 0.5) / f64::from(sub) - 0.5;
+                        let q = Point3::new(
+                            i as f64 + o(n % sub),
+                            j as f64 + o((n / sub) % sub),
+                            k as f64 + o(n / (sub * sub)),
+                        );
+                        v[knee_label(&to_anatomical(&affine.transform_point(&q)), &d) as usize] +=
+                            part;
+                    }
+                }
+            }
+            v
+        })
+        .collect();
+    let mut totals = [0.0; 11];
+    for slab in per_slab {
+        for (t, v) in slab.iter().enumerate() {
+            totals[t] += v;
+        }
+    }
+    let mut volumes_mm3: BTreeMap<Tissue, f64> = standard_labels()
+        .into_iter()
+        .map(|(t, l)| (t, totals[l as usize]))
+        .collect();
+    // Closed forms where the shape has one: the plates (cylinders), the menisci (wedges
+    // rising 5 mm over the ring 13–17 mm, 156.67 mm³ per radian of span), the patella and its
+    // cartilage (an ellipsoid; half an ellipsoidal shell).
+    let plate = std::f64::consts::PI * 13.0 * 13.0 * d.tibial_cartilage;
+    let wedge = |opening_cos: f64| {
+        (2.0 * std::f64::consts::PI - 2.0 * f64::acos(opening_cos))
+            * 1.25
+            * ((17f64.powi(3) - 13f64.powi(3)) / 3.0 - 13.0 * (17f64.powi(2) - 13f64.powi(2)) / 2.0)
+    };
+    let ellipsoid = |a: f64, b: f64, c: f64| 4.0 / 3.0 * std::f64::consts::PI * a * b * c;
+    for (tissue, v) in [
+        (Tissue::MedialTibialCartilage, plate),
+        (Tissue::LateralTibialCartilage, plate),
+        (Tissue::MedialMeniscus, wedge(0.6)),
+        (Tissue::LateralMeniscus, wedge(0.9)),
+        (Tissue::Patella, ellipsoid(20.0, 8.0, 18.0)),
+        (
+            Tissue::PatellarCartilage,
+            (ellipsoid(21.0, 10.0, 19.0) - ellipsoid(20.0, 8.0, 18.0)) / 2.0,
+        ),
+    ] {
+        volumes_mm3.insert(tissue, v);
+    }
+    let truth = Truth {
+        side: options.side,
+        dimensions: d,
+        volumes_mm3,
+        femur_frame: frame(midpoint, x, y),
+        tibia_frame: frame(
+            Vector3::new(0.0, 0.0, d.plateau_widest_z),
+            -Vector3::z(),
+            Vector3::x(),
+        ),
+        tibial_ellipse_axes_mm: [2.0 * a, 2.0 * b],
+        cartilage_split_point_mm: to_scanner(Vector3::new(-0.25, 0.0, 0.0)).coords.into(),
+        cartilage_split_normal: s(Vector3::x()).into(),
+    };
+    Specimen {
+        labels,
+        landmarks,
+        truth,
+    }
+}
+
+/// Write a specimen directory: `labels.nii.gz`, `landmarks.csv`, `truth.json` and a
+/// `pipeline.toml` pointing at them.
+pub fn write_specimen(dir: &Path, name: &str, specimen: &Specimen) -> std::io::Result<()> {
+    crate::io::nifti::write_label_volume(&dir.join("labels.nii.gz"), &specimen.labels)?;
+    crate::io::atomic::write_bytes(
+        &dir.join("landmarks.csv"),
+        crate::io::points::landmarks_csv(&specimen.landmarks).as_bytes(),
+    )?;
+    let truth = serde_json::to_vec_pretty(&specimen.truth).expect("truth serialises");
+    crate::io::atomic::write_bytes(&dir.join("truth.json"), &truth)?;
+    let side_name = match specimen.truth.side {
         Side::Left => "left",
         Side::Right => "right",
     };
     let mut text = format!(
-        "[specimen]\nname = \"{name}\"\nside = \"{side_name}\"\n\n[input]\nlabels = \"labels.nii.gz\"\n\n[input.tissues]\n"
+        "[specimen]\nname = \"{name}\"\nside = \"{side_name}\"\n\n[input]\nlabels = \"labels.nii.gz\"\nlandmarks = \"landmarks.csv\"\n\n[input.tissues]\n"
     );
     for (tissue, label) in standard_labels() {
         text.push_str(&format!("{tissue} = {label}\n"));

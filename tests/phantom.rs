@@ -1,0 +1,223 @@
+//! The generated phantom knee: known truth recovered by the pipeline, on both sides and an
+//! oblique grid; disjoint tissues; reproducible bytes.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use kneeprep::config::{Pipeline, Side};
+use kneeprep::frames::grood_suntay;
+use kneeprep::frames::Frame;
+use kneeprep::mesh::distance::DistanceField;
+use kneeprep::phantom::{self, PhantomOptions};
+use kneeprep::pipeline::coords::{self, CoordsStage};
+use kneeprep::progress::Ui;
+use kneeprep::tissue::Tissue;
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+
+fn run(name: &str, options: PhantomOptions) -> (PathBuf, CoordsStage, serde_json::Value) {
+    let dir = common::temp_dir(name);
+    let specimen = phantom::knee(&options);
+    phantom::write_specimen(&dir.join("specimen"), name, &specimen).unwrap();
+    let path = dir.join("specimen/pipeline.toml");
+    let pipeline = Pipeline::load(&path).unwrap();
+    let stage = coords::run(&pipeline, &path, &dir.join("out"), &Ui { quiet: true }).unwrap();
+    let truth =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("specimen/truth.json")).unwrap())
+            .unwrap();
+    (dir, stage, truth)
+}
+
+fn v3(v: &serde_json::Value) -> Vector3<f64> {
+    Vector3::new(
+        v[0].as_f64().unwrap(),
+        v[1].as_f64().unwrap(),
+        v[2].as_f64().unwrap(),
+    )
+}
+
+/// Frames within 0.5° and 0.5 mm of truth.json.
+fn assert_frames_match(stage: &CoordsStage, truth: &serde_json::Value, what: &str) {
+    for (frame, key) in [(&stage.femur, "femur_frame"), (&stage.tibia, "tibia_frame")] {
+        let t = &truth[key];
+        let dorigin = (frame.origin.coords - v3(&t["origin_mm"])).norm();
+        let dangle = [(frame.x, "x"), (frame.y, "y"), (frame.z, "z")]
+            .iter()
+            .map(|(a, k)| a.dot(&v3(&t[*k])).clamp(-1.0, 1.0).acos().to_degrees())
+            .fold(0.0, f64::max);
+        eprintln!("{what} {key}: origin {dorigin:.3} mm, axes {dangle:.3}° from truth");
+        assert!(
+            dorigin < 0.5 && dangle < 0.5,
+            "{what} {key}: {dorigin} mm, {dangle}°"
+        );
+    }
+}
+
+#[test]
+fn right_left_and_oblique_phantoms_recover_their_truth() {
+    let base = PhantomOptions {
+        spacing_mm: 0.7,
+        ..Default::default()
+    };
+    let (dir_r, right, truth_r) = run("phantom-right", base);
+    let (dir_l, left, truth_l) = run(
+        "phantom-left",
+        PhantomOptions {
+            side: Side::Left,
+            ..base
+        },
+    );
+    let (dir_o, oblique, truth_o) = run(
+        "phantom-oblique",
+        PhantomOptions {
+            oblique_deg: 20.0,
+            seed: 7,
+            ..base
+        },
+    );
+
+    for (stage, truth, what) in [
+        (&right, &truth_r, "right"),
+        (&left, &truth_l, "left"),
+        (&oblique, &truth_o, "oblique"),
+    ] {
+        assert_frames_match(stage, truth, what);
+        // Volumes against truth. Bones and the thicker cartilage: 3 %. The 2 mm tibial plates
+        // and the menisci (whose inner edge thins to nothing) are what the voxels make of
+        // them: a plate t = 2 mm thick, sampled by slices h = 0.84 mm thick, holds 2 or 3
+        // slices, so its voxel volume alone may be off by up to h / t = 42 % (measured −16 %
+        // for the right phantom's plates: 2 slices); the bound is h / t + 5 %.
+        for (s, (mesh, _)) in stage.meshes.surfaces.iter().zip(&stage.meshes.smoothed) {
+            let expected = truth["volumes_mm3"][s.tissue.name()].as_f64().unwrap();
+            let v = kneeprep::mesh::measure::signed_volume(mesh);
+            let change = (v - expected) / expected * 100.0;
+            let thin = matches!(
+                s.tissue,
+                Tissue::MedialTibialCartilage
+                    | Tissue::LateralTibialCartilage
+                    | Tissue::MedialMeniscus
+                    | Tissue::LateralMeniscus
+            );
+            eprintln!("{what} {:<26} {change:+.2} %", s.tissue.name());
+            let thin_bound = 100.0 * 1.2 * 0.7 / 2.0 + 5.0;
+            assert!(
+                change.abs() < if thin { thin_bound } else { 3.0 },
+                "{what} {}: {v:.0} vs {expected:.0} mm³ ({change:+.2} %)",
+                s.tissue
+            );
+            assert_eq!(s.report.wrap.shared_voxels, 0);
+        }
+        let ellipse = &stage.tibia_diagnostics.slices[stage.tibia_diagnostics.chosen];
+        let axes = &truth["tibial_ellipse_axes_mm"];
+        assert!((2.0 * ellipse.semi_major_mm - axes[0].as_f64().unwrap()).abs() < 1.0);
+        assert!((2.0 * ellipse.semi_minor_mm - axes[1].as_f64().unwrap()).abs() < 1.0);
+    }
+
+    // Disjoint: no cartilage or meniscus vertex deeper than a voxel inside a bone.
+    let surface = |t: Tissue| {
+        &right.meshes.smoothed[right
+            .meshes
+            .surfaces
+            .iter()
+            .position(|s| s.tissue == t)
+            .unwrap()]
+        .0
+    };
+    for (soft, bone) in [
+        (Tissue::FemoralCartilage, Tissue::Femur),
+        (Tissue::MedialTibialCartilage, Tissue::Tibia),
+        (Tissue::PatellarCartilage, Tissue::Patella),
+        (Tissue::MedialMeniscus, Tissue::Tibia),
+    ] {
+        let depth = DistanceField::new(surface(bone))
+            .unwrap()
+            .max_penetration(surface(soft), 2.0);
+        assert!(depth < 0.7, "{soft} reaches {depth:.2} mm into {bone}");
+    }
+
+    // Mirror: the same tibial motion, mirrored, reads the same on the left knee as on the right.
+    let mirror = Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, 1.0));
+    let mirror_x = |p: Point3<f64>| Point3::new(8.0 - p.x, p.y, p.z); // the phantoms mirror about x = 4
+    let motion = UnitQuaternion::from_euler_angles(-0.5, 0.1, 0.15);
+    let mirrored_motion =
+        UnitQuaternion::from_matrix(&(mirror * motion.to_rotation_matrix().matrix() * mirror));
+    let moved = |f: &Frame, r: &UnitQuaternion<f64>, pivot: Point3<f64>| {
+        let pose = f.scanner_from_frame();
+        let about = Translation3::from(pivot.coords)
+            * Isometry3::from_parts(Translation3::identity(), *r)
+            * Translation3::from(-pivot.coords);
+        about * pose
+    };
+    let pivot_r = right.femur.origin;
+    let c_r = grood_suntay::coordinates(
+        &right.femur.scanner_from_frame(),
+        &moved(&right.tibia, &motion, pivot_r),
+        Side::Right,
+    );
+    let c_l = grood_suntay::coordinates(
+        &left.femur.scanner_from_frame(),
+        &moved(&left.tibia, &mirrored_motion, mirror_x(pivot_r)),
+        Side::Left,
+    );
+    eprintln!("mirror: right {c_r:?}\n        left  {c_l:?}");
+    for (a, b, tol) in [
+        (
+            c_r.flexion_rad.to_degrees(),
+            c_l.flexion_rad.to_degrees(),
+            0.5,
+        ),
+        (c_r.varus_rad.to_degrees(), c_l.varus_rad.to_degrees(), 0.5),
+        (
+            c_r.internal_rad.to_degrees(),
+            c_l.internal_rad.to_degrees(),
+            0.5,
+        ),
+        (c_r.medial_mm, c_l.medial_mm, 0.5),
+        (c_r.anterior_mm, c_l.anterior_mm, 0.5),
+        (c_r.proximal_mm, c_l.proximal_mm, 0.5),
+    ] {
+        assert!((a - b).abs() < tol, "{a} vs {b}");
+    }
+    assert!(
+        c_r.flexion_rad.to_degrees() > 20.0,
+        "the motion is mostly flexion"
+    );
+    for d in [dir_r, dir_l, dir_o] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn same_seed_same_bytes() {
+    let dir = common::temp_dir("phantom-bytes");
+    let write = |name: &str, seed: u64| -> (Vec<u8>, Vec<u8>) {
+        let out = dir.join(name);
+        let (code, _, stderr) = common::kneeprep(&[
+            "--quiet",
+            "phantom",
+            "--out",
+            out.to_str().unwrap(),
+            "--spacing-mm",
+            "1.0",
+            "--seed",
+            &seed.to_string(),
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        (
+            std::fs::read(out.join("labels.nii.gz")).unwrap(),
+            std::fs::read(out.join("truth.json")).unwrap(),
+        )
+    };
+    let (a, b, c) = (write("a", 3), write("b", 3), write("c", 4));
+    assert_eq!(a, b);
+    assert_ne!(a.1, c.1);
+    for f in [
+        "labels.nii.gz",
+        "landmarks.csv",
+        "truth.json",
+        "pipeline.toml",
+    ] {
+        assert!(Path::new(&dir.join("a").join(f)).is_file(), "{f}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
