@@ -43,8 +43,9 @@ pub struct InputSection {
     /// Tissue → binary mask file (non-zero = tissue); all on one grid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub masks: Option<BTreeMap<Tissue, PathBuf>>,
-    /// Landmarks CSV (`name,x_mm,y_mm,z_mm`, scanner mm); `coords` needs `medial_sulcus` and
-    /// `lateral_epicondyle`.
+    /// Landmarks CSV (`name,x_mm,y_mm,z_mm`, scanner mm), or `"auto"`. `coords` uses
+    /// `medial_sulcus` and `lateral_epicondyle` from the file and finds those it lacks (all of
+    /// them for `"auto"` or when no file is named).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub landmarks: Option<PathBuf>,
     /// Ligament insertions CSV (`fiber,body,x_mm,y_mm,z_mm`, scanner mm).
@@ -123,8 +124,14 @@ impl Pipeline {
         if let Some(masks) = pipeline.input.masks.as_mut() {
             masks.values_mut().for_each(resolve);
         }
+        // `landmarks = "auto"` is a keyword, not a file.
+        let auto = Path::new("auto");
         for p in [
-            pipeline.input.landmarks.as_mut(),
+            pipeline
+                .input
+                .landmarks
+                .as_mut()
+                .filter(|p| p.as_path() != auto),
             pipeline.input.insertions.as_mut(),
         ]
         .into_iter()

@@ -57,6 +57,8 @@ pub enum FrameError {
     Femur(#[from] crate::frames::femur::FemurFrameError),
     #[error("tibia: {0}")]
     Tibia(#[from] crate::frames::tibia::TibiaFrameError),
+    #[error("landmarks: {0}")]
+    Landmarks(#[from] crate::frames::landmarks::LandmarkError),
 }
 
 /// Attach the path to an I/O error while writing outputs.

@@ -113,6 +113,38 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         assert!((2.0 * ellipse.semi_minor_mm - axes[1].as_f64().unwrap()).abs() < 1.0);
     }
 
+    // Landmarks found without the file: the epicondyles are the poles of spherical condyles,
+    // where the surface is flat to within a voxel over ±4 mm, so they are found to about that.
+    for (name, d) in &right.given_vs_found_mm {
+        eprintln!("right phantom: {name} found {d:.2} mm from truth");
+        assert!(*d < 5.0, "{name}: {d:.2} mm");
+    }
+    let auto = dir_r.join("specimen/auto.toml");
+    let text = std::fs::read_to_string(dir_r.join("specimen/pipeline.toml"))
+        .unwrap()
+        .replace("landmarks = \"landmarks.csv\"", "landmarks = \"auto\"");
+    std::fs::write(&auto, text).unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "--quiet",
+        "coords",
+        auto.to_str().unwrap(),
+        "--out",
+        dir_r.join("auto").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let frames: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir_r.join("auto/frames.json")).unwrap())
+            .unwrap();
+    assert_eq!(frames["landmarks"]["sources"]["medial_sulcus"], "found");
+    let y_auto = v3(&frames["femur"]["y"]);
+    let tea_error = y_auto
+        .dot(&v3(&truth_r["femur_frame"]["y"]))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    eprintln!("TEA from found landmarks: {tea_error:.2}° from truth");
+    assert!(tea_error < 6.0);
+
     // Disjoint: no cartilage or meniscus vertex deeper than a voxel inside a bone.
     let surface = |t: Tissue| {
         &right.meshes.smoothed[right

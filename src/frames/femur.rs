@@ -72,6 +72,49 @@ pub struct FemurDiagnostics {
     pub x_to_shaft_axis_deg: f64,
 }
 
+/// Refine a distal-pointing `axis` into the line through the centroids of full sections 1 mm
+/// apart over the proximal `fraction` of the bone, `passes` times; sections smaller than 80 %
+/// of the median (across a tilted cut face) are left out. Returns the axis and how many
+/// sections the last pass used.
+pub(crate) fn shaft_line(
+    bone: &TriMesh,
+    origin: &Point3<f64>,
+    mut axis: nalgebra::Vector3<f64>,
+    fraction: f64,
+    inset_mm: f64,
+    passes: usize,
+) -> (nalgebra::Vector3<f64>, usize) {
+    let mut used = 0;
+    for _ in 0..passes {
+        let (proximal, length) = extent(bone, origin, &axis);
+        let mut found = Vec::new();
+        let mut s = proximal + inset_mm;
+        while s < proximal + fraction * length {
+            if let Some(c) = section_centre(bone, &Plane::new(origin + axis * s, axis)) {
+                found.push(c);
+            }
+            s += 1.0;
+        }
+        let mut areas: Vec<f64> = found.iter().map(|c| c.1).collect();
+        areas.sort_by(f64::total_cmp);
+        let median = areas.get(areas.len() / 2).copied().unwrap_or(0.0);
+        let centres: Vec<Point3<f64>> = found
+            .iter()
+            .filter(|c| c.1 >= 0.8 * median)
+            .map(|c| c.0)
+            .collect();
+        used = centres.len();
+        if let Some(line) = principal_axes(&centres) {
+            axis = if line.axes[0].dot(&axis) < 0.0 {
+                -line.axes[0]
+            } else {
+                line.axes[0]
+            };
+        }
+    }
+    (axis, used)
+}
+
 /// The most proximal projection of the femur on `axis` from `origin`, and its length (mm).
 fn extent(femur: &TriMesh, origin: &Point3<f64>, axis: &nalgebra::Vector3<f64>) -> (f64, f64) {
     let t = femur.vertices.iter().map(|p| (p - origin).dot(axis));
@@ -111,36 +154,14 @@ pub fn femur_frame(
     if (midpoint - pca.centroid).dot(&axis) < 0.0 {
         axis = -axis; // distal
     }
-    // Refine on the centroids of full shaft sections, twice.
-    let mut sections = 0;
-    for _ in 0..2 {
-        let (proximal, length) = extent(femur, &midpoint, &axis);
-        let mut found = Vec::new();
-        let mut s = proximal + options.proximal_section_inset_mm;
-        while s < proximal + options.shaft_fraction * length {
-            if let Some(c) = section_centre(femur, &Plane::new(midpoint + axis * s, axis)) {
-                found.push(c);
-            }
-            s += 1.0;
-        }
-        // Sections that cross a tilted cut face are partial: keep those near the median area.
-        let mut areas: Vec<f64> = found.iter().map(|c| c.1).collect();
-        areas.sort_by(f64::total_cmp);
-        let median = areas.get(areas.len() / 2).copied().unwrap_or(0.0);
-        let centres: Vec<Point3<f64>> = found
-            .iter()
-            .filter(|c| c.1 >= 0.8 * median)
-            .map(|c| c.0)
-            .collect();
-        sections = centres.len();
-        if let Some(line) = principal_axes(&centres) {
-            axis = if line.axes[0].dot(&axis) < 0.0 {
-                -line.axes[0]
-            } else {
-                line.axes[0]
-            };
-        }
-    }
+    let (axis, sections) = shaft_line(
+        femur,
+        &midpoint,
+        axis,
+        options.shaft_fraction,
+        options.proximal_section_inset_mm,
+        2,
+    );
     // The most proximal full section: stepping in from the proximal end, the first whose area
     // is at least 95 % of the section 3 mm further in (a section through the cut face is not).
     let (proximal, _) = extent(femur, &midpoint, &axis);

@@ -3,6 +3,7 @@
 
 pub mod femur;
 pub mod grood_suntay;
+pub mod landmarks;
 pub mod tibia;
 
 use nalgebra::{

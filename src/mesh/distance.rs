@@ -29,6 +29,15 @@ impl DistanceField {
             .map(|mesh| Self { mesh })
     }
 
+    /// The point of this surface nearest to `p`.
+    pub fn closest_point(&self, p: &nalgebra::Point3<f64>) -> nalgebra::Point3<f64> {
+        let q = self
+            .mesh
+            .project_local_point(Vector::new(p.x, p.y, p.z), false)
+            .point;
+        nalgebra::Point3::new(q.x, q.y, q.z)
+    }
+
     /// Unsigned distance (mm) from each vertex of `points` to this surface.
     pub fn distances(&self, points: &TriMesh) -> Vec<f64> {
         points

@@ -1,4 +1,6 @@
 //! `kneeprep coords`: the mesh stages, then FemCS and TibCS, and everything in FemCS.
+//! Landmarks come from `[input] landmarks`; those it lacks (or all, for `"auto"` or no file)
+//! are found on the femur ([`crate::frames::landmarks`]), and `frames.json` lists which.
 //!
 //! Writes, besides the mesh stage's outputs:
 //! - `frames.json`: origins and unit axes in scanner mm, `femur_from_scanner` and
@@ -18,6 +20,7 @@ use serde::Serialize;
 use crate::config::Pipeline;
 use crate::error::{output, Error};
 use crate::frames::femur::{femur_frame, FemurDiagnostics};
+use crate::frames::landmarks::{self, FoundLandmarks};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
 use crate::io;
@@ -33,6 +36,9 @@ pub struct CoordsStage {
     pub tibia: Frame,
     pub femur_diagnostics: FemurDiagnostics,
     pub tibia_diagnostics: TibiaDiagnostics,
+    pub found_landmarks: FoundLandmarks,
+    /// Given vs found, where both exist (mm).
+    pub given_vs_found_mm: BTreeMap<String, f64>,
 }
 
 #[derive(Serialize)]
@@ -63,6 +69,18 @@ struct FramesJson<'a> {
     tibia_from_scanner: [[f64; 4]; 4],
     femur_diagnostics: &'a FemurDiagnostics,
     tibia_diagnostics: &'a TibiaDiagnostics,
+    landmarks: LandmarksJson<'a>,
+}
+
+#[derive(Serialize)]
+struct LandmarksJson<'a> {
+    /// Every landmark the frames used (scanner mm).
+    used: BTreeMap<String, [f64; 3]>,
+    /// For the automatic ones: "given" (from the file) or "found".
+    sources: &'a BTreeMap<String, &'static str>,
+    found: &'a FoundLandmarks,
+    /// Where a file gave a landmark that was also found: how far apart they are.
+    given_vs_found_mm: &'a BTreeMap<String, f64>,
 }
 
 fn input_error(path: PathBuf, message: String) -> Error {
@@ -76,26 +94,10 @@ pub fn run(
     out_dir: &Path,
     ui: &Ui,
 ) -> Result<CoordsStage, Error> {
-    let landmarks_path = pipeline.input.landmarks.clone().ok_or_else(|| {
-        input_error(
-            pipeline_path.to_path_buf(),
-            "[input] landmarks is missing: coords needs medial_sulcus and lateral_epicondyle"
-                .into(),
-        )
-    })?;
-    let landmarks = io::points::read_landmarks(&landmarks_path)?;
-    let landmark = |name: &str| {
-        landmarks.get(name).copied().ok_or_else(|| {
-            Error::Points(io::points::PointsError {
-                path: landmarks_path.clone(),
-                message: format!(
-                    "landmark {name:?} is missing, expected a row `{name},x_mm,y_mm,z_mm`"
-                ),
-            })
-        })
+    let given = match pipeline.input.landmarks.as_deref() {
+        Some(path) if path != Path::new("auto") => Some(io::points::read_landmarks(path)?),
+        _ => None,
     };
-    let (medial_sulcus, lateral_epicondyle) =
-        (landmark("medial_sulcus")?, landmark("lateral_epicondyle")?);
     let insertions = match &pipeline.input.insertions {
         Some(path) => Some(io::points::read_insertions(path)?),
         None => None,
@@ -115,6 +117,55 @@ pub fn run(
                 )
             })
     };
+    // Landmarks: given ones win; the rest are found on the femur.
+    let centroid = |t: Tissue| {
+        smoothed(t).ok().map(|m| {
+            Point3::from(
+                m.vertices
+                    .iter()
+                    .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+                    / m.vertices.len().max(1) as f64,
+            )
+        })
+    };
+    let found = landmarks::find(
+        smoothed(Tissue::Femur)?,
+        pipeline.specimen.side,
+        centroid(Tissue::Fibula),
+        centroid(Tissue::Patella),
+    )
+    .map_err(|e| Error::Frame(e.into()))?;
+    let found_points: BTreeMap<String, Point3<f64>> = [
+        ("medial_epicondyle", found.medial_epicondyle),
+        ("lateral_epicondyle", found.lateral_epicondyle),
+        ("medial_sulcus", found.medial_sulcus),
+    ]
+    .into_iter()
+    .map(|(n, p)| (n.to_string(), Point3::from(p)))
+    .collect();
+    let mut landmarks_used = given.clone().unwrap_or_default();
+    let mut sources = BTreeMap::new();
+    let mut given_vs_found_mm = BTreeMap::new();
+    for (name, p) in &found_points {
+        match landmarks_used.get(name) {
+            Some(g) => {
+                given_vs_found_mm.insert(name.clone(), (g - p).norm());
+                sources.insert(name.clone(), "given");
+            }
+            None => {
+                landmarks_used.insert(name.clone(), *p);
+                sources.insert(name.clone(), "found");
+                ui.note(&format!(
+                    "landmark {name} found automatically at ({:.1}, {:.1}, {:.1}) mm",
+                    p.x, p.y, p.z
+                ));
+            }
+        }
+    }
+    let (medial_sulcus, lateral_epicondyle) = (
+        landmarks_used["medial_sulcus"],
+        landmarks_used["lateral_epicondyle"],
+    );
     let (femur, femur_diagnostics) = femur_frame(
         smoothed(Tissue::Femur)?,
         medial_sulcus,
@@ -135,6 +186,15 @@ pub fn run(
         tibia_from_scanner: tibia.frame_from_scanner_rows(),
         femur_diagnostics: &femur_diagnostics,
         tibia_diagnostics: &tibia_diagnostics,
+        landmarks: LandmarksJson {
+            used: landmarks_used
+                .iter()
+                .map(|(n, p)| (n.clone(), p.coords.into()))
+                .collect(),
+            sources: &sources,
+            found: &found,
+            given_vs_found_mm: &given_vs_found_mm,
+        },
     };
     let path = out_dir.join("frames.json");
     io::atomic::write_bytes(
@@ -150,7 +210,7 @@ pub fn run(
         let path = femcs.join(format!("{}.stl", s.tissue.name()));
         io::stl::write(&path, &m, s.tissue.name(), pipeline.mesh.stl).map_err(output(&path))?;
     }
-    let in_femcs: BTreeMap<String, Point3<f64>> = landmarks
+    let in_femcs: BTreeMap<String, Point3<f64>> = landmarks_used
         .iter()
         .map(|(n, p)| (n.clone(), femur_from_scanner * p))
         .collect();
@@ -181,6 +241,8 @@ pub fn run(
         tibia,
         femur_diagnostics,
         tibia_diagnostics,
+        found_landmarks: found,
+        given_vs_found_mm,
     })
 }
 

@@ -1,0 +1,173 @@
+//! Automatic femoral landmarks: the epicondyles and the medial sulcus, from the femur mesh.
+//!
+//! 1. Long axis: starting from each principal axis of the femur's vertices and each pairwise
+//!    bisector (on a cropped distal femur the principal axes mix length and width), a line
+//!    fitted through shaft-section centroids; of these, the one that best shows a shaft at one
+//!    end — sections over the first fifth of the length steady in area (min/max), the section
+//!    at 90 % (the condyles, distal) much larger than the one at 10 %.
+//! 2. Epicondyles: over the distal 45 mm, the major principal axis of the vertices projected
+//!    onto the plane perpendicular to the long axis gives the medial–lateral direction; the
+//!    extreme vertices along it are taken, and the direction replaced by the line joining them,
+//!    until it settles (the clinical transepicondylar axis).
+//! 3. Which end is lateral: the end nearer the fibula when it is segmented, else the NIfTI
+//!    convention that the scanner's +x points to the patient's right (lateral on a right knee).
+//!    Anterior likewise: towards the patella, else +y.
+//! 4. Medial sulcus: 3.2 mm proximal and 4.8 mm posterior of the medial epicondyle (the sMCL
+//!    footprint offset of LaPrade et al. 2007), moved onto the nearest femur surface. The
+//!    depression search some tools add is not done: the offset is what it reports.
+
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::femur::shaft_line;
+use crate::config::Side;
+use crate::geometry::pca::principal_axes;
+use crate::geometry::section::{section, Plane};
+use crate::mesh::distance::DistanceField;
+use crate::mesh::TriMesh;
+
+/// Landmarks found on a femur, in scanner mm, with how they were found.
+#[derive(Debug, Clone, Serialize)]
+pub struct FoundLandmarks {
+    pub medial_epicondyle: [f64; 3],
+    pub lateral_epicondyle: [f64; 3],
+    pub medial_sulcus: [f64; 3],
+    /// Distal direction of the long axis.
+    pub long_axis: [f64; 3],
+    /// "fibula" or "scanner +x (NIfTI RAS)".
+    pub lateral_from: &'static str,
+    /// "patella" or "scanner +y (NIfTI RAS)".
+    pub anterior_from: &'static str,
+    pub iterations: usize,
+}
+
+/// Why landmarks could not be found.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LandmarkError {
+    #[error("the femur mesh is too small to find landmarks on")]
+    TooSmall,
+}
+
+fn section_area(mesh: &TriMesh, plane: &Plane) -> f64 {
+    section(mesh, plane)
+        .iter()
+        .map(|l| l.signed_area().abs())
+        .sum()
+}
+
+/// Find the epicondyles and the medial sulcus. `fibula` and `patella` centroids, when known,
+/// settle lateral and anterior.
+pub fn find(
+    femur: &TriMesh,
+    side: Side,
+    fibula: Option<Point3<f64>>,
+    patella: Option<Point3<f64>>,
+) -> Result<FoundLandmarks, LandmarkError> {
+    let pca = principal_axes(&femur.vertices).ok_or(LandmarkError::TooSmall)?;
+    let extent = |axis: &Vector3<f64>| {
+        let t = femur.vertices.iter().map(|p| (p - pca.centroid).dot(axis));
+        t.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        })
+    };
+    // 1. Candidates: the principal axes and their pairwise bisectors (the principal axes of a
+    //    cropped distal femur mix length and width), each refined on shaft-section centroids;
+    //    the one whose end sections differ most in area wins, distal at the larger end.
+    let mut candidates: Vec<Vector3<f64>> = pca.axes.to_vec();
+    for i in 0..3 {
+        for j in i + 1..3 {
+            candidates.push((pca.axes[i] + pca.axes[j]).normalize());
+            candidates.push((pca.axes[i] - pca.axes[j]).normalize());
+        }
+    }
+    let starts: Vec<Vector3<f64>> = candidates.iter().flat_map(|c| [*c, -*c]).collect();
+    let scored: Vec<(f64, Vector3<f64>)> = starts
+        .par_iter()
+        .map(|start| {
+            let (axis, _) = shaft_line(femur, &pca.centroid, *start, 0.25, 1.0, 2);
+            let (lo, hi) = extent(&axis);
+            let at = |f: f64| {
+                section_area(
+                    femur,
+                    &Plane::new(pca.centroid + axis * (lo + f * (hi - lo)), axis),
+                )
+            };
+            // A shaft keeps its section along the first fifth; a corner's tip does not.
+            let shaft: Vec<f64> = [0.05, 0.1, 0.15, 0.2].iter().map(|&f| at(f)).collect();
+            let steadiness = shaft.iter().copied().fold(f64::INFINITY, f64::min)
+                / shaft.iter().copied().fold(0.0, f64::max).max(1e-9);
+            (steadiness * at(0.9) / shaft[1].max(1e-9), axis)
+        })
+        .collect();
+    // The first best, in candidate order: the same answer whatever the thread count.
+    let best = scored.iter().fold(
+        (0.0, Vector3::z()),
+        |best, s| if s.0 > best.0 { *s } else { best },
+    );
+    let (axis, _) = shaft_line(femur, &pca.centroid, best.1, 0.25, 1.0, 4);
+    // 2. Epicondyles over the distal 45 mm.
+    let (_, distal_end) = extent(&axis);
+    let distal: Vec<Point3<f64>> = femur
+        .vertices
+        .iter()
+        .copied()
+        .filter(|p| (p - pca.centroid).dot(&axis) > distal_end - 45.0)
+        .collect();
+    let flat: Vec<Point3<f64>> = distal
+        .iter()
+        .map(|p| p - axis * (p - pca.centroid).dot(&axis))
+        .collect();
+    let mut ml = principal_axes(&flat).ok_or(LandmarkError::TooSmall)?.axes[0];
+    let lateral_hint = match fibula {
+        Some(f) => (f - pca.centroid, "fibula"),
+        None => (
+            Vector3::x() * if side == Side::Right { 1.0 } else { -1.0 },
+            "scanner +x (NIfTI RAS)",
+        ),
+    };
+    if ml.dot(&lateral_hint.0) < 0.0 {
+        ml = -ml;
+    }
+    let extreme = |dir: &Vector3<f64>| {
+        distal
+            .iter()
+            .copied()
+            .max_by(|a, b| a.coords.dot(dir).total_cmp(&b.coords.dot(dir)))
+            .expect("distal vertices")
+    };
+    let (mut medial, mut lateral) = (extreme(&-ml), extreme(&ml));
+    let mut iterations = 0;
+    for _ in 0..20 {
+        iterations += 1;
+        let dir = (lateral - medial).normalize();
+        let (m, l) = (extreme(&-dir), extreme(&dir));
+        let settled = m == medial && l == lateral;
+        (medial, lateral) = (m, l);
+        if settled {
+            break;
+        }
+    }
+    // 4. The medial sulcus: the LaPrade offset, onto the surface.
+    let tea = (lateral - medial).normalize();
+    let mut anterior = tea.cross(&axis).normalize();
+    let anterior_hint = match patella {
+        Some(p) => (p - pca.centroid, "patella"),
+        None => (Vector3::y(), "scanner +y (NIfTI RAS)"),
+    };
+    if anterior.dot(&anterior_hint.0) < 0.0 {
+        anterior = -anterior;
+    }
+    let guess = medial - axis * 3.2 - anterior * 4.8;
+    let surface = DistanceField::new(femur).ok_or(LandmarkError::TooSmall)?;
+    let sulcus = surface.closest_point(&guess);
+    Ok(FoundLandmarks {
+        medial_epicondyle: medial.coords.into(),
+        lateral_epicondyle: lateral.coords.into(),
+        medial_sulcus: sulcus.coords.into(),
+        long_axis: axis.into(),
+        lateral_from: lateral_hint.1,
+        anterior_from: anterior_hint.1,
+        iterations,
+    })
+}
