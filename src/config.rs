@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::cut::CutOptions;
 use crate::frames::femur::FemurFrameOptions;
 use crate::frames::tibia::TibiaFrameOptions;
 use crate::smooth::{Recipe, SmoothOptions};
@@ -76,6 +77,8 @@ pub struct Pipeline {
     pub smooth: SmoothOptions,
     #[serde(default)]
     pub frames: FramesOptions,
+    #[serde(default)]
+    pub cut: CutOptions,
 }
 
 /// The resolved form of `[input]`.
@@ -175,6 +178,20 @@ impl Pipeline {
             return Err(format!(
                 "[smooth] max_volume_change_percent is {guard}, expected a positive percentage"
             ));
+        }
+        let c = &self.cut;
+        if !(c.wedge_angle_deg >= 1.0 && c.wedge_angle_deg <= 90.0) {
+            return Err(format!(
+                "[cut] wedge_angle_deg is {}, expected 1 to 90",
+                c.wedge_angle_deg
+            ));
+        }
+        if !(c.snap_mm > 0.0
+            && c.snap_mm < 0.1
+            && c.center_offset_mm.is_finite()
+            && (0.0..1.0).contains(&c.sliver_fraction))
+        {
+            return Err("[cut] expected 0 < snap_mm < 0.1, a finite center_offset_mm and 0 ≤ sliver_fraction < 1".into());
         }
         let t = &self.frames.tibia;
         if !(t.slice_step_mm > 0.0 && t.search_depth_mm > t.slice_step_mm) {

@@ -24,6 +24,8 @@ pub enum Error {
     Frame(#[from] FrameError),
     #[error(transparent)]
     PoseTable(#[from] crate::io::poses::PoseTableError),
+    #[error("cutting: {0}")]
+    Cutting(#[from] crate::cut::CuttingError),
     #[error(transparent)]
     Kinematics(#[from] crate::pipeline::kinematics::KinematicsError),
     #[error("cannot write {}: {source}", path.display())]
@@ -45,6 +47,8 @@ impl Error {
             | Error::PoseTable(_)
             | Error::Kinematics(_) => 2,
             Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
+            Error::Cutting(crate::cut::CuttingError::Empty { .. }) => 2,
+            Error::Cutting(_) => 1,
             Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
         }
     }

@@ -4,6 +4,7 @@
 //! that carries coordinates (`scanner_from_voxel`, …). See `ARCHITECTURE.md` for the stage chain.
 
 pub mod config;
+pub mod cut;
 pub mod error;
 pub mod frames;
 pub mod geometry;

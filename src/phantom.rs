@@ -468,7 +468,10 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
             Vector3::x(),
         ),
         tibial_ellipse_axes_mm: [2.0 * a, 2.0 * b],
-        cartilage_split_point_mm: to_scanner(Vector3::new(-0.25, 0.0, 0.0)).coords.into(),
+        // Midway between the condyles' inner edges: the notch.
+        cartilage_split_point_mm: to_scanner(Vector3::new((cm.x + rm + cl.x - rl) / 2.0, 0.0, 0.0))
+            .coords
+            .into(),
         cartilage_split_normal: s(Vector3::x()).into(),
     };
     Specimen {

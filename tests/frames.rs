@@ -137,7 +137,45 @@ fn lenhart2015_frames_and_equivariance() {
     );
     eprintln!("fixture pose, shaft axes: flexion {:.1}°, varus {:.1}°, internal {:.1}°; tibial shaft {:.1}° from S", c.flexion_rad.to_degrees(), c.varus_rad.to_degrees(), c.internal_rad.to_degrees(), angle_deg(&ts.x, &s));
     assert!(c.flexion_rad.to_degrees().abs() < 8.0 && c.varus_rad.to_degrees().abs() < 8.0);
+    // Landmarks found automatically agree with those the data gives (found there by the
+    // same kind of method; measured 0.6–1.1 mm).
+    eprintln!("given vs found: {:?}", stage.given_vs_found_mm);
+    assert_eq!(stage.given_vs_found_mm.len(), 3);
+    for (name, d) in &stage.given_vs_found_mm {
+        assert!(*d < 2.0, "{name}: {d:.2} mm");
+    }
+    // Cutting: the femoral cartilage in two plausible parts; both menisci in closed wedges.
+    let split = &stage.cuts.splits["femoral_cartilage"];
+    let medial_share = split.medial_volume_mm3 / split.whole_volume_mm3;
+    eprintln!(
+        "femoral cartilage split at FemCS y = {:.2} mm: medial {:.0} %, lateral {:.0} %",
+        split.point_mm[1],
+        100.0 * medial_share,
+        100.0 * (1.0 - medial_share)
+    );
+    assert!((0.3..0.7).contains(&medial_share));
+    for (name, w) in &stage.cuts.menisci {
+        eprintln!(
+            "{name}: {} wedges over {:.0}° (axis radius {:.1} mm, {} merged)",
+            w.count, w.span_deg, w.radius_mm, w.merged_slivers
+        );
+        assert!(w.count >= 20 && w.radius_mm > 1.0);
+        for wedge in &w.wedges {
+            let c = kneeprep::mesh::topology::check(&wedge.mesh);
+            assert!(
+                c.watertight && c.manifold && c.consistently_oriented,
+                "{name} wedge {}: {c:?}",
+                wedge.number
+            );
+        }
+        let total: f64 = w.wedges.iter().map(|x| x.volume_mm3).sum();
+        assert!((total - w.whole_volume_mm3).abs() < 0.005 * w.whole_volume_mm3);
+    }
     for f in [
+        "cuts.json",
+        "qc/meniscus_wedges.png",
+        "femcs/medial_femoral_cartilage.stl",
+        "femcs/lateral_meniscus/wedge_01.stl",
         "frames.json",
         "femcs/femur.stl",
         "femcs/tibia.stl",

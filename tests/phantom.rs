@@ -113,6 +113,20 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         assert!((2.0 * ellipse.semi_minor_mm - axes[1].as_f64().unwrap()).abs() < 1.0);
     }
 
+    // The cartilage split plane: within 1 mm of the notch's mid-plane.
+    let truth_point = Point3::from(v3(&truth_r["cartilage_split_point_mm"]));
+    let y_truth = (right.femur.frame_from_scanner() * truth_point).y;
+    let split = &right.cuts.splits["femoral_cartilage"];
+    eprintln!(
+        "cartilage split at FemCS y = {:.2} mm, truth {y_truth:.2} mm",
+        split.point_mm[1]
+    );
+    assert!((split.point_mm[1] - y_truth).abs() < 1.0);
+    for w in right.cuts.menisci.values() {
+        assert_eq!(w.count, w.wedges.len());
+        assert!(w.count >= 20);
+    }
+
     // Landmarks found without the file: the epicondyles are the poles of spherical condyles,
     // where the surface is flat to within a voxel over ±4 mm, so they are found to about that.
     for (name, d) in &right.given_vs_found_mm {

@@ -109,6 +109,50 @@ impl Panel {
         }
     }
 
+    /// A filled triangle through three data points.
+    pub fn triangle(
+        &self,
+        image: &mut RgbImage,
+        a: (f64, f64),
+        b: (f64, f64),
+        c: (f64, f64),
+        colour: Rgb<u8>,
+    ) {
+        let (pa, pb, pc) = (
+            self.to_pixel(a.0, a.1),
+            self.to_pixel(b.0, b.1),
+            self.to_pixel(c.0, c.1),
+        );
+        let edge = |p: (f64, f64), q: (f64, f64), x: f64, y: f64| {
+            (q.0 - p.0) * (y - p.1) - (q.1 - p.1) * (x - p.0)
+        };
+        let area = edge(pa, pb, pc.0, pc.1);
+        if area == 0.0 {
+            return;
+        }
+        let (x0, x1) = (
+            pa.0.min(pb.0).min(pc.0).floor() as i64,
+            pa.0.max(pb.0).max(pc.0).ceil() as i64,
+        );
+        let (y0, y1) = (
+            pa.1.min(pb.1).min(pc.1).floor() as i64,
+            pa.1.max(pb.1).max(pc.1).ceil() as i64,
+        );
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let (fx, fy) = (x as f64, y as f64);
+                let (w0, w1, w2) = (
+                    edge(pb, pc, fx, fy) / area,
+                    edge(pc, pa, fx, fy) / area,
+                    edge(pa, pb, fx, fy) / area,
+                );
+                if w0 >= 0.0 && w1 >= 0.0 && w2 >= 0.0 {
+                    put(image, x, y, colour);
+                }
+            }
+        }
+    }
+
     /// A filled square marker of half-size `r` pixels.
     pub fn marker(&self, image: &mut RgbImage, x: f64, y: f64, r: i64, colour: Rgb<u8>) {
         let (px, py) = self.to_pixel(x, y);

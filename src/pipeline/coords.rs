@@ -8,6 +8,9 @@
 //!   and the diagnostics (femoral sections, every tibial slice's ellipse);
 //! - `femcs/<tissue>.stl`: every smoothed mesh in FemCS; `femcs/landmarks.csv` and
 //!   `femcs/insertions.csv` likewise;
+//! - `femcs/{medial,lateral}_femoral_cartilage.stl` (and tibial, for a one-label tibial
+//!   cartilage), `femcs/<meniscus>/wedge_NN.stl`, `cuts.json` (planes, axes, every wedge's
+//!   span, volume, centroid and neighbours) and `qc/meniscus_wedges.png` (stage 4);
 //! - `qc/tibial_ellipses.png`: left, each slice's major + minor axis against depth (the chosen
 //!   slice in red); right, the chosen slice's contour (blue) and its ellipse (red), in TibCS.
 
@@ -18,6 +21,7 @@ use nalgebra::Point3;
 use serde::Serialize;
 
 use crate::config::Pipeline;
+use crate::cut;
 use crate::error::{output, Error};
 use crate::frames::femur::{femur_frame, FemurDiagnostics};
 use crate::frames::landmarks::{self, FoundLandmarks};
@@ -37,6 +41,7 @@ pub struct CoordsStage {
     pub femur_diagnostics: FemurDiagnostics,
     pub tibia_diagnostics: TibiaDiagnostics,
     pub found_landmarks: FoundLandmarks,
+    pub cuts: CutsJson,
     /// Given vs found, where both exist (mm).
     pub given_vs_found_mm: BTreeMap<String, f64>,
 }
@@ -229,6 +234,65 @@ pub fn run(
         io::atomic::write_bytes(&path, io::points::insertions_csv(header, &moved).as_bytes())
             .map_err(output(&path))?;
     }
+    // Cutting, in FemCS.
+    let in_femcs = |t: Tissue| {
+        smoothed(t).ok().map(|m| {
+            let mut m = m.clone();
+            m.map_vertices(|p| femur_from_scanner * p);
+            m
+        })
+    };
+    let anterior = match pipeline.specimen.side {
+        crate::config::Side::Left => nalgebra::Vector3::z(),
+        crate::config::Side::Right => -nalgebra::Vector3::z(),
+    };
+    let mut cuts = CutsJson::default();
+    for (tissue, names) in [
+        (
+            Tissue::FemoralCartilage,
+            ["medial_femoral_cartilage", "lateral_femoral_cartilage"],
+        ),
+        (
+            Tissue::TibialCartilage,
+            ["medial_tibial_cartilage", "lateral_tibial_cartilage"],
+        ),
+    ] {
+        if let Some(mesh) = in_femcs(tissue) {
+            let split = cut::split_medial_lateral(tissue.name(), &mesh, &pipeline.cut)?;
+            for (name, piece) in names.iter().zip([&split.medial, &split.lateral]) {
+                let path = femcs.join(format!("{name}.stl"));
+                io::stl::write(&path, piece, name, pipeline.mesh.stl).map_err(output(&path))?;
+            }
+            cuts.splits.insert(tissue.name(), split);
+        }
+    }
+    for tissue in [Tissue::MedialMeniscus, Tissue::LateralMeniscus] {
+        if let Some(mesh) = in_femcs(tissue) {
+            let w = cut::wedges(tissue.name(), &mesh, anterior, &pipeline.cut)?;
+            for wedge in &w.wedges {
+                let path = femcs
+                    .join(tissue.name())
+                    .join(format!("wedge_{:02}.stl", wedge.number));
+                io::stl::write(
+                    &path,
+                    &wedge.mesh,
+                    &format!("{}_{:02}", tissue.name(), wedge.number),
+                    pipeline.mesh.stl,
+                )
+                .map_err(output(&path))?;
+            }
+            cuts.menisci.insert(tissue.name(), w);
+        }
+    }
+    let path = out_dir.join("cuts.json");
+    io::atomic::write_bytes(
+        &path,
+        &serde_json::to_vec_pretty(&cuts).expect("cuts serialise"),
+    )
+    .map_err(output(&path))?;
+    let path = out_dir.join("qc").join("meniscus_wedges.png");
+    io::atomic::write_bytes(&path, &wedge_picture(&cuts)).map_err(output(&path))?;
+
     let path = out_dir.join("qc").join("tibial_ellipses.png");
     io::atomic::write_bytes(&path, &ellipse_picture(&tibia_diagnostics)).map_err(output(&path))?;
     ui.note(&format!(
@@ -243,7 +307,48 @@ pub fn run(
         tibia_diagnostics,
         found_landmarks: found,
         given_vs_found_mm,
+        cuts,
     })
+}
+
+/// `cuts.json`, in FemCS.
+#[derive(Default, Serialize)]
+pub struct CutsJson {
+    pub splits: BTreeMap<&'static str, cut::Split>,
+    pub menisci: BTreeMap<&'static str, cut::Wedges>,
+}
+
+/// Both menisci seen along FemCS X (Y across, Z up), wedges in alternating colours.
+fn wedge_picture(cuts: &CutsJson) -> Vec<u8> {
+    let mut image = image::RgbImage::from_pixel(900, 600, picture::WHITE);
+    let points = cuts.menisci.values().flat_map(|w| {
+        w.wedges
+            .iter()
+            .flat_map(|x| x.mesh.vertices.iter().map(|p| (p.y, p.z)))
+    });
+    let panel = Panel::fit(30, 30, 840, 540, points, true);
+    panel.frame(&mut image);
+    for w in cuts.menisci.values() {
+        for wedge in &w.wedges {
+            let colour = if wedge.number % 2 == 0 {
+                picture::BLUE
+            } else {
+                picture::ORANGE
+            };
+            for t in 0..wedge.mesh.triangles.len() {
+                let [a, b, c] = wedge.mesh.corners(t);
+                panel.triangle(&mut image, (a.y, a.z), (b.y, b.z), (c.y, c.z), colour);
+            }
+        }
+        panel.marker(
+            &mut image,
+            w.axis_point_mm[1],
+            w.axis_point_mm[2],
+            3,
+            picture::RED,
+        );
+    }
+    picture::png(&image)
 }
 
 /// The tibial ellipse picture (see the module docs), 1000 × 480 px.

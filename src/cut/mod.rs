@@ -1,0 +1,426 @@
+//! Stage 4 — cutting (SPEC section 4), in FemCS: the femoral cartilage (and a tibial
+//! cartilage given as one label) into medial and lateral parts by a plane normal to Y, and
+//! each meniscus into wedges between half-planes through an axis parallel to X.
+//!
+//! - Split plane: at the Y where the cartilage's section perpendicular to Y is smallest over
+//!   the middle 40 % of its medial–lateral extent (the intercondylar notch), unless
+//!   `cartilage_split_y_mm` places it.
+//! - Wedges: the axis passes `center_offset_mm` from the meniscus's centroid (in the YZ plane)
+//!   towards the knee's midline (FemCS Y = 0): medially for the lateral meniscus, as the
+//!   protocol says, and laterally for the medial one **(decision)** — moved medially, the
+//!   medial meniscus's axis lands on its own rim (lenhart2015: 0.5 mm from it) and its wedges
+//!   fan out from a point. Its radius is the meniscus's inner radius about it. Half-planes every
+//!   `wedge_angle_deg`, starting at the anterior horn (the edge of the largest angular gap
+//!   that faces anterior) and going round to the posterior horn. An end wedge with less than
+//!   `sliver_fraction` of the median wedge volume is merged into its neighbour.
+//! - Nothing is lost: the pieces' volumes must add up to the whole within 0.5 %.
+
+pub mod plane_cut;
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::section::{section, Plane};
+use crate::mesh::{measure, TriMesh};
+use plane_cut::{cut, half_plane, CutError};
+
+/// `[cut]` options.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CutOptions {
+    /// FemCS Y (mm) of the cartilage split plane. Default: found at the notch.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cartilage_split_y_mm: Option<f64>,
+    /// Offset of the wedge axis from the meniscus centroid towards the midline (mm). Default 3.
+    pub center_offset_mm: f64,
+    /// Angle between wedge half-planes (deg). Default 10.
+    pub wedge_angle_deg: f64,
+    /// End wedges smaller than this fraction of the median wedge merge. Default 0.3.
+    pub sliver_fraction: f64,
+    /// Vertices this close to a cutting plane are moved onto it (mm). Default 0.001.
+    pub snap_mm: f64,
+}
+
+impl Default for CutOptions {
+    fn default() -> Self {
+        Self {
+            cartilage_split_y_mm: None,
+            center_offset_mm: 3.0,
+            wedge_angle_deg: 10.0,
+            sliver_fraction: 0.3,
+            snap_mm: 1e-3,
+        }
+    }
+}
+
+/// Why a cut failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CuttingError {
+    #[error("{what}: {source}")]
+    Cut { what: String, source: CutError },
+    #[error("{what}: the pieces' volumes add up to {pieces:.1} mm³, the whole is {whole:.1} mm³ ({percent:+.2} %, allowed ±0.5 %)")]
+    Balance {
+        what: String,
+        pieces: f64,
+        whole: f64,
+        percent: f64,
+    },
+    #[error("{what}: the mesh is empty or has no section to cut at")]
+    Empty { what: String },
+}
+
+/// A medial/lateral split.
+#[derive(Debug, Clone, Serialize)]
+pub struct Split {
+    pub point_mm: [f64; 3],
+    pub normal: [f64; 3],
+    /// "notch" (found) or "configured".
+    pub placed: &'static str,
+    pub medial_volume_mm3: f64,
+    pub lateral_volume_mm3: f64,
+    pub whole_volume_mm3: f64,
+    #[serde(skip)]
+    pub medial: TriMesh,
+    #[serde(skip)]
+    pub lateral: TriMesh,
+}
+
+fn check_balance(what: &str, pieces: f64, whole: f64) -> Result<(), CuttingError> {
+    let percent = (pieces - whole) / whole * 100.0;
+    if percent.abs() > 0.5 {
+        return Err(CuttingError::Balance {
+            what: what.into(),
+            pieces,
+            whole,
+            percent,
+        });
+    }
+    Ok(())
+}
+
+/// Split `mesh` (FemCS) into medial (Y < split) and lateral parts.
+pub fn split_medial_lateral(
+    what: &str,
+    mesh: &TriMesh,
+    options: &CutOptions,
+) -> Result<Split, CuttingError> {
+    let empty = || CuttingError::Empty { what: what.into() };
+    let [lo, hi] = measure::bounds(mesh).ok_or_else(empty)?;
+    let (y, placed) = match options.cartilage_split_y_mm {
+        Some(y) => (y, "configured"),
+        None => {
+            let (a, b) = (lo.y + 0.3 * (hi.y - lo.y), lo.y + 0.7 * (hi.y - lo.y));
+            let area = |y: f64| {
+                section(mesh, &Plane::new(Point3::new(0.0, y, 0.0), Vector3::y()))
+                    .iter()
+                    .map(|l| l.signed_area().abs())
+                    .sum::<f64>()
+            };
+            let steps = ((b - a) / 0.5).ceil() as usize;
+            let y = (0..=steps)
+                .map(|i| a + (b - a) * i as f64 / steps.max(1) as f64)
+                .min_by(|p, q| area(*p).total_cmp(&area(*q)))
+                .ok_or_else(empty)?;
+            (y, "notch")
+        }
+    };
+    let plane = Plane::new(Point3::new(0.0, y, 0.0), Vector3::y());
+    let piece = |keep: bool| {
+        cut(mesh, &plane, keep, options.snap_mm).map_err(|source| CuttingError::Cut {
+            what: what.into(),
+            source,
+        })
+    };
+    let (lateral, medial) = (piece(true)?, piece(false)?);
+    let (vm, vl, v) = (
+        measure::signed_volume(&medial),
+        measure::signed_volume(&lateral),
+        measure::signed_volume(mesh),
+    );
+    check_balance(what, vm + vl, v)?;
+    Ok(Split {
+        point_mm: [0.0, y, 0.0],
+        normal: [0.0, 1.0, 0.0],
+        placed,
+        medial_volume_mm3: vm,
+        lateral_volume_mm3: vl,
+        whole_volume_mm3: v,
+        medial,
+        lateral,
+    })
+}
+
+/// One meniscus wedge.
+#[derive(Debug, Clone, Serialize)]
+pub struct Wedge {
+    /// 1-based, from the anterior horn.
+    pub number: usize,
+    /// Angular span about the axis, from the anterior horn's edge (deg).
+    pub start_deg: f64,
+    pub end_deg: f64,
+    pub volume_mm3: f64,
+    pub centroid_mm: [f64; 3],
+    pub neighbours: Vec<usize>,
+    #[serde(skip)]
+    pub mesh: TriMesh,
+}
+
+/// A meniscus's wedges and how they were cut.
+#[derive(Debug, Clone, Serialize)]
+pub struct Wedges {
+    pub axis_point_mm: [f64; 3],
+    pub axis_direction: [f64; 3],
+    /// Inner radius of the meniscus about the axis (mm).
+    pub radius_mm: f64,
+    pub wedge_angle_deg: f64,
+    /// Angular extent of the meniscus about the axis (deg).
+    pub span_deg: f64,
+    pub count: usize,
+    pub merged_slivers: usize,
+    pub whole_volume_mm3: f64,
+    pub wedges: Vec<Wedge>,
+}
+
+/// Cut a meniscus (FemCS) into wedges. `anterior` is the anterior unit direction in FemCS.
+pub fn wedges(
+    what: &str,
+    meniscus: &TriMesh,
+    anterior: Vector3<f64>,
+    options: &CutOptions,
+) -> Result<Wedges, CuttingError> {
+    let empty = || CuttingError::Empty { what: what.into() };
+    if meniscus.vertices.is_empty() {
+        return Err(empty());
+    }
+    let n = meniscus.vertices.len() as f64;
+    let centroid = Point3::from(
+        meniscus
+            .vertices
+            .iter()
+            .fold(Vector3::zeros(), |a, p| a + p.coords)
+            / n,
+    );
+    let towards_midline = Vector3::new(0.0, -centroid.y.signum(), 0.0);
+    let axis_point =
+        Point3::new(0.0, centroid.y, centroid.z) + towards_midline * options.center_offset_mm;
+    let radial = |p: &Point3<f64>| Vector3::new(0.0, p.y - axis_point.y, p.z - axis_point.z);
+    let radius = meniscus
+        .vertices
+        .iter()
+        .map(|p| radial(p).norm())
+        .fold(f64::INFINITY, f64::min);
+    // Angles about +X from `anterior`; the largest gap is the opening between the horns.
+    let mut axis = Vector3::x();
+    let angle = |p: &Point3<f64>, axis: &Vector3<f64>| {
+        let r = radial(p);
+        axis.cross(&anterior)
+            .dot(&r)
+            .atan2(anterior.dot(&r))
+            .rem_euclid(std::f64::consts::TAU)
+    };
+    let mut angles: Vec<f64> = meniscus.vertices.iter().map(|p| angle(p, &axis)).collect();
+    angles.sort_by(f64::total_cmp);
+    let (mut gap, mut gap_end) = (
+        angles[0] + std::f64::consts::TAU - angles[angles.len() - 1],
+        angles[0],
+    );
+    for w in angles.windows(2) {
+        if w[1] - w[0] > gap {
+            (gap, gap_end) = (w[1] - w[0], w[1]);
+        }
+    }
+    let gap_start = (gap_end - gap).rem_euclid(std::f64::consts::TAU);
+    // Number from the anterior horn: the gap edge nearer the anterior direction.
+    let closeness = |a: f64| a.cos(); // anterior is angle 0
+    let mut start = gap_end;
+    if closeness(gap_start) > closeness(gap_end) {
+        axis = -axis; // go the other way round: the anterior horn's edge becomes the start
+        start = (std::f64::consts::TAU - gap_start).rem_euclid(std::f64::consts::TAU);
+    }
+    let span = std::f64::consts::TAU - gap;
+    let step = options.wedge_angle_deg.to_radians();
+    let count = (span / step).ceil().max(1.0) as usize;
+    let mut bounds: Vec<f64> = (0..=count).map(|k| start + step * k as f64).collect();
+    // The last boundary goes a little past the meniscus.
+    *bounds.last_mut().expect("two bounds at least") = start + span + 1e-3;
+    bounds[0] = start - 1e-3;
+    let cut_sector = |a: f64, b: f64| -> Result<TriMesh, CuttingError> {
+        let err = |source| CuttingError::Cut {
+            what: what.into(),
+            source,
+        };
+        let reference = anterior;
+        let lower = half_plane(axis_point, &axis, &reference, a);
+        let upper = half_plane(axis_point, &axis, &reference, b);
+        let first = cut(meniscus, &lower, true, options.snap_mm).map_err(err)?;
+        if first.triangles.is_empty() {
+            return Ok(first);
+        }
+        cut(&first, &upper, false, options.snap_mm).map_err(err)
+    };
+    let mut pieces: Vec<TriMesh> = bounds
+        .windows(2)
+        .map(|w| cut_sector(w[0], w[1]))
+        .collect::<Result<_, _>>()?;
+    let mut merged = 0;
+    let median = |pieces: &[TriMesh]| {
+        let mut v: Vec<f64> = pieces.iter().map(measure::signed_volume).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for end in [true, false] {
+        if pieces.len() < 3 {
+            break;
+        }
+        let (i, j) = if end {
+            (0, 1)
+        } else {
+            (pieces.len() - 1, pieces.len() - 2)
+        };
+        if measure::signed_volume(&pieces[i]) < options.sliver_fraction * median(&pieces) {
+            let (a, b) = if end {
+                (bounds[0], bounds[2])
+            } else {
+                (bounds[bounds.len() - 3], bounds[bounds.len() - 1])
+            };
+            pieces[j] = cut_sector(a, b)?;
+            pieces.remove(i);
+            bounds.remove(if end { 1 } else { bounds.len() - 2 });
+            merged += 1;
+        }
+    }
+    let whole = measure::signed_volume(meniscus);
+    let total: f64 = pieces.iter().map(measure::signed_volume).sum();
+    check_balance(what, total, whole)?;
+    let k = pieces.len();
+    let wedges = pieces
+        .into_iter()
+        .enumerate()
+        .map(|(i, mesh)| {
+            let c = mesh
+                .vertices
+                .iter()
+                .fold(Vector3::zeros(), |a, p| a + p.coords)
+                / mesh.vertices.len().max(1) as f64;
+            Wedge {
+                number: i + 1,
+                start_deg: (bounds[i] - start).to_degrees().max(0.0),
+                end_deg: ((bounds[i + 1] - start).to_degrees()).min(span.to_degrees()),
+                volume_mm3: measure::signed_volume(&mesh),
+                centroid_mm: c.into(),
+                neighbours: [i.checked_sub(1), (i + 1 < k).then_some(i + 1)]
+                    .into_iter()
+                    .flatten()
+                    .map(|j| j + 1)
+                    .collect(),
+                mesh,
+            }
+        })
+        .collect::<Vec<_>>();
+    Ok(Wedges {
+        axis_point_mm: axis_point.coords.into(),
+        axis_direction: axis.into(),
+        radius_mm: radius,
+        wedge_angle_deg: options.wedge_angle_deg,
+        span_deg: span.to_degrees(),
+        count: wedges.len(),
+        merged_slivers: merged,
+        whole_volume_mm3: whole,
+        wedges,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::topology;
+
+    /// A torus section (a "C": 270° of a ring of radius 15 mm, tube 2 mm) about FemCS X
+    /// through (0, 0, 20), its opening towards −Y, with flat end caps.
+    fn c_ring() -> TriMesh {
+        let (n, m) = (135u32, 24u32);
+        let (start, span) = (-45f64.to_radians(), 270f64.to_radians());
+        let centre = Vector3::new(0.0, 0.0, 20.0);
+        // Angle φ about +X from +Z: direction (0, −sin φ, cos φ)... chosen so that φ = 270°
+        // (the middle of the gap at −45°…−135°) points to −Y.
+        let dir = |phi: f64| Vector3::new(0.0, phi.sin(), phi.cos());
+        let mut mesh = TriMesh::default();
+        for i in 0..=n {
+            let phi = start + span * f64::from(i) / f64::from(n);
+            for j in 0..m {
+                let v = f64::from(j) / f64::from(m) * std::f64::consts::TAU;
+                let p = centre + dir(phi) * (15.0 + 2.0 * v.cos()) + Vector3::x() * (2.0 * v.sin());
+                mesh.vertices.push(Point3::from(p));
+            }
+        }
+        let id = |i: u32, j: u32| i * m + (j % m);
+        for i in 0..n {
+            for j in 0..m {
+                let (a, b, c, d) = (id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+                mesh.triangles.push([a, c, b]);
+                mesh.triangles.push([a, d, c]);
+            }
+        }
+        for (i, flip) in [(0, true), (n, false)] {
+            let c = mesh.vertices.len() as u32;
+            mesh.vertices.push(Point3::from(
+                centre + dir(start + span * f64::from(i) / f64::from(n)) * 15.0,
+            ));
+            for j in 0..m {
+                let (a, b) = (id(i, j), id(i, j + 1));
+                mesh.triangles
+                    .push(if flip { [c, b, a] } else { [c, a, b] });
+            }
+        }
+        if measure::signed_volume(&mesh) < 0.0 {
+            mesh.flip();
+        }
+        mesh
+    }
+
+    #[test]
+    fn wedges_of_a_torus_section_close_and_add_up() {
+        let c = c_ring();
+        assert!(topology::check(&c).is_closed_manifold());
+        let whole = measure::signed_volume(&c);
+        // The centroid of a 270° arc lies R sin(135°)/(3π/4) from the ring's centre, away from
+        // the gap (+Y); this offset (towards the midline, −Y) puts the axis on the centre.
+        let half = 135f64.to_radians();
+        let options = CutOptions {
+            center_offset_mm: 15.0 * half.sin() / half,
+            ..Default::default()
+        };
+        let w = wedges("c", &c, Vector3::z(), &options).unwrap();
+        let total: f64 = w.wedges.iter().map(|x| x.volume_mm3).sum();
+        assert!((total - whole).abs() < 1e-6 * whole);
+        for x in &w.wedges {
+            let check = topology::check(&x.mesh);
+            assert!(
+                check.watertight && check.manifold && check.consistently_oriented,
+                "wedge {}: {check:?}",
+                x.number
+            );
+        }
+        eprintln!(
+            "span {:.1}°, {} wedges, {} merged",
+            w.span_deg, w.count, w.merged_slivers
+        );
+        assert!((w.span_deg - 270.0).abs() < 1.0, "{}", w.span_deg);
+        assert_eq!(w.count, 27);
+        for (angle, expected) in [(5.0, 2.0), (10.0, 1.0), (15.0, 2.0 / 3.0)] {
+            let o = CutOptions {
+                wedge_angle_deg: angle,
+                ..options.clone()
+            };
+            let n = wedges("c", &c, Vector3::z(), &o).unwrap().count as f64;
+            let at10 = w.count as f64;
+            assert!(
+                (n - at10 * expected).abs() <= 2.0,
+                "{angle}°: {n} wedges vs {at10} at 10°"
+            );
+        }
+        // Neighbours: a chain.
+        assert_eq!(w.wedges[0].neighbours, vec![2]);
+        assert_eq!(w.wedges[1].neighbours, vec![1, 3]);
+    }
+}
