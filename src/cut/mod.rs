@@ -79,6 +79,8 @@ pub struct Split {
     pub medial_volume_mm3: f64,
     pub lateral_volume_mm3: f64,
     pub whole_volume_mm3: f64,
+    /// (medial + lateral − whole) / whole (%).
+    pub volume_balance_percent: f64,
     #[serde(skip)]
     pub medial: TriMesh,
     #[serde(skip)]
@@ -178,6 +180,8 @@ pub struct Wedges {
     pub count: usize,
     pub merged_slivers: usize,
     pub whole_volume_mm3: f64,
+    /// (Σ wedges − whole) / whole (%).
+    pub volume_balance_percent: f64,
     pub wedges: Vec<Wedge>,
 }
 
@@ -326,6 +330,7 @@ pub fn wedges(
         count: wedges.len(),
         merged_slivers: merged,
         whole_volume_mm3: whole,
+        volume_balance_percent: (total - whole) / whole * 100.0,
         wedges,
     })
 }
