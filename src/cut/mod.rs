@@ -147,6 +147,7 @@ pub fn split_medial_lateral(
         medial_volume_mm3: vm,
         lateral_volume_mm3: vl,
         whole_volume_mm3: v,
+        volume_balance_percent: (vm + vl - v) / v * 100.0,
         medial,
         lateral,
     })
