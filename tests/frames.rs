@@ -210,6 +210,29 @@ fn lenhart2015_frames_and_equivariance() {
     )
     .unwrap();
     let (t2, _) = tibia_frame(&moved(Tissue::Tibia), &f2, &TibiaFrameOptions::default()).unwrap();
+    // Every mesh in FemCS is the same whichever way the scan lay (0.1 mm).
+    for t in [
+        Tissue::Femur,
+        Tissue::Tibia,
+        Tissue::FemoralCartilage,
+        Tissue::MedialMeniscus,
+    ] {
+        let n = stage
+            .meshes
+            .surfaces
+            .iter()
+            .position(|s| s.tissue == t)
+            .unwrap();
+        let original = &stage.meshes.smoothed[n].0;
+        let worst = original
+            .vertices
+            .iter()
+            .zip(&moved(t).vertices)
+            .map(|(a, b)| (femur.frame_from_scanner() * a - f2.frame_from_scanner() * b).norm())
+            .fold(0.0, f64::max);
+        eprintln!("equivariance {t} in FemCS: {worst:.2e} mm");
+        assert!(worst < 0.1);
+    }
     for (before, after, what) in [(&femur, &f2, "femur"), (&tibia, &t2, "tibia")] {
         let expected = motion * before.scanner_from_frame();
         let got = after.scanner_from_frame();
