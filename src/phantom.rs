@@ -296,6 +296,8 @@ pub struct TruthFrame {
 pub struct Specimen {
     pub labels: Volume<u8>,
     pub landmarks: BTreeMap<String, nalgebra::Point3<f64>>,
+    /// Two ends for each of the protocol's 45 fibres, scanner mm.
+    pub insertions: Vec<crate::io::points::Insertion>,
     pub truth: Truth,
 }
 
@@ -474,11 +476,219 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
             .into(),
         cartilage_split_normal: s(Vector3::x()).into(),
     };
+    let insertions = insertion_rules(&d)
+        .into_iter()
+        .map(|(fiber, body, seed, direction)| {
+            let label = standard_labels()[&body] as u8;
+            crate::io::points::Insertion {
+                fiber: fiber.to_string(),
+                body: body.name().to_string(),
+                point_mm: to_scanner(surface_point(&d, label, seed, direction)),
+                extra: Vec::new(),
+            }
+        })
+        .collect();
     Specimen {
         labels,
         landmarks,
+        insertions,
         truth,
     }
+}
+
+/// Where the ray from `seed` along `direction` leaves the body labelled `label` (found to
+/// 1 µm by bisection; a seed outside the body is first walked back into it).
+fn surface_point(
+    d: &Dimensions,
+    label: u8,
+    seed: Vector3<f64>,
+    direction: Vector3<f64>,
+) -> Vector3<f64> {
+    let dir = direction.normalize();
+    let inside = |p: &Vector3<f64>| knee_label(p, d) == label;
+    let mut a = seed;
+    let mut walked = 0.0;
+    while !inside(&a) && walked < 60.0 {
+        a -= dir * 0.25;
+        walked += 0.25;
+    }
+    let mut b = a;
+    while inside(&b) {
+        b += dir * 0.25;
+    }
+    for _ in 0..40 {
+        let m = (a + b) / 2.0;
+        if inside(&m) {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    a
+}
+
+/// The fibre ends of the phantom, by the protocol's anatomical descriptions, as (fibre, body,
+/// seed point, outward direction) in the right knee's anatomical frame: each end is where the
+/// ray leaves its body. Cruciates in the notch and the intercondylar areas; collaterals from
+/// the epicondyles (sMCL in two parts, through a proximal tibial point 10 mm below the
+/// plateau, to the tibial shaft); the posterior capsule and oblique ligament behind the
+/// condyles; meniscal horns to the intercondylar tibia; coronaries from the menisci's outer
+/// walls to the plateau rim 5 mm below.
+fn insertion_rules(d: &Dimensions) -> Vec<(&'static str, Tissue, Vector3<f64>, Vector3<f64>)> {
+    use Tissue::{Femur, Fibula, LateralMeniscus as Lm, MedialMeniscus as Mm, Tibia};
+    let [(cm, _), (cl, _)] = d.condyles();
+    let v = Vector3::new;
+    let top = d.plateau_top_z;
+    let mut rules = vec![];
+    // ACL: lateral condyle's notch wall, posterior, below the notch roof (z < −8) → anterior
+    // intercondylar area.
+    for (n, (y, z, tx, ty)) in [
+        (-6.0, -9.0, 1.0, 10.0),
+        (-9.0, -10.5, 4.0, 9.0),
+        (-7.5, -9.5, 2.0, 11.5),
+        (-10.0, -12.0, 3.5, 6.5),
+        (-12.0, -13.0, 5.0, 7.5),
+        (-9.0, -14.0, 2.5, 5.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let name = ["ACL_1", "ACL_2", "ACL_3", "ACL_4", "ACL_5", "ACL_6"][n];
+        rules.push((name, Femur, v(cl.x - 5.0, y, z), v(-1.0, 0.0, 0.0)));
+        rules.push((name, Tibia, v(tx, ty, top - 2.0), v(0.0, 0.0, 1.0)));
+    }
+    // PCL: medial condyle's notch wall, anterior → posterior intercondylar area.
+    for (n, (y, z, tx, ty)) in [
+        (4.0, -9.0, -2.0, -19.0),
+        (6.0, -10.0, -1.0, -20.0),
+        (2.0, -11.0, 0.0, -21.0),
+        (8.0, -12.0, 1.0, -19.5),
+        (0.0, -9.5, -1.5, -22.0),
+        (-2.0, -11.5, 0.5, -22.5),
+        (3.0, -13.5, 1.5, -21.5),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let name = [
+            "PCL_1", "PCL_2", "PCL_3", "PCL_4", "PCL_5", "PCL_6", "PCL_7",
+        ][n];
+        rules.push((name, Femur, v(cm.x + 5.0, y, z), v(1.0, 0.0, 0.0)));
+        rules.push((name, Tibia, v(tx, ty, top - 2.0), v(0.0, 0.0, 1.0)));
+    }
+    // sMCL: medial epicondyle → proximal tibial point (10 mm below the plateau) → shaft.
+    for (n, y) in [4.0, 0.0, -4.0].into_iter().enumerate() {
+        let (prox, dist) = (
+            ["sMCL_Prox_A", "sMCL_Prox_C", "sMCL_Prox_P"][n],
+            ["sMCL_Dist_A", "sMCL_Dist_C", "sMCL_Dist_P"][n],
+        );
+        let middle = (v(-20.0, y, top - 10.0), v(-1.0, 0.0, 0.0));
+        rules.push((
+            prox,
+            Femur,
+            cm + v(0.0, y * 0.5, 4.0),
+            v(-1.0, y * 0.05, 0.2),
+        ));
+        rules.push((prox, Tibia, middle.0, middle.1));
+        rules.push((dist, Tibia, middle.0, middle.1));
+        rules.push((dist, Tibia, v(-5.0, y * 0.6, -85.0), v(-1.0, 0.0, 0.0)));
+    }
+    // POL: posterior of the medial epicondyle → posteromedial plateau rim.
+    for (n, (a, b)) in [(0.3, -3.0), (0.5, -6.0), (0.7, -9.0)]
+        .into_iter()
+        .enumerate()
+    {
+        let name = ["POL_A", "POL_C", "POL_P"][n];
+        rules.push((name, Femur, cm, v(-1.0, -a, 0.4)));
+        rules.push((
+            name,
+            Tibia,
+            v(-25.0, -12.0 + b, top - 3.0),
+            v(-0.6, -1.0, 0.0),
+        ));
+    }
+    // Lateral side: LCL and ALL from the lateral epicondyle, FFL from behind it.
+    rules.push(("LCL", Femur, cl, v(1.0, 0.0, 0.1)));
+    rules.push(("LCL", Fibula, v(36.0, -18.0, -42.0), v(0.3, 0.2, 1.0)));
+    rules.push(("ALL", Femur, cl, v(1.0, 0.25, 0.1)));
+    rules.push(("ALL", Tibia, v(25.0, 12.0, top - 5.0), v(1.0, 0.6, 0.0)));
+    rules.push(("FFL", Femur, cl, v(0.6, -1.0, 0.4)));
+    rules.push(("FFL", Fibula, v(36.0, -18.0, -42.0), v(0.2, -1.0, 0.5)));
+    // Posterior capsule: behind each condyle, up the femur → posterior plateau rim.
+    for (n, x) in [-30.0, -22.0, -12.0].into_iter().enumerate() {
+        let name = ["PMC_M", "PMC_C", "PMC_L"][n];
+        rules.push((name, Femur, v(x, 0.0, 14.0), v(0.0, -1.0, 0.3)));
+        rules.push((name, Tibia, v(x, -15.0, top - 2.0), v(0.0, -1.0, 0.0)));
+    }
+    for (n, x) in [12.0, 21.0, 30.0].into_iter().enumerate() {
+        let name = ["PLC_M", "PLC_C", "PLC_L"][n];
+        rules.push((name, Femur, v(x, 0.0, 14.0), v(0.0, -1.0, 0.3)));
+        rules.push((name, Tibia, v(x, -15.0, top - 2.0), v(0.0, -1.0, 0.0)));
+    }
+    rules.push(("OPL_PL", Femur, v(21.0, 0.0, 12.0), v(0.0, -1.0, 0.3)));
+    rules.push((
+        "OPL_PL",
+        Tibia,
+        v(-22.0, -15.0, top - 2.0),
+        v(0.0, -1.0, 0.0),
+    ));
+    rules.push(("OPL_DL", Femur, v(21.0, 0.0, 12.0), v(0.0, -1.0, 0.3)));
+    rules.push((
+        "OPL_DL",
+        Tibia,
+        v(-5.0, -15.0, top - 4.0),
+        v(0.0, -1.0, 0.0),
+    ));
+    // Menisci: horns towards the intercondylar tibia; coronaries from the outer wall, low, to
+    // the rim 5 mm below the plateau, radially outward from the plateau's centre.
+    let ring = |centre_x: f64, angle_deg: f64, rho: f64| {
+        let a = angle_deg.to_radians();
+        v(centre_x + rho * a.cos(), rho * a.sin(), 0.0)
+    };
+    for (name, body, centre, angle, tibia_at) in [
+        ("MM_AntHorn", Mm, -20.0, 60.0, v(-6.0, 16.0, 0.0)),
+        ("MM_PostHorn", Mm, -20.0, -60.0, v(-6.0, -16.0, 0.0)),
+        ("LM_AntHorn", Lm, 20.0, 150.0, v(4.0, 11.0, 0.0)),
+        ("LM_PostHorn", Lm, 20.0, -150.0, v(4.0, -11.0, 0.0)),
+    ] {
+        let p = ring(centre, angle, 15.5);
+        rules.push((name, body, p + v(0.0, 0.0, top + 0.5), v(0.0, 0.0, 1.0)));
+        rules.push((
+            name,
+            Tibia,
+            tibia_at + v(0.0, 0.0, top - 2.0),
+            v(0.0, 0.0, 1.0),
+        ));
+    }
+    for (name, angle) in [
+        ("MM_AntMeniscLat", 80.0),
+        ("MM_AntMeniscMed", 110.0),
+        ("MM_MedMeniscAnt", 140.0),
+        ("MM_MedMeniscCent", 180.0),
+        ("MM_MedMeniscPost", 220.0),
+        ("MM_PostMeniscMed", 250.0),
+        ("MM_PostMeniscLat", 280.0),
+    ] {
+        let p = ring(-20.0, angle, 16.0);
+        let radial = (ring(-20.0, angle, 1.0) - v(-20.0, 0.0, 0.0)).normalize();
+        rules.push((name, Mm, p + v(0.0, 0.0, top + 0.6), radial));
+        let below = v(p.x, p.y, 0.0) * 0.8 + v(0.0, 0.0, top - 5.0);
+        rules.push((name, Tibia, below, v(p.x, p.y, 0.0)));
+    }
+    let p = ring(20.0, -45.0, 16.0);
+    rules.push((
+        "LM_LatCoron",
+        Lm,
+        p + v(0.0, 0.0, top + 0.6),
+        v(1.0, -1.0, 0.0),
+    ));
+    rules.push((
+        "LM_LatCoron",
+        Fibula,
+        v(36.0, -18.0, -42.0),
+        v(-0.2, 0.3, 1.0),
+    ));
+    rules
 }
 
 /// Write a specimen directory: `labels.nii.gz`, `landmarks.csv`, `truth.json` and a
@@ -491,12 +701,19 @@ pub fn write_specimen(dir: &Path, name: &str, specimen: &Specimen) -> std::io::R
     )?;
     let truth = serde_json::to_vec_pretty(&specimen.truth).expect("truth serialises");
     crate::io::atomic::write_bytes(&dir.join("truth.json"), &truth)?;
+    let header: Vec<String> = ["fiber", "body", "x_mm", "y_mm", "z_mm"]
+        .map(String::from)
+        .to_vec();
+    crate::io::atomic::write_bytes(
+        &dir.join("insertions.csv"),
+        crate::io::points::insertions_csv(&header, &specimen.insertions).as_bytes(),
+    )?;
     let side_name = match specimen.truth.side {
         Side::Left => "left",
         Side::Right => "right",
     };
     let mut text = format!(
-        "[specimen]\nname = \"{name}\"\nside = \"{side_name}\"\n\n[input]\nlabels = \"labels.nii.gz\"\nlandmarks = \"landmarks.csv\"\n\n[input.tissues]\n"
+        "[specimen]\nname = \"{name}\"\nside = \"{side_name}\"\n\n[input]\nlabels = \"labels.nii.gz\"\nlandmarks = \"landmarks.csv\"\ninsertions = \"insertions.csv\"\n\n[input.tissues]\n"
     );
     for (tissue, label) in standard_labels() {
         text.push_str(&format!("{tissue} = {label}\n"));

@@ -113,6 +113,46 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         assert!((2.0 * ellipse.semi_minor_mm - axes[1].as_f64().unwrap()).abs() < 1.0);
     }
 
+    let surface = |t: Tissue| {
+        &right.meshes.smoothed[right
+            .meshes
+            .surfaces
+            .iter()
+            .position(|s| s.tissue == t)
+            .unwrap()]
+        .0
+    };
+    // Insertions: the protocol's 45 fibres, two ends each, on their bodies' surfaces (within
+    // one voxel of the extracted bone or meniscus surface).
+    let (_, rows) =
+        kneeprep::io::points::read_insertions(&dir_r.join("specimen/insertions.csv")).unwrap();
+    assert_eq!(rows.len(), 90);
+    let mut fibres: std::collections::BTreeMap<&str, usize> = Default::default();
+    for r in &rows {
+        *fibres.entry(r.fiber.as_str()).or_default() += 1;
+    }
+    assert_eq!(fibres.len(), 45);
+    assert!(fibres.values().all(|&n| n == 2));
+    let mut worst: f64 = 0.0;
+    for r in &rows {
+        let tissue = Tissue::ALL
+            .into_iter()
+            .find(|t| t.name() == r.body)
+            .unwrap();
+        let field = DistanceField::new(surface(tissue)).unwrap();
+        let mut probe = kneeprep::mesh::TriMesh::default();
+        probe.vertices.push(r.point_mm);
+        let d = field.distances(&probe)[0];
+        worst = worst.max(d);
+        assert!(
+            d < 0.84,
+            "{} on {}: {d:.2} mm from the surface",
+            r.fiber,
+            r.body
+        );
+    }
+    eprintln!("insertions: 90 ends, at most {worst:.2} mm from their surfaces");
+
     // The cartilage split plane: within 1 mm of the notch's mid-plane.
     let truth_point = Point3::from(v3(&truth_r["cartilage_split_point_mm"]));
     let y_truth = (right.femur.frame_from_scanner() * truth_point).y;
@@ -160,15 +200,6 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
     assert!(tea_error < 6.0);
 
     // Disjoint: no cartilage or meniscus vertex deeper than a voxel inside a bone.
-    let surface = |t: Tissue| {
-        &right.meshes.smoothed[right
-            .meshes
-            .surfaces
-            .iter()
-            .position(|s| s.tissue == t)
-            .unwrap()]
-        .0
-    };
     for (soft, bone) in [
         (Tissue::FemoralCartilage, Tissue::Femur),
         (Tissue::MedialTibialCartilage, Tissue::Tibia),
