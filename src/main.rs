@@ -81,6 +81,9 @@ enum Command {
         /// 0: nominal sizes; other seeds vary each dimension within ±5 %.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Turn the specimen in the scanner by this angle (deg).
+        #[arg(long, default_value_t = 0.0)]
+        pose_deg: f64,
     },
     /// Generate the built-in demo specimen and run the pipeline on it.
     Demo {
@@ -205,6 +208,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             spacing_mm,
             oblique_deg,
             seed,
+            pose_deg,
         } => {
             let side = match side {
                 SideArg::Left => Side::Left,
@@ -216,6 +220,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 spacing_mm,
                 oblique_deg,
                 seed,
+                pose_deg,
             });
             phantom::write_specimen(&out, "phantom", &generated)
                 .map_err(kneeprep::error::output(&out))?;

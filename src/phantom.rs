@@ -94,6 +94,9 @@ pub struct PhantomOptions {
     /// 0 gives the nominal sizes; any other seed scales each dimension by a factor in
     /// [0.95, 1.05], deterministically.
     pub seed: u64,
+    /// The whole specimen turned by this angle (deg) about the scanner axis (0.3, 1, 0.2)
+    /// (about the offset point), so that the knee does not sit square in the scanner.
+    pub pose_deg: f64,
 }
 
 impl Default for PhantomOptions {
@@ -102,6 +105,7 @@ impl Default for PhantomOptions {
             side: Side::Right,
             spacing_mm: 0.6,
             oblique_deg: 0.0,
+            pose_deg: 0.0,
             seed: 0,
         }
     }
@@ -311,9 +315,14 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
     };
     // Anatomical → scanner: the left knee is the mirror image in x, then a fixed offset.
     let offset = Vector3::new(4.0, -11.0, 23.0);
-    let to_scanner = |a: Vector3<f64>| Point3::from(Vector3::new(mirror * a.x, a.y, a.z) + offset);
+    let pose = Rotation3::from_axis_angle(
+        &nalgebra::Unit::new_normalize(Vector3::new(0.3, 1.0, 0.2)),
+        options.pose_deg.to_radians(),
+    );
+    let to_scanner =
+        |a: Vector3<f64>| Point3::from(pose * Vector3::new(mirror * a.x, a.y, a.z) + offset);
     let to_anatomical = |p: &Point3<f64>| {
-        let q = p.coords - offset;
+        let q = pose.inverse() * (p.coords - offset);
         Vector3::new(mirror * q.x, q.y, q.z)
     };
     // An oblique, anisotropic grid covering the anatomical box with 3 mm to spare.
@@ -370,7 +379,7 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
     .collect();
 
     // Frames by the protocol's definitions, from the analytic geometry.
-    let s = |a: Vector3<f64>| Vector3::new(mirror * a.x, a.y, a.z);
+    let s = |a: Vector3<f64>| pose * Vector3::new(mirror * a.x, a.y, a.z);
     let y = (lateral_epicondyle - medial_sulcus).normalize();
     let midpoint = (lateral_epicondyle + medial_sulcus) / 2.0;
     let x0 = (midpoint - shaft_top).normalize();

@@ -72,6 +72,7 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         PhantomOptions {
             oblique_deg: 20.0,
             seed: 7,
+            pose_deg: 25.0,
             ..base
         },
     );
