@@ -74,19 +74,7 @@ fn surface_of(
             &(case.rotation.inverse() * (p.coords - case.rotation * centre)),
         ))
     });
-    let segmentation = Segmentation::from_labels(
-        &labels,
-        &std::collections::BTreeMap::from([(Tissue::Femur, 1)]),
-    )
-    .unwrap();
-    let surfaces = extract_surfaces(
-        &segmentation,
-        &WrapOptions::default(),
-        &SurfaceOptions::default(),
-        &|_| {},
-    )
-    .unwrap();
-    surfaces.into_iter().next().unwrap().mesh
+    common::single_surface(&labels, Tissue::Femur).mesh
 }
 
 fn assert_shape(case: &Case, what: &str, mesh: &kneeprep::mesh::TriMesh, volume: f64, area: f64) {

@@ -6,7 +6,6 @@ mod common;
 use kneeprep::mesh::{measure, topology, TriMesh};
 use kneeprep::phantom;
 use kneeprep::smooth::{smooth, Recipe, RelaxMethod, SmoothFailure};
-use kneeprep::surface::{extract_surfaces, wrap::WrapOptions, Segmentation, SurfaceOptions};
 use kneeprep::tissue::Tissue;
 use nalgebra::{Point3, Vector3};
 
@@ -19,20 +18,7 @@ fn surface(spacing: f64, half: f64, inside: impl Fn(&Vector3<f64>) -> bool + Syn
         false,
     );
     let labels = phantom::voxelize(dims, affine, |p| u8::from(inside(&p.coords)));
-    let segmentation = Segmentation::from_labels(
-        &labels,
-        &std::collections::BTreeMap::from([(Tissue::FemoralCartilage, 1)]),
-    )
-    .unwrap();
-    extract_surfaces(
-        &segmentation,
-        &WrapOptions::default(),
-        &SurfaceOptions::default(),
-        &|_| {},
-    )
-    .unwrap()
-    .remove(0)
-    .mesh
+    common::single_surface(&labels, Tissue::FemoralCartilage).mesh
 }
 
 /// (max, RMS) of |distance to the origin − r| over the vertices.

@@ -1,11 +1,11 @@
 //! The wrap closes narrow gaps, keeps wide ones, fills cavities and drops specks — checked on
 //! the final surfaces and on what the report says.
 
+mod common;
+
 use kneeprep::mesh::measure;
 use kneeprep::phantom;
-use kneeprep::surface::{
-    extract_surfaces, wrap::WrapOptions, Segmentation, SurfaceOptions, TissueSurface,
-};
+use kneeprep::surface::TissueSurface;
 use kneeprep::tissue::Tissue;
 use nalgebra::{Matrix3, Point3, Vector3};
 
@@ -17,19 +17,7 @@ fn extract(
     let affine =
         kneeprep::volume::affine(&Matrix3::from_diagonal_element(spacing), &Vector3::zeros());
     let labels = phantom::voxelize(dims, affine, |p| u8::from(inside(p)));
-    let segmentation = Segmentation::from_labels(
-        &labels,
-        &std::collections::BTreeMap::from([(Tissue::Tibia, 1)]),
-    )
-    .unwrap();
-    extract_surfaces(
-        &segmentation,
-        &WrapOptions::default(),
-        &SurfaceOptions::default(),
-        &|_| {},
-    )
-    .unwrap()
-    .remove(0)
+    common::single_surface(&labels, Tissue::Tibia)
 }
 
 /// A 20 × 20 × 20 mm block with a slot of `width` mm cut 10 mm deep into its top. Every face

@@ -38,3 +38,22 @@ pub fn kneeprep(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// The one surface of a single-tissue label volume (label 1 = `tissue`), default options.
+pub fn single_surface(
+    labels: &kneeprep::volume::Volume<u8>,
+    tissue: kneeprep::tissue::Tissue,
+) -> kneeprep::surface::TissueSurface {
+    use kneeprep::surface::{extract_surfaces, wrap::WrapOptions, Segmentation, SurfaceOptions};
+    let segmentation =
+        Segmentation::from_labels(labels, &std::collections::BTreeMap::from([(tissue, 1)]))
+            .unwrap();
+    extract_surfaces(
+        &segmentation,
+        &WrapOptions::default(),
+        &SurfaceOptions::default(),
+        &|_| {},
+    )
+    .unwrap()
+    .remove(0)
+}
