@@ -161,15 +161,16 @@ impl Pipeline {
     fn validate(&self) -> Result<(), String> {
         self.segmentation_source()?;
         let w = &self.wrap;
-        if !(w.gap_closing_mm >= 0.0 && w.gap_closing_mm.is_finite()) {
+        // Upper bounds keep the padded working boxes (closing radius on every side) sane.
+        if !(0.0..=20.0).contains(&w.gap_closing_mm) {
             return Err(format!(
-                "[wrap] gap_closing_mm is {}, expected a finite value ≥ 0",
+                "[wrap] gap_closing_mm is {}, expected 0 to 20 mm",
                 w.gap_closing_mm
             ));
         }
-        if !(w.smallest_detail_mm >= 0.0 && w.smallest_detail_mm.is_finite()) {
+        if !(0.0..=10.0).contains(&w.smallest_detail_mm) {
             return Err(format!(
-                "[wrap] smallest_detail_mm is {}, expected a finite value ≥ 0",
+                "[wrap] smallest_detail_mm is {}, expected 0 to 10 mm",
                 w.smallest_detail_mm
             ));
         }

@@ -47,7 +47,8 @@ fn signed_angle(from: &Vector3<f64>, to: &Vector3<f64>, axis: &Vector3<f64>) -> 
     from.cross(to).dot(axis).atan2(from.dot(to))
 }
 
-/// The coordinates of the tibia relative to the femur, from the poses of their frames.
+/// The coordinates of the tibia relative to the femur, from the poses of their frames. All
+/// NaN when the tibial long axis is parallel to the femoral flexion axis (no JCS exists).
 pub fn coordinates(
     world_from_femcs: &Isometry3<f64>,
     world_from_tibcs: &Isometry3<f64>,
@@ -56,15 +57,19 @@ pub fn coordinates(
     let femcs_from_tibcs = world_from_femcs.inverse() * world_from_tibcs;
     let r = femcs_from_tibcs.rotation.to_rotation_matrix();
     let (e1, e3) = (Vector3::y(), r.matrix().column(0).into_owned());
-    let e2 = e3.cross(&e1).normalize();
+    let e2 = e3
+        .cross(&e1)
+        .try_normalize(1e-12)
+        .unwrap_or(Vector3::repeat(f64::NAN));
     let alpha = signed_angle(&Vector3::z(), &e2, &e1);
     let beta = e1.dot(&e3).clamp(-1.0, 1.0).asin();
     let gamma = signed_angle(&e2, &r.matrix().column(2).into_owned(), &e3);
     let d = femcs_from_tibcs.translation.vector;
+    // e1, e2, e3 span space unless the tibial axis lies along the flexion axis (90° of
+    // varus), where the decomposition does not exist: NaN then, for the caller to refuse.
     let q = Matrix3::from_columns(&[e1, e2, e3])
         .try_inverse()
-        .expect("e1, e2, e3 span space below 90° of varus")
-        * d;
+        .map_or(Vector3::repeat(f64::NAN), |inverse| inverse * d);
     let s = side_sign(side);
     JointCoordinates {
         flexion_rad: s * alpha,
@@ -178,6 +183,19 @@ mod tests {
                 "{side:?} {c:?}"
             );
         }
+    }
+
+    #[test]
+    fn no_joint_coordinates_along_the_flexion_axis() {
+        let femur = right_femur();
+        // The tibial X along the femoral Y: 90° of varus.
+        let tibia = femur
+            * Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+            );
+        let c = coordinates(&femur, &tibia, Side::Right);
+        assert!(c.proximal_mm.is_nan() && c.flexion_rad.is_nan());
     }
 
     #[test]

@@ -120,11 +120,18 @@ pub fn kinematics(
                     )
                 })
             };
-            Ok(coordinates(
+            let c = coordinates(
                 &(pose(femur_body)? * femur_in_body),
                 &(pose(tibia_body)? * tibia_in_body),
                 side,
-            ))
+            );
+            if !c.proximal_mm.is_finite() {
+                return Err(fail(
+                    poses_path,
+                    format!("row {}: the tibial long axis lies along the femoral flexion axis, no joint coordinates exist", row.time),
+                ));
+            }
+            Ok(c)
         })
         .collect()
 }
