@@ -187,13 +187,13 @@ const TIBIAL_SHAFT_BOTTOM: f64 = -110.0;
 /// Sizes are adult (plateau 76 × 50 mm, condyles 42 and 39 mm across, cartilage 2–2.5 mm);
 /// the medial condyle is the larger, a notch separates the condyles, the menisci are C-shaped
 /// wedges 13–17 mm from each plateau centre (the lateral one more closed), the patella lies
-/// anterior with its cartilage behind, the fibular head posterolateral. Not modelled: the
-/// trochlear groove, the tibial spines, the plateaus' concavity.
+/// anterior with its cartilage behind, the fibular head posterolateral. A trochlear groove
+/// with its cartilage, a concave medial and a flat lateral plateau, and two tibial spines.
 pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
     let labels = standard_labels();
     let l = |t: Tissue| labels[&t] as u8;
     let condyles = d.condyles();
-    let in_femur = condyles.iter().any(|(c, r)| (p - c).norm() <= *r)
+    let femur_raw = condyles.iter().any(|(c, r)| (p - c).norm() <= *r)
         || in_ellipsoid(
             p,
             Vector3::new(0.0, -2.0, 14.0),
@@ -202,17 +202,42 @@ pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
         || (p.z >= 10.0
             && p.z <= FEMORAL_SHAFT_TOP
             && Vector3::new(p.x, p.y, 0.0).norm() <= d.femoral_shaft_radius);
-    if in_femur {
+    // The trochlear groove: a cylinder along z, 12 mm in radius, 27 mm anterior of the notch,
+    // carved into the front of the femur; its outer 2.5 mm is trochlear cartilage.
+    let [(cm, rm), (cl, rl)] = condyles;
+    let notch_x = (cm.x + rm + cl.x - rl) / 2.0;
+    let groove = Vector3::new(p.x - notch_x, p.y - 27.0, 0.0).norm();
+    let in_groove = p.y > 10.0 && (-12.0..=30.0).contains(&p.z) && groove < 12.0;
+    if femur_raw && !in_groove {
         return l(Tissue::Femur);
     }
-    let in_tibia = if p.z <= d.plateau_top_z && p.z >= -45.0 {
-        let (a, b) = d.plateau(p.z);
-        (p.x / a).powi(2) + (p.y / b).powi(2) <= 1.0
-    } else {
-        p.z < -45.0
-            && p.z >= TIBIAL_SHAFT_BOTTOM
-            && Vector3::new(p.x, p.y, 0.0).norm() <= 14.0 + 0.107 * (p.z - TIBIAL_SHAFT_BOTTOM)
-    };
+    if femur_raw && groove >= 12.0 - d.femoral_cartilage {
+        return l(Tissue::FemoralCartilage);
+    }
+    // The medial plateau is a dish 1 mm deep over the cartilage's 13 mm radius; the lateral
+    // one is flat; two tibial spines (cones 3 mm in radius, 5 mm high) stand between them.
+    let medial_rho = Vector3::new(p.x + 20.0, p.y, 0.0).norm();
+    let top_here = d.plateau_top_z
+        - if medial_rho < 13.0 {
+            1.0 * (1.0 - medial_rho * medial_rho / 169.0)
+        } else {
+            0.0
+        };
+    let spine = [-4.0, 4.0]
+        .iter()
+        .map(|x| Vector3::new(p.x - x, p.y, 0.0).norm())
+        .any(|rho| {
+            rho < 3.0 && p.z > d.plateau_top_z && p.z <= d.plateau_top_z + 5.0 * (1.0 - rho / 3.0)
+        });
+    let in_tibia = spine
+        || if p.z <= top_here && p.z >= -45.0 {
+            let (a, b) = d.plateau(p.z);
+            (p.x / a).powi(2) + (p.y / b).powi(2) <= 1.0
+        } else {
+            p.z < -45.0
+                && p.z >= TIBIAL_SHAFT_BOTTOM
+                && Vector3::new(p.x, p.y, 0.0).norm() <= 14.0 + 0.107 * (p.z - TIBIAL_SHAFT_BOTTOM)
+        };
     if in_tibia {
         return l(Tissue::Tibia);
     }
@@ -252,7 +277,8 @@ pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
     ] {
         let r = Vector3::new(p.x - x, p.y, 0.0);
         let ring = r.norm();
-        if p.z > top && p.z <= top + d.tibial_cartilage && ring <= 13.0 {
+        let base = if x < 0.0 { top_here } else { top };
+        if p.z > base && p.z <= base + d.tibial_cartilage && ring <= 13.0 {
             return l(cartilage);
         }
         let towards_notch = -x.signum() * r.x / ring.max(1e-9) > opening_cos;
@@ -278,6 +304,11 @@ pub struct Truth {
     /// voxels on a label boundary sampled 4 × 4 × 4 and the others whole (within 1 % for these
     /// large or thick tissues at the default spacing).
     pub volumes_mm3: BTreeMap<Tissue, f64>,
+    /// Surface areas (mm²) where the shape has a closed form: the tibial plates (the medial
+    /// one's dish by quadrature), the menisci, the patella (Knud Thomsen's ellipsoid formula,
+    /// within 1.1 %). The unions of primitives (femur, tibia, fibula, cartilage shells) have
+    /// none and are left out.
+    pub areas_mm2: BTreeMap<Tissue, f64>,
     pub femur_frame: TruthFrame,
     pub tibia_frame: TruthFrame,
     /// The most contoured tibial ellipse's full axes (mm).
@@ -468,10 +499,12 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
     ] {
         volumes_mm3.insert(tissue, v);
     }
+    let areas_mm2 = closed_form_areas(&d);
     let truth = Truth {
         side: options.side,
         dimensions: d,
         volumes_mm3,
+        areas_mm2,
         femur_frame: frame(midpoint, x, y),
         tibia_frame: frame(
             Vector3::new(0.0, 0.0, d.plateau_widest_z),
@@ -503,6 +536,41 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
         insertions,
         truth,
     }
+}
+
+/// The closed-form areas listed in [`Truth::areas_mm2`].
+fn closed_form_areas(d: &Dimensions) -> BTreeMap<Tissue, f64> {
+    use std::f64::consts::{PI, TAU};
+    let (r, t) = (13.0, d.tibial_cartilage);
+    let side = TAU * r * t;
+    let flat = PI * r * r;
+    // The dish z = −c (1 − ρ²/r²): ∫ √(1 + (2cρ/r²)²) 2πρ dρ, midpoint rule (10⁴ steps).
+    let c = 1.0;
+    let n = 10_000;
+    let dish: f64 = (0..n)
+        .map(|i| {
+            let rho = r * (i as f64 + 0.5) / n as f64;
+            (1.0 + (2.0 * c * rho / (r * r)).powi(2)).sqrt() * TAU * rho * (r / n as f64)
+        })
+        .sum();
+    let wedge = |opening_cos: f64| {
+        let span = TAU - 2.0 * f64::acos(opening_cos);
+        let annulus = span * (17f64.powi(2) - 13f64.powi(2)) / 2.0;
+        let slope = (1.0 + (5.0f64 / 4.0).powi(2)).sqrt();
+        // bottom + sloped top + outer wall (5 mm) + two triangular ends (4 × 5 / 2 each)
+        annulus + slope * annulus + span * 17.0 * 5.0 + 2.0 * 10.0
+    };
+    let thomsen = |a: f64, b: f64, c: f64| {
+        let p = 1.6075f64;
+        4.0 * PI * (((a * b).powf(p) + (a * c).powf(p) + (b * c).powf(p)) / 3.0).powf(1.0 / p)
+    };
+    BTreeMap::from([
+        (Tissue::LateralTibialCartilage, 2.0 * flat + side),
+        (Tissue::MedialTibialCartilage, 2.0 * dish + side),
+        (Tissue::MedialMeniscus, wedge(0.6)),
+        (Tissue::LateralMeniscus, wedge(0.9)),
+        (Tissue::Patella, thomsen(20.0, 8.0, 18.0)),
+    ])
 }
 
 /// Where the ray from `seed` along `direction` leaves the body labelled `label` (found to

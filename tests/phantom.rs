@@ -108,6 +108,30 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
             );
             assert_eq!(s.report.wrap.shared_voxels, 0);
         }
+        // Areas where truth has them. The patella within 3 % (Thomsen's formula itself is good
+        // to 1.1 %). The 2 mm plates lose their sharp rims to the voxels and the smoothing, and
+        // a plate's side wall is as tall as 2 or 3 slices: 10 % (measured down to −7.1 % for
+        // the lateral plate at 0.84 mm slices). The menisci's inner edge thins to nothing, and
+        // the part thinner than a slice (a fifth of the wedge) is not in the voxels at all:
+        // their areas are reported, not bounded (measured about −23 %).
+        for (s, (mesh, _)) in stage.meshes.surfaces.iter().zip(&stage.meshes.smoothed) {
+            let Some(expected) = truth["areas_mm2"][s.tissue.name()].as_f64() else {
+                continue;
+            };
+            let a = kneeprep::mesh::measure::area(mesh);
+            let change = (a - expected) / expected * 100.0;
+            eprintln!("{what} {:<26} area {change:+.2} %", s.tissue.name());
+            let bound = match s.tissue {
+                Tissue::Patella => 3.0,
+                Tissue::MedialMeniscus | Tissue::LateralMeniscus => continue,
+                _ => 10.0,
+            };
+            assert!(
+                change.abs() < bound,
+                "{what} {} area: {a:.0} vs {expected:.0} mm²",
+                s.tissue
+            );
+        }
         let ellipse = &stage.tibia_diagnostics.slices[stage.tibia_diagnostics.chosen];
         let axes = &truth["tibial_ellipse_axes_mm"];
         assert!((2.0 * ellipse.semi_major_mm - axes[0].as_f64().unwrap()).abs() < 1.0);
