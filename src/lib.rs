@@ -14,6 +14,7 @@ pub mod mesh;
 pub mod phantom;
 pub mod pipeline;
 pub mod progress;
+pub mod report;
 pub mod smooth;
 pub mod surface;
 pub mod tissue;

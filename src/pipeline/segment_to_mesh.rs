@@ -4,6 +4,7 @@
 //! - `meshes/raw/<tissue>.stl`: the wrapped isosurface, scanner frame, mm;
 //! - `meshes/<tissue>.stl`: the smoothed mesh (stage 2), scanner frame, mm;
 //! - `mesh_report.json`: per tissue, what was measured;
+//! - `qc/<tissue>_slices.png`: three slices of the mask with the smoothed surface over them;
 //! - `resolved.toml`: the pipeline as it ran, every default filled in.
 //!
 //! Every result is computed before the first file is written, so a failing run writes nothing.
@@ -112,7 +113,14 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
         let path = meshes.join(format!("{name}.stl"));
         io::stl::write(&path, mesh, name, pipeline.mesh.stl).map_err(output(&path))?;
     }
-    timings.insert("write_meshes", clock.elapsed().as_secs_f64());
+    for (n, (s, (mesh, _))) in surfaces.iter().zip(&smoothed).enumerate() {
+        let picture = crate::report::slices::slice_overlay(&segmentation, n, mesh);
+        let path = out_dir
+            .join("qc")
+            .join(format!("{}_slices.png", s.tissue.name()));
+        io::atomic::write_bytes(&path, &io::picture::png(&picture)).map_err(output(&path))?;
+    }
+    timings.insert("write_meshes_and_pictures", clock.elapsed().as_secs_f64());
     let report = Report {
         kneeprep_version: env!("CARGO_PKG_VERSION"),
         specimen: &pipeline.specimen,

@@ -1,0 +1,3 @@
+//! Pictures a person checks a run with.
+
+pub mod slices;
