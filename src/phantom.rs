@@ -692,30 +692,27 @@ fn insertion_rules(d: &Dimensions) -> Vec<(&'static str, Tissue, Vector3<f64>, V
     rules.push(("FFL", Femur, cl, v(0.6, -1.0, 0.4)));
     rules.push(("FFL", Fibula, v(36.0, -18.0, -42.0), v(0.2, -1.0, 0.5)));
     // Posterior capsule: behind each condyle, up the femur → posterior plateau rim.
-    for (n, x) in [-30.0, -22.0, -12.0].into_iter().enumerate() {
-        let name = ["PMC_M", "PMC_C", "PMC_L"][n];
-        rules.push((name, Femur, v(x, 0.0, 14.0), v(0.0, -1.0, 0.3)));
-        rules.push((name, Tibia, v(x, -15.0, top - 2.0), v(0.0, -1.0, 0.0)));
+    // The oblique popliteal ligament runs from behind the lateral condyle across to the medial
+    // and central tibia.
+    for (name, femoral_x, tibial_x, tibial_drop) in [
+        ("PMC_M", -30.0, -30.0, 2.0),
+        ("PMC_C", -22.0, -22.0, 2.0),
+        ("PMC_L", -12.0, -12.0, 2.0),
+        ("PLC_M", 12.0, 12.0, 2.0),
+        ("PLC_C", 21.0, 21.0, 2.0),
+        ("PLC_L", 30.0, 30.0, 2.0),
+        ("OPL_PL", 21.0, -22.0, 2.0),
+        ("OPL_DL", 21.0, -5.0, 4.0),
+    ] {
+        let femoral_z = if name.starts_with("OPL") { 12.0 } else { 14.0 };
+        rules.push((name, Femur, v(femoral_x, 0.0, femoral_z), v(0.0, -1.0, 0.3)));
+        rules.push((
+            name,
+            Tibia,
+            v(tibial_x, -15.0, top - tibial_drop),
+            v(0.0, -1.0, 0.0),
+        ));
     }
-    for (n, x) in [12.0, 21.0, 30.0].into_iter().enumerate() {
-        let name = ["PLC_M", "PLC_C", "PLC_L"][n];
-        rules.push((name, Femur, v(x, 0.0, 14.0), v(0.0, -1.0, 0.3)));
-        rules.push((name, Tibia, v(x, -15.0, top - 2.0), v(0.0, -1.0, 0.0)));
-    }
-    rules.push(("OPL_PL", Femur, v(21.0, 0.0, 12.0), v(0.0, -1.0, 0.3)));
-    rules.push((
-        "OPL_PL",
-        Tibia,
-        v(-22.0, -15.0, top - 2.0),
-        v(0.0, -1.0, 0.0),
-    ));
-    rules.push(("OPL_DL", Femur, v(21.0, 0.0, 12.0), v(0.0, -1.0, 0.3)));
-    rules.push((
-        "OPL_DL",
-        Tibia,
-        v(-5.0, -15.0, top - 4.0),
-        v(0.0, -1.0, 0.0),
-    ));
     // Menisci: horns towards the intercondylar tibia; coronaries from the outer wall, low, to
     // the rim 5 mm below the plateau, radially outward from the plateau's centre.
     let ring = |centre_x: f64, angle_deg: f64, rho: f64| {
