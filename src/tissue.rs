@@ -52,6 +52,15 @@ impl Tissue {
         }
     }
 
+    /// The protocol's density (kg/m³): bone 1600, cartilage 1000, rigid meniscus 438.
+    pub fn protocol_density_kg_per_m3(self) -> f64 {
+        match self {
+            Tissue::Femur | Tissue::Tibia | Tissue::Patella | Tissue::Fibula => 1600.0,
+            Tissue::MedialMeniscus | Tissue::LateralMeniscus => 438.0,
+            _ => 1000.0,
+        }
+    }
+
     pub fn is_bone(self) -> bool {
         matches!(
             self,

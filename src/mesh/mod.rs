@@ -2,6 +2,7 @@
 
 pub mod adjacency;
 pub mod distance;
+pub mod mass;
 pub mod measure;
 pub mod self_intersection;
 pub mod shapes;

@@ -37,6 +37,8 @@ struct TissueEntry<'a> {
     #[serde(flatten)]
     surface: &'a SurfaceReport,
     smoothing: &'a SmoothingReport,
+    /// Of the smoothed mesh, at the protocol's density for the tissue (scanner frame).
+    mass_properties: crate::mesh::mass::MassProperties,
 }
 
 #[derive(Serialize)]
@@ -128,12 +130,16 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
         tissues: surfaces
             .iter()
             .zip(&smoothed)
-            .map(|(s, (_, smoothing))| {
+            .map(|(s, (mesh, smoothing))| {
                 (
                     s.tissue.name(),
                     TissueEntry {
                         surface: &s.report,
                         smoothing,
+                        mass_properties: crate::mesh::mass::mass_properties(
+                            mesh,
+                            s.tissue.protocol_density_kg_per_m3(),
+                        ),
                     },
                 )
             })
