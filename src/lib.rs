@@ -11,6 +11,7 @@ pub mod geometry;
 pub mod io;
 pub mod mechanics;
 pub mod mesh;
+pub mod model;
 pub mod phantom;
 pub mod pipeline;
 pub mod progress;

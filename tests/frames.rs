@@ -171,6 +171,19 @@ fn lenhart2015_frames_and_equivariance() {
         let total: f64 = w.wedges.iter().map(|x| x.volume_mm3).sum();
         assert!((total - w.whole_volume_mm3).abs() < 0.005 * w.whole_volume_mm3);
     }
+    // The insertions match the protocol's 45 fibres and sit on their bodies (the issue's
+    // bound for the model: 1.5 mm; measured at most 0.95 mm, median 0.07 mm).
+    let fibres: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ligaments.json")).unwrap())
+            .unwrap();
+    let fibres = fibres.as_array().unwrap();
+    assert_eq!(fibres.len(), 45);
+    for f in fibres {
+        for d in f["surface_distance_mm"].as_array().unwrap() {
+            let d = d.as_f64().unwrap();
+            assert!(d < 1.5, "{}: an end {d:.2} mm from its surface", f["name"]);
+        }
+    }
     for f in [
         "cuts.json",
         "qc/meniscus_wedges.png",

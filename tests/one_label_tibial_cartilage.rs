@@ -53,5 +53,24 @@ fn one_label_plates_are_split_medial_and_lateral() {
     ] {
         assert!(dir.join("out").join(f).is_file(), "{f}");
     }
+    // An insertions file that lacks a fibre is refused, naming the file and the fibre.
+    let csv = std::fs::read_to_string(dir.join("insertions.csv")).unwrap();
+    let without: String = csv
+        .lines()
+        .filter(|l| !l.starts_with("PCL_6,"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(dir.join("insertions.csv"), without).unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "coords",
+        path.to_str().unwrap(),
+        "--out",
+        dir.join("bad").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("insertions.csv") && stderr.contains("PCL_6"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

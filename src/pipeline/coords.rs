@@ -11,6 +11,9 @@
 //! - `femcs/{medial,lateral}_femoral_cartilage.stl` (and tibial, for a one-label tibial
 //!   cartilage), `femcs/<meniscus>/wedge_NN.stl`, `cuts.json` (planes, axes, every wedge's
 //!   span, volume, centroid and neighbours) and `qc/meniscus_wedges.png` (stage 4);
+//! - `ligaments.json` (with `[input] insertions`): the 45 fibres checked against the
+//!   protocol's catalogue, with their properties, ends in FemCS, lengths in the scan's pose
+//!   and each end's distance to its body's surface;
 //! - `qc/tibial_ellipses.png`: left, each slice's major + minor axis against depth (the chosen
 //!   slice in red); right, the chosen slice's contour (blue) and its ellipse (red), in TibCS.
 
@@ -29,6 +32,7 @@ use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
 use crate::io;
 use crate::io::picture::{self, Panel};
+use crate::model::ligaments;
 use crate::pipeline::segment_to_mesh::{self, MeshStage};
 use crate::progress::Ui;
 use crate::tissue::Tissue;
@@ -104,7 +108,16 @@ pub fn run(
         _ => None,
     };
     let insertions = match &pipeline.input.insertions {
-        Some(path) => Some(io::points::read_insertions(path)?),
+        Some(path) => {
+            let (header, rows) = io::points::read_insertions(path)?;
+            let fibres = ligaments::match_insertions(&rows).map_err(|e| {
+                Error::Points(io::points::PointsError {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })
+            })?;
+            Some((header, rows, fibres))
+        }
         None => None,
     };
 
@@ -222,7 +235,19 @@ pub fn run(
     let path = femcs.join("landmarks.csv");
     io::atomic::write_bytes(&path, io::points::landmarks_csv(&in_femcs).as_bytes())
         .map_err(output(&path))?;
-    if let Some((header, rows)) = &insertions {
+    if let Some((header, rows, fibres)) = &insertions {
+        let path = out_dir.join("ligaments.json");
+        let json = fibres_json(fibres, &femur_from_scanner, &|body| {
+            Tissue::ALL
+                .into_iter()
+                .find(|t| t.name() == body)
+                .and_then(|t| smoothed(t).ok())
+        });
+        io::atomic::write_bytes(
+            &path,
+            &serde_json::to_vec_pretty(&json).expect("fibres serialise"),
+        )
+        .map_err(output(&path))?;
         let moved: Vec<_> = rows
             .iter()
             .map(|r| io::points::Insertion {
@@ -309,6 +334,54 @@ pub fn run(
         given_vs_found_mm,
         cuts,
     })
+}
+
+/// One fibre in `ligaments.json`: the catalogue's properties, its ends in FemCS, its length
+/// in the scan's pose and how far each end lies from its body's surface.
+#[derive(Serialize)]
+struct FibreJson {
+    #[serde(flatten)]
+    spec: ligaments::FibreSpec,
+    ends_femcs_mm: [[f64; 3]; 2],
+    length_in_scan_mm: f64,
+    surface_distance_mm: [Option<f64>; 2],
+}
+
+fn fibres_json<'m>(
+    fibres: &[ligaments::FibreEnds],
+    femur_from_scanner: &nalgebra::Isometry3<f64>,
+    surface: &dyn Fn(&str) -> Option<&'m crate::mesh::TriMesh>,
+) -> Vec<FibreJson> {
+    let fields: BTreeMap<&str, Option<crate::mesh::distance::DistanceField>> = Tissue::ALL
+        .into_iter()
+        .map(|t| {
+            (
+                t.name(),
+                surface(t.name()).and_then(crate::mesh::distance::DistanceField::new),
+            )
+        })
+        .collect();
+    fibres
+        .iter()
+        .map(|f| {
+            let distance = |i: usize| {
+                let end = &f.ends[i];
+                let field = fields.get(end.body.as_str())?.as_ref()?;
+                let probe = crate::mesh::TriMesh {
+                    vertices: vec![end.point_mm],
+                    triangles: vec![],
+                };
+                field.distances(&probe).first().copied()
+            };
+            let [a, b] = [0, 1].map(|i| femur_from_scanner * f.ends[i].point_mm);
+            FibreJson {
+                spec: f.spec,
+                ends_femcs_mm: [a.coords.into(), b.coords.into()],
+                length_in_scan_mm: (b - a).norm(),
+                surface_distance_mm: [distance(0), distance(1)],
+            }
+        })
+        .collect()
 }
 
 /// `cuts.json`, in FemCS.
