@@ -17,7 +17,8 @@
 //!
 //! Speed: vertices outside the other mesh's bounding box (grown by the search depth) are never
 //! projected, and [`ContactCache`] remembers which vertices were within reach at the last full
-//! sweep, so that small relative motions (a solver's next step) examine only those.
+//! sweep and how far outside each was, so that after a small relative motion (a solver's next
+//! step) only the vertices that could have got inside are examined.
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::math::Vector;
@@ -106,18 +107,25 @@ impl ContactSurface {
         (depth > 0.0).then(|| (depth, Vector3::new(d.x, d.y, d.z) / depth))
     }
 
-    /// Whether a point could be inside after a motion of up to `margin`: inside and no deeper
-    /// than `search + margin`, or outside by no more than `margin`.
-    fn within_reach(&self, p: &Point3<f64>, search: f64, margin: f64) -> bool {
+    /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
+    /// than `search + margin`, or outside by no more than `margin` — and if so its clearance:
+    /// how far outside it is (0 inside).
+    fn within_reach(&self, p: &Point3<f64>, search: f64, margin: f64) -> Option<f64> {
         let reach = search + margin;
         let grow = Vector3::repeat(margin);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
-            return false;
+            return None;
         }
         let q = Vector::new(p.x, p.y, p.z);
-        self.parry
-            .project_local_point_with_max_dist(q, false, reach)
-            .is_some_and(|proj| proj.is_inside || (proj.point - q).length() <= margin)
+        let proj = self
+            .parry
+            .project_local_point_with_max_dist(q, false, reach)?;
+        let distance = (proj.point - q).length();
+        match proj.is_inside {
+            true => Some(0.0),
+            false if distance <= margin => Some(distance),
+            false => None,
+        }
     }
 }
 
@@ -196,8 +204,9 @@ impl Contact {
 #[derive(Debug, Clone, Default)]
 pub struct ContactCache {
     b_from_a: Option<Isometry3<f64>>,
-    candidates_a: Vec<u32>,
-    candidates_b: Vec<u32>,
+    /// Candidate vertices and their clearance (mm) outside the other surface at the sweep.
+    candidates_a: Vec<(u32, f64)>,
+    candidates_b: Vec<(u32, f64)>,
     /// Largest distance of a candidate from the other body's origin (mm).
     radius: f64,
 }
@@ -207,13 +216,15 @@ pub struct ContactCache {
 const CACHE_MARGIN_MM: f64 = 0.5;
 
 impl ContactCache {
-    fn valid_for(&self, b_from_a: &Isometry3<f64>) -> bool {
-        let Some(then) = self.b_from_a else {
-            return false;
-        };
+    /// How far any candidate can have moved relative to the other body since the sweep (mm).
+    fn motion(&self, b_from_a: &Isometry3<f64>) -> Option<f64> {
+        let then = self.b_from_a?;
         let change = b_from_a * then.inverse();
-        let moved = change.translation.vector.norm() + change.rotation.angle() * self.radius;
-        moved < CACHE_MARGIN_MM
+        Some(change.translation.vector.norm() + change.rotation.angle() * self.radius)
+    }
+
+    fn valid_for(&self, b_from_a: &Isometry3<f64>) -> bool {
+        self.motion(b_from_a).is_some_and(|m| m < CACHE_MARGIN_MM)
     }
 
     fn sweep(
@@ -226,33 +237,35 @@ impl ContactCache {
         let a_from_b = b_from_a.inverse();
         self.candidates_a = (0..a.mesh.vertices.len() as u32)
             .into_par_iter()
-            .filter(|&v| {
+            .filter_map(|v| {
                 b.within_reach(
                     &(b_from_a * a.mesh.vertices[v as usize]),
                     search,
                     CACHE_MARGIN_MM,
                 )
+                .map(|c| (v, c))
             })
             .collect();
         self.candidates_b = (0..b.mesh.vertices.len() as u32)
             .into_par_iter()
-            .filter(|&v| {
+            .filter_map(|v| {
                 a.within_reach(
                     &(a_from_b * b.mesh.vertices[v as usize]),
                     search,
                     CACHE_MARGIN_MM,
                 )
+                .map(|c| (v, c))
             })
             .collect();
         let ra = self
             .candidates_a
             .iter()
-            .map(|&v| (b_from_a * a.mesh.vertices[v as usize]).coords.norm())
+            .map(|&(v, _)| (b_from_a * a.mesh.vertices[v as usize]).coords.norm())
             .fold(0.0, f64::max);
         let rb = self
             .candidates_b
             .iter()
-            .map(|&v| (a_from_b * b.mesh.vertices[v as usize]).coords.norm())
+            .map(|&(v, _)| (a_from_b * b.mesh.vertices[v as usize]).coords.norm())
             .fold(0.0, f64::max);
         self.radius = ra.max(rb);
         self.b_from_a = Some(*b_from_a);
@@ -283,13 +296,29 @@ pub fn evaluate(
         cache.sweep(a, b, &b_from_a, params.search_mm);
     }
     let search = params.search_mm;
-    let mut hits = side_hits(a, state_a, b, state_b, &cache.candidates_a, search, true);
+    // A candidate further outside at the sweep than anything has moved since cannot be inside.
+    let moved = cache.motion(&b_from_a).unwrap_or(0.0) + 1e-9;
+    let near = |c: &[(u32, f64)]| -> Vec<u32> {
+        c.iter()
+            .filter(|(_, clearance)| *clearance <= moved)
+            .map(|(v, _)| *v)
+            .collect()
+    };
+    let mut hits = side_hits(
+        a,
+        state_a,
+        b,
+        state_b,
+        &near(&cache.candidates_a),
+        search,
+        true,
+    );
     hits.extend(side_hits(
         b,
         state_b,
         a,
         state_a,
-        &cache.candidates_b,
+        &near(&cache.candidates_b),
         search,
         false,
     ));
