@@ -184,6 +184,21 @@ pub struct Wedges {
     /// (Σ wedges − whole) / whole (%).
     pub volume_balance_percent: f64,
     pub wedges: Vec<Wedge>,
+    /// The frame of each joint between neighbouring wedges (for the 6×6 wedge joints).
+    pub joints: Vec<WedgeJointFrame>,
+}
+
+/// Where two neighbouring wedges meet: on their shared half-plane, at the midpoint of their
+/// centroids projected onto it; x circumferential (towards the higher-numbered wedge), y
+/// radial (outward from the axis), z axial — the axes of the protocol's Table 2 — right-handed.
+#[derive(Debug, Clone, Serialize)]
+pub struct WedgeJointFrame {
+    /// The two wedges' numbers.
+    pub between: [usize; 2],
+    pub origin_mm: [f64; 3],
+    pub circumferential: [f64; 3],
+    pub radial: [f64; 3],
+    pub axial: [f64; 3],
 }
 
 /// Cut a meniscus (FemCS) into wedges. `anterior` is the anterior unit direction in FemCS.
@@ -322,6 +337,27 @@ pub fn wedges(
             }
         })
         .collect::<Vec<_>>();
+    let joints = wedges
+        .windows(2)
+        .map(|w| {
+            let theta = bounds[w[0].number];
+            let plane = half_plane(axis_point, &axis, &anterior, theta);
+            let mid = Point3::from(
+                (Vector3::from(w[0].centroid_mm) + Vector3::from(w[1].centroid_mm)) / 2.0,
+            );
+            let origin = mid - plane.normal * (mid - axis_point).dot(&plane.normal);
+            let radial = plane_cut::direction(&axis, &anterior, theta);
+            // Circumferential = the plane's normal (towards increasing angle); the axial axis
+            // completes a right-handed frame (normal × radial = −axis, so it points against it).
+            WedgeJointFrame {
+                between: [w[0].number, w[1].number],
+                origin_mm: origin.coords.into(),
+                circumferential: plane.normal.into(),
+                radial: radial.into(),
+                axial: plane.normal.cross(&radial).into(),
+            }
+        })
+        .collect();
     Ok(Wedges {
         axis_point_mm: axis_point.coords.into(),
         axis_direction: axis.into(),
@@ -333,6 +369,7 @@ pub fn wedges(
         whole_volume_mm3: whole,
         volume_balance_percent: (total - whole) / whole * 100.0,
         wedges,
+        joints,
     })
 }
 
@@ -423,6 +460,22 @@ mod tests {
             assert!(
                 (n - at10 * expected).abs() <= 2.0,
                 "{angle}°: {n} wedges vs {at10} at 10°"
+            );
+        }
+        // Joints between neighbours: right-handed frames on the ring's centre circle (15 mm).
+        assert_eq!(w.joints.len(), w.count - 1);
+        for j in &w.joints {
+            let (x, y, z) = (
+                Vector3::from(j.circumferential),
+                Vector3::from(j.radial),
+                Vector3::from(j.axial),
+            );
+            assert!((x.cross(&y) - z).norm() < 1e-9, "{:?}", j.between);
+            let r = Vector3::from(j.origin_mm) - Vector3::from(w.axis_point_mm);
+            assert!(
+                (r.dot(&y) - 15.0).abs() < 0.3 && r.dot(&x).abs() < 1e-9,
+                "{:?}: {r}",
+                j.between
             );
         }
         // Neighbours: a chain.
