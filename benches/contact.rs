@@ -28,10 +28,7 @@ fn bench(c: &mut Criterion) {
     let out = std::env::temp_dir().join("kneeprep-bench-contact");
     let stage =
         kneeprep::pipeline::segment_to_mesh::run(&pipeline, &out, &Ui { quiet: true }).unwrap();
-    let surface = |t: Tissue| {
-        let n = stage.surfaces.iter().position(|s| s.tissue == t).unwrap();
-        ContactSurface::new(stage.smoothed[n].0.clone()).unwrap()
-    };
+    let surface = |t: Tissue| ContactSurface::new(stage.smoothed_mesh(t).unwrap().clone()).unwrap();
     let fc = surface(Tissue::FemoralCartilage);
     let (mtc, ltc) = (
         surface(Tissue::MedialTibialCartilage),

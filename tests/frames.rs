@@ -105,15 +105,7 @@ fn lenhart2015_frames_and_equivariance() {
         c.internal_rad.to_degrees()
     );
     assert!((-35.0..-25.0).contains(&c.flexion_rad.to_degrees()));
-    let smoothed = |t: Tissue| {
-        &stage.meshes.smoothed[stage
-            .meshes
-            .surfaces
-            .iter()
-            .position(|s| s.tissue == t)
-            .unwrap()]
-        .0
-    };
+    let smoothed = |t: Tissue| stage.meshes.smoothed_mesh(t).unwrap();
     let shaft_femur = FemurFrameOptions {
         long_axis: LongAxis::Shaft,
         ..Default::default()
@@ -205,13 +197,7 @@ fn lenhart2015_frames_and_equivariance() {
         UnitQuaternion::from_euler_angles(0.4, -0.3, 0.9),
     );
     let moved = |t: Tissue| -> TriMesh {
-        let n = stage
-            .meshes
-            .surfaces
-            .iter()
-            .position(|s| s.tissue == t)
-            .unwrap();
-        let mut m = stage.meshes.smoothed[n].0.clone();
+        let mut m = stage.meshes.smoothed_mesh(t).unwrap().clone();
         m.map_vertices(|p| motion * p);
         m
     };
@@ -230,13 +216,7 @@ fn lenhart2015_frames_and_equivariance() {
         Tissue::FemoralCartilage,
         Tissue::MedialMeniscus,
     ] {
-        let n = stage
-            .meshes
-            .surfaces
-            .iter()
-            .position(|s| s.tissue == t)
-            .unwrap();
-        let original = &stage.meshes.smoothed[n].0;
+        let original = stage.meshes.smoothed_mesh(t).unwrap();
         let worst = original
             .vertices
             .iter()

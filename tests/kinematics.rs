@@ -39,15 +39,7 @@ fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
     let m = &labels["mesh_to_world_mm"];
     let bodies = serde_json::json!({"femur_distal_r": m["lenhart2015-R-femur-bone.stl"], "tibia_proximal_r": m["lenhart2015-R-tibia-bone.stl"]});
     std::fs::write(dir.join("bodies.json"), bodies.to_string()).unwrap();
-    let reference = std::fs::read_to_string(
-        knee.join("experimental/dynamic_mri/knee_coordinates_from_dynamic_mri.csv"),
-    )
-    .unwrap();
-    for trial in ["passive", "elastic", "inertia"] {
-        let csv_out = dir.join(format!("{trial}.csv"));
-        let poses = knee.join(format!(
-            "experimental/dynamic_mri/{trial}_body_transformations.sto"
-        ));
+    let kinematics = |poses: &Path, csv: &Path| {
         let (code, _, stderr) = common::kneeprep(&[
             "--quiet",
             "kinematics",
@@ -61,8 +53,20 @@ fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
             "--tibia-body",
             "tibia_proximal_r",
             "--out",
-            csv_out.to_str().unwrap(),
+            csv.to_str().unwrap(),
         ]);
+        (code, stderr)
+    };
+    let reference = std::fs::read_to_string(
+        knee.join("experimental/dynamic_mri/knee_coordinates_from_dynamic_mri.csv"),
+    )
+    .unwrap();
+    for trial in ["passive", "elastic", "inertia"] {
+        let csv_out = dir.join(format!("{trial}.csv"));
+        let poses = knee.join(format!(
+            "experimental/dynamic_mri/{trial}_body_transformations.sto"
+        ));
+        let (code, stderr) = kinematics(&poses, &csv_out);
         assert_eq!(code, 0, "{stderr}");
         let text = std::fs::read_to_string(&csv_out).unwrap();
         let mut lines = text.lines();
@@ -97,20 +101,7 @@ fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
     }
     // A pose table without a body's columns is refused clearly.
     std::fs::write(dir.join("bad.csv"), "time,femur_distal_r_T11\n1,0\n").unwrap();
-    let (code, _, stderr) = common::kneeprep(&[
-        "kinematics",
-        dir.join("bad.csv").to_str().unwrap(),
-        "--frames",
-        out.join("frames.json").to_str().unwrap(),
-        "--bodies",
-        dir.join("bodies.json").to_str().unwrap(),
-        "--femur-body",
-        "femur_distal_r",
-        "--tibia-body",
-        "tibia_proximal_r",
-        "--out",
-        dir.join("x.csv").to_str().unwrap(),
-    ]);
+    let (code, stderr) = kinematics(&dir.join("bad.csv"), &dir.join("x.csv"));
     assert_eq!(code, 2);
     assert!(
         stderr.contains("bad.csv") && stderr.contains("T11 … T44"),

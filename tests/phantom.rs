@@ -138,15 +138,7 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         assert!((2.0 * ellipse.semi_minor_mm - axes[1].as_f64().unwrap()).abs() < 1.0);
     }
 
-    let surface = |t: Tissue| {
-        &right.meshes.smoothed[right
-            .meshes
-            .surfaces
-            .iter()
-            .position(|s| s.tissue == t)
-            .unwrap()]
-        .0
-    };
+    let surface = |t: Tissue| right.meshes.smoothed_mesh(t).unwrap();
     // Insertions: the protocol's 45 fibres, two ends each, on their bodies' surfaces (within
     // one voxel of the extracted bone or meniscus surface).
     let (_, rows) =

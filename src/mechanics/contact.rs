@@ -235,41 +235,43 @@ impl ContactCache {
         search: f64,
     ) {
         let a_from_b = b_from_a.inverse();
-        self.candidates_a = (0..a.mesh.vertices.len() as u32)
-            .into_par_iter()
-            .filter_map(|v| {
-                b.within_reach(
-                    &(b_from_a * a.mesh.vertices[v as usize]),
-                    search,
-                    CACHE_MARGIN_MM,
-                )
-                .map(|c| (v, c))
-            })
-            .collect();
-        self.candidates_b = (0..b.mesh.vertices.len() as u32)
-            .into_par_iter()
-            .filter_map(|v| {
-                a.within_reach(
-                    &(a_from_b * b.mesh.vertices[v as usize]),
-                    search,
-                    CACHE_MARGIN_MM,
-                )
-                .map(|c| (v, c))
-            })
-            .collect();
-        let ra = self
-            .candidates_a
-            .iter()
-            .map(|&(v, _)| (b_from_a * a.mesh.vertices[v as usize]).coords.norm())
-            .fold(0.0, f64::max);
-        let rb = self
-            .candidates_b
-            .iter()
-            .map(|&(v, _)| (a_from_b * b.mesh.vertices[v as usize]).coords.norm())
-            .fold(0.0, f64::max);
+        let (candidates_a, ra) = reachable(a, b, b_from_a, search);
+        let (candidates_b, rb) = reachable(b, a, &a_from_b, search);
+        (self.candidates_a, self.candidates_b) = (candidates_a, candidates_b);
         self.radius = ra.max(rb);
         self.b_from_a = Some(*b_from_a);
     }
+}
+
+/// The vertices of `from` that are candidates against `into` (see
+/// [`ContactSurface::within_reach`]), with their clearance, and the largest distance of one from
+/// `into`'s origin.
+fn reachable(
+    from: &ContactSurface,
+    into: &ContactSurface,
+    into_from_from: &Isometry3<f64>,
+    search: f64,
+) -> (Vec<(u32, f64)>, f64) {
+    let candidates: Vec<(u32, f64)> = (0..from.mesh.vertices.len() as u32)
+        .into_par_iter()
+        .filter_map(|v| {
+            into.within_reach(
+                &(into_from_from * from.mesh.vertices[v as usize]),
+                search,
+                CACHE_MARGIN_MM,
+            )
+            .map(|c| (v, c))
+        })
+        .collect();
+    let radius = candidates
+        .iter()
+        .map(|&(v, _)| {
+            (into_from_from * from.mesh.vertices[v as usize])
+                .coords
+                .norm()
+        })
+        .fold(0.0, f64::max);
+    (candidates, radius)
 }
 
 struct Hit {

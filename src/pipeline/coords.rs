@@ -123,17 +123,12 @@ pub fn run(
 
     let meshes = segment_to_mesh::run(pipeline, out_dir, ui)?;
     let smoothed = |t: Tissue| {
-        meshes
-            .surfaces
-            .iter()
-            .position(|s| s.tissue == t)
-            .map(|n| &meshes.smoothed[n].0)
-            .ok_or_else(|| {
-                input_error(
-                    pipeline_path.to_path_buf(),
-                    format!("[input] has no {t}: coords needs the femur and the tibia"),
-                )
-            })
+        meshes.smoothed_mesh(t).ok_or_else(|| {
+            input_error(
+                pipeline_path.to_path_buf(),
+                format!("[input] has no {t}: coords needs the femur and the tibia"),
+            )
+        })
     };
     // Landmarks: given ones win; the rest are found on the femur.
     let centroid = |t: Tissue| {
@@ -222,11 +217,20 @@ pub fn run(
     .map_err(output(&path))?;
 
     let femcs = out_dir.join("femcs");
-    for (s, (mesh, _)) in meshes.surfaces.iter().zip(&meshes.smoothed) {
-        let mut m = mesh.clone();
-        m.map_vertices(|p| femur_from_scanner * p);
-        let path = femcs.join(format!("{}.stl", s.tissue.name()));
-        io::stl::write(&path, &m, s.tissue.name(), pipeline.mesh.stl).map_err(output(&path))?;
+    // Every smoothed mesh in FemCS, once: written here and cut below.
+    let femcs_meshes: BTreeMap<Tissue, crate::mesh::TriMesh> = meshes
+        .surfaces
+        .iter()
+        .zip(&meshes.smoothed)
+        .map(|(s, (mesh, _))| {
+            let mut m = mesh.clone();
+            m.map_vertices(|p| femur_from_scanner * p);
+            (s.tissue, m)
+        })
+        .collect();
+    for (tissue, m) in &femcs_meshes {
+        let path = femcs.join(format!("{}.stl", tissue.name()));
+        io::stl::write(&path, m, tissue.name(), pipeline.mesh.stl).map_err(output(&path))?;
     }
     let in_femcs: BTreeMap<String, Point3<f64>> = landmarks_used
         .iter()
@@ -260,13 +264,6 @@ pub fn run(
             .map_err(output(&path))?;
     }
     // Cutting, in FemCS.
-    let in_femcs = |t: Tissue| {
-        smoothed(t).ok().map(|m| {
-            let mut m = m.clone();
-            m.map_vertices(|p| femur_from_scanner * p);
-            m
-        })
-    };
     let anterior = match pipeline.specimen.side {
         crate::config::Side::Left => nalgebra::Vector3::z(),
         crate::config::Side::Right => -nalgebra::Vector3::z(),
@@ -282,8 +279,8 @@ pub fn run(
             ["medial_tibial_cartilage", "lateral_tibial_cartilage"],
         ),
     ] {
-        if let Some(mesh) = in_femcs(tissue) {
-            let split = cut::split_medial_lateral(tissue.name(), &mesh, &pipeline.cut)?;
+        if let Some(mesh) = femcs_meshes.get(&tissue) {
+            let split = cut::split_medial_lateral(tissue.name(), mesh, &pipeline.cut)?;
             for (name, piece) in names.iter().zip([&split.medial, &split.lateral]) {
                 let path = femcs.join(format!("{name}.stl"));
                 io::stl::write(&path, piece, name, pipeline.mesh.stl).map_err(output(&path))?;
@@ -292,8 +289,8 @@ pub fn run(
         }
     }
     for tissue in [Tissue::MedialMeniscus, Tissue::LateralMeniscus] {
-        if let Some(mesh) = in_femcs(tissue) {
-            let w = cut::wedges(tissue.name(), &mesh, anterior, &pipeline.cut)?;
+        if let Some(mesh) = femcs_meshes.get(&tissue) {
+            let w = cut::wedges(tissue.name(), mesh, anterior, &pipeline.cut)?;
             for wedge in &w.wedges {
                 let path = femcs
                     .join(tissue.name())

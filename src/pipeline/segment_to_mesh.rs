@@ -32,6 +32,14 @@ pub struct MeshStage {
     pub warnings: Vec<String>,
 }
 
+impl MeshStage {
+    /// The smoothed mesh of `tissue`, when the segmentation has it.
+    pub fn smoothed_mesh(&self, tissue: crate::tissue::Tissue) -> Option<&TriMesh> {
+        let n = self.surfaces.iter().position(|s| s.tissue == tissue)?;
+        Some(&self.smoothed[n].0)
+    }
+}
+
 #[derive(Serialize)]
 struct TissueEntry<'a> {
     #[serde(flatten)]
