@@ -79,6 +79,8 @@ pub struct Pipeline {
     pub frames: FramesOptions,
     #[serde(default)]
     pub cut: CutOptions,
+    #[serde(default)]
+    pub model: crate::model::options::ModelOptions,
 }
 
 /// The resolved form of `[input]`.
@@ -208,6 +210,7 @@ impl Pipeline {
                 f.shaft_fraction
             ));
         }
+        self.model.validate()?;
         let sigma = self.mesh.presmooth_sigma_voxels;
         if !(0.0..=3.0).contains(&sigma) {
             return Err(format!(

@@ -28,6 +28,8 @@ pub enum Error {
     Cutting(#[from] crate::cut::CuttingError),
     #[error(transparent)]
     Kinematics(#[from] crate::pipeline::kinematics::KinematicsError),
+    #[error("model: {0}")]
+    Model(#[from] crate::model::ModelError),
     #[error("cannot write {}: {source}", path.display())]
     Output {
         path: PathBuf,
@@ -45,7 +47,8 @@ impl Error {
             | Error::Points(_)
             | Error::Frame(_)
             | Error::PoseTable(_)
-            | Error::Kinematics(_) => 2,
+            | Error::Kinematics(_)
+            | Error::Model(_) => 2,
             Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
             Error::Cutting(crate::cut::CuttingError::Empty { .. }) => 2,
             Error::Cutting(_) => 1,

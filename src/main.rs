@@ -37,6 +37,15 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Every stage: meshes, frames, cutting and the knee model (`model.json`,
+    /// `model_report.md`).
+    All {
+        /// The pipeline file (TOML).
+        pipeline: PathBuf,
+        /// Output directory [default: out/<specimen name>].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Measured body poses (OpenSim .sto or CSV) → Grood–Suntay kinematics CSV, in the
     /// frames of a `coords` run.
     Kinematics {
@@ -85,7 +94,7 @@ enum Command {
         #[arg(long, default_value_t = 0.0)]
         pose_deg: f64,
     },
-    /// Generate the built-in demo specimen and run the pipeline on it.
+    /// Generate the built-in demo specimen and run every stage on it (as `all`).
     Demo {
         /// Output directory; the specimen goes into <out>/specimen.
         #[arg(long, default_value = "out/demo")]
@@ -144,6 +153,14 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             pipeline::coords::run(&pipeline, &path, &out_dir, &ui)?;
+        }
+        Command::All {
+            pipeline: path,
+            out,
+        } => {
+            let pipeline = Pipeline::load(&path)?;
+            let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
+            pipeline::model::run(&pipeline, &path, &out_dir, &ui)?;
         }
         Command::Kinematics {
             poses,
@@ -246,7 +263,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 .map_err(kneeprep::error::output(&specimen))?;
             let path = specimen.join("pipeline.toml");
             let pipeline = Pipeline::load(&path)?;
-            pipeline::coords::run(&pipeline, &path, &out, &ui)?;
+            pipeline::model::run(&pipeline, &path, &out, &ui)?;
             ui.note(&format!(
                 "demo specimen in {}; results in {}",
                 specimen.display(),

@@ -518,16 +518,57 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
             .into(),
         cartilage_split_normal: s(Vector3::x()).into(),
     };
-    let insertions = insertion_rules(&d)
-        .into_iter()
-        .map(|(fiber, body, seed, direction)| {
-            let label = standard_labels()[&body] as u8;
-            crate::io::points::Insertion {
-                fiber: fiber.to_string(),
-                body: body.name().to_string(),
-                point_mm: to_scanner(surface_point(&d, label, seed, direction)),
-                extra: Vec::new(),
+    let rules = insertion_rules(&d);
+    let label_of = |body: Tissue| standard_labels()[&body] as u8;
+    let is_junction = |fiber: &str, i: usize| {
+        (fiber.starts_with("sMCL_Prox") && i % 2 == 1)
+            || (fiber.starts_with("sMCL_Dist") && i.is_multiple_of(2))
+    };
+    // The sMCL's two parts meet 1.5 mm off the bone, on the soft tissue over the medial
+    // tibial flank: on the bone itself both straight parts would cut the plateau's rim.
+    let mut points: Vec<Vector3<f64>> = rules
+        .iter()
+        .enumerate()
+        .map(|(i, (fiber, body, seed, direction))| {
+            let p = surface_point(&d, label_of(*body), *seed, *direction);
+            if is_junction(fiber, i) {
+                p + direction.normalize() * 1.5
+            } else {
+                p
             }
+        })
+        .collect();
+    // Where a straight fibre cuts through the bone one of its ends is on, that end is moved to
+    // where the line towards the other end leaves the bone (the ray from 1 mm inside the first
+    // point), so no fibre passes through its own bone.
+    let crosses = |a: Vector3<f64>, b: Vector3<f64>, label: u8| {
+        let length = (b - a).norm();
+        let steps = (length / 0.1) as usize;
+        (5..steps.saturating_sub(5))
+            .any(|k| knee_label(&(a + (b - a) * (k as f64 / steps as f64)), &d) == label)
+    };
+    for _ in 0..2 {
+        for i in 0..rules.len() {
+            let (fiber, body, _, direction) = rules[i];
+            let other = points[i ^ 1];
+            if is_junction(fiber, i)
+                || !body.is_bone()
+                || !crosses(points[i], other, label_of(body))
+            {
+                continue;
+            }
+            let inner = points[i] - direction.normalize();
+            points[i] = surface_point(&d, label_of(body), inner, other - inner);
+        }
+    }
+    let insertions = rules
+        .iter()
+        .zip(points)
+        .map(|((fiber, body, ..), p)| crate::io::points::Insertion {
+            fiber: fiber.to_string(),
+            body: body.name().to_string(),
+            point_mm: to_scanner(p),
+            extra: Vec::new(),
         })
         .collect();
     Specimen {

@@ -140,7 +140,8 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
 
     let surface = |t: Tissue| right.meshes.smoothed_mesh(t).unwrap();
     // Insertions: the protocol's 45 fibres, two ends each, on their bodies' surfaces (within
-    // one voxel of the extracted bone or meniscus surface).
+    // one voxel of the extracted bone or meniscus surface, or of 1.5 mm off it where the sMCL's
+    // two parts meet).
     let (_, rows) =
         kneeprep::io::points::read_insertions(&dir_r.join("specimen/insertions.csv")).unwrap();
     assert_eq!(rows.len(), 90);
@@ -160,6 +161,13 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         let mut probe = kneeprep::mesh::TriMesh::default();
         probe.vertices.push(r.point_mm);
         let d = field.distances(&probe)[0];
+        // The sMCL's parts meet 1.5 mm off the tibia, by design (see phantom::knee).
+        let designed = if r.fiber.starts_with("sMCL") && r.body == "tibia" && d > 1.0 {
+            1.5
+        } else {
+            0.0
+        };
+        let d = (d - designed).abs();
         worst = worst.max(d);
         assert!(
             d < 0.84,

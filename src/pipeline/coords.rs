@@ -48,6 +48,10 @@ pub struct CoordsStage {
     pub cuts: CutsJson,
     /// Given vs found, where both exist (mm).
     pub given_vs_found_mm: BTreeMap<String, f64>,
+    /// Every smoothed mesh in FemCS by tissue name, and the split cartilage pieces by theirs.
+    pub femcs_parts: BTreeMap<String, crate::mesh::TriMesh>,
+    /// The 45 fibres with their ends in FemCS (with `[input] insertions`).
+    pub fibres_femcs: Option<Vec<ligaments::FibreEnds>>,
 }
 
 #[derive(Serialize)]
@@ -269,6 +273,10 @@ pub fn run(
         crate::config::Side::Right => -nalgebra::Vector3::z(),
     };
     let mut cuts = CutsJson::default();
+    let mut femcs_parts: BTreeMap<String, crate::mesh::TriMesh> = femcs_meshes
+        .iter()
+        .map(|(t, m)| (t.name().to_string(), m.clone()))
+        .collect();
     for (tissue, names) in [
         (
             Tissue::FemoralCartilage,
@@ -284,6 +292,7 @@ pub fn run(
             for (name, piece) in names.iter().zip([&split.medial, &split.lateral]) {
                 let path = femcs.join(format!("{name}.stl"));
                 io::stl::write(&path, piece, name, pipeline.mesh.stl).map_err(output(&path))?;
+                femcs_parts.insert(name.to_string(), piece.clone());
             }
             cuts.splits.insert(tissue.name(), split);
         }
@@ -330,6 +339,19 @@ pub fn run(
         found_landmarks: found,
         given_vs_found_mm,
         cuts,
+        femcs_parts,
+        fibres_femcs: insertions.map(|(_, _, fibres)| {
+            fibres
+                .into_iter()
+                .map(|f| ligaments::FibreEnds {
+                    ends: f.ends.map(|e| io::points::Insertion {
+                        point_mm: femur_from_scanner * e.point_mm,
+                        ..e
+                    }),
+                    ..f
+                })
+                .collect()
+        }),
     })
 }
 

@@ -3,6 +3,7 @@
 
 pub mod coords;
 pub mod kinematics;
+pub mod model;
 pub mod segment_to_mesh;
 
 use std::path::{Path, PathBuf};

@@ -1,3 +1,4 @@
-//! Pictures a person checks a run with.
+//! Pictures and reports a person checks a run with.
 
+pub mod model_report;
 pub mod slices;

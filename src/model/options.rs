@@ -1,0 +1,251 @@
+//! `[model]`: the knee model's parameters. Every default is the protocol's (SPEC section 5)
+//! unless its doc says otherwise; a value given in the pipeline file is recorded as a
+//! "pipeline" override in `model.json` and the report.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// A toe-region shape, dimensionless: elongation as a fraction of Δt and force as a fraction
+/// of K·Δt, so one shape serves every fibre of a structure whatever its length. Replace it
+/// with digitised data by giving the points in the pipeline file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToeShape {
+    /// u / Δt at the spline's nodes, strictly increasing from 0. At least 4 nodes (AKISPL).
+    pub elongation_fraction: Vec<f64>,
+    /// f* / (K Δt) at those nodes.
+    pub force_fraction: Vec<f64>,
+}
+
+impl ToeShape {
+    /// The Blankevoort et al. (1991) quadratic toe f* = K u² / (2 Δt) at 11 nodes: it meets the
+    /// linear region with the same force (K Δt / 2) and slope (K).
+    pub fn blankevoort1991() -> Self {
+        let e: Vec<f64> = (0..=10).map(|i| f64::from(i) / 10.0).collect();
+        let f = e.iter().map(|e| e * e / 2.0).collect();
+        Self {
+            elongation_fraction: e,
+            force_fraction: f,
+        }
+    }
+}
+
+/// The spline sources of the protocol's Table 1: which structure's toe shape (and K, for the
+/// toe-only structures, whose own K is 0) a fibre's structure uses.
+pub fn toe_source(structure: &str) -> Option<&'static str> {
+    Some(match structure {
+        "ACL" => "ACL",
+        "PCL" => "PCL",
+        "LCL" => "LCL",
+        "ALL" => "ALL",
+        "POL" | "OPL" | "FFL" => "POL",
+        "sMCL_Prox" | "sMCL_Dist" | "PMC" | "PLC" => "sMCL",
+        _ => return None,
+    })
+}
+
+/// The structures that own a toe shape.
+pub const TOE_SOURCES: [&str; 6] = ["ACL", "PCL", "LCL", "ALL", "POL", "sMCL"];
+
+/// IMPACT parameters of the contact pairs (`[model.contact]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactOptions {
+    /// k of cartilage–cartilage and bone–bone pairs (N/mm^e). Default 250.
+    pub cartilage_stiffness: f64,
+    /// k of every pair with a meniscus wedge (N/mm^e). Default 10.
+    pub meniscus_stiffness: f64,
+    /// e. Default 2.2.
+    pub exponent: f64,
+    /// c_max (N·s/mm). Default 6.
+    pub damping_n_s_per_mm: f64,
+    /// Depth over which damping ramps in (mm). Default 0.5.
+    pub damping_depth_mm: f64,
+    /// How deep below a surface a vertex is still looked for (mm). Default 3 (not the
+    /// protocol's: ADAMS searches the whole body).
+    pub search_mm: f64,
+}
+
+impl Default for ContactOptions {
+    fn default() -> Self {
+        Self {
+            cartilage_stiffness: 250.0,
+            meniscus_stiffness: 10.0,
+            exponent: 2.2,
+            damping_n_s_per_mm: 6.0,
+            damping_depth_mm: 0.5,
+            search_mm: 3.0,
+        }
+    }
+}
+
+/// External loads on the tibia, moving with it (`[model.loads]`); 0 switches one off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoadOptions {
+    /// Compression along the tibial long axis, pushing the tibia proximally (N). Default 10.
+    pub compression_n: f64,
+    /// Force along the tibial anterior direction (N). Default 0.
+    pub anterior_n: f64,
+    /// Moment turning the tibia into varus (N·mm). Default 0.
+    pub varus_n_mm: f64,
+    /// Moment turning the tibia internally about its long axis (N·mm). Default 0.
+    pub internal_n_mm: f64,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        Self {
+            compression_n: 10.0,
+            anterior_n: 0.0,
+            varus_n_mm: 0.0,
+            internal_n_mm: 0.0,
+        }
+    }
+}
+
+/// `[model]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelOptions {
+    /// Model the patella and its ligaments. Default false. The protocol's MPFL, LPFL and
+    /// patellar-tendon insertions are not among the 45 fibres of the insertions file, so
+    /// `true` is refused until the catalogue has them.
+    pub patellofemoral: bool,
+    /// Toe strain ε_t: each fibre's Δt = ε_t · l_e. Default 0.03, the toe strain of
+    /// Blankevoort et al. (1991); the protocol names the splines' sources, not Δt.
+    pub toe_strain: f64,
+    /// Ligament damping c_d (N·s/mm). Default 1.5.
+    pub fibre_damping_n_s_per_mm: f64,
+    /// An insertion further than this from its body's surface is an error (mm). Default 2.
+    pub max_insertion_distance_mm: f64,
+    /// Meniscus–tibial-cartilage penetration above this is removed by moving the meniscus
+    /// proximally (mm). Default 0.7.
+    pub meniscus_penetration_limit_mm: f64,
+    /// A contact pair producing more than this at the start is flagged for the contact
+    /// assessment (N). Default 10.
+    pub initial_force_limit_n: f64,
+    /// A fibre whose straight line lies deeper than this inside a bone passes through it (mm).
+    /// Default 0.5 (the line's ends sit on the surfaces, within the mesh's discretisation).
+    pub through_bone_tolerance_mm: f64,
+    /// Overrides of K (N/mm), by fibre name or structure. Default none: Table 1.
+    pub stiffness_n_per_mm: BTreeMap<String, f64>,
+    /// Toe shapes by spline source (ACL, PCL, LCL, ALL, POL, sMCL). Default: all
+    /// [`ToeShape::blankevoort1991`].
+    pub toe: BTreeMap<String, ToeShape>,
+    /// sMCL wrapping sphere diameter (mm). Default 1.
+    pub smcl_sphere_diameter_mm: f64,
+    /// sMCL wrapping sphere mass (kg). Default 0.001.
+    pub smcl_sphere_mass_kg: f64,
+    /// Stiffness of the sphere–tibia and sphere–sphere springs (N/mm). Default 5.
+    pub smcl_sphere_spring_n_per_mm: f64,
+    pub contact: ContactOptions,
+    pub loads: LoadOptions,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        Self {
+            patellofemoral: false,
+            toe_strain: 0.03,
+            fibre_damping_n_s_per_mm: 1.5,
+            max_insertion_distance_mm: 2.0,
+            meniscus_penetration_limit_mm: 0.7,
+            initial_force_limit_n: 10.0,
+            through_bone_tolerance_mm: 0.5,
+            stiffness_n_per_mm: BTreeMap::new(),
+            toe: TOE_SOURCES
+                .iter()
+                .map(|s| (s.to_string(), ToeShape::blankevoort1991()))
+                .collect(),
+            smcl_sphere_diameter_mm: 1.0,
+            smcl_sphere_mass_kg: 0.001,
+            smcl_sphere_spring_n_per_mm: 5.0,
+            contact: ContactOptions::default(),
+            loads: LoadOptions::default(),
+        }
+    }
+}
+
+impl ModelOptions {
+    /// Check ranges and names; the message names the key and what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |key: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("[model] {key} is {v}, expected a positive number"))
+            }
+        };
+        if !(self.toe_strain > 0.0 && self.toe_strain <= 0.2) {
+            return Err(format!(
+                "[model] toe_strain is {}, expected 0 < strain ≤ 0.2",
+                self.toe_strain
+            ));
+        }
+        positive("max_insertion_distance_mm", self.max_insertion_distance_mm)?;
+        positive(
+            "meniscus_penetration_limit_mm",
+            self.meniscus_penetration_limit_mm,
+        )?;
+        positive("initial_force_limit_n", self.initial_force_limit_n)?;
+        positive("through_bone_tolerance_mm", self.through_bone_tolerance_mm)?;
+        positive("smcl_sphere_diameter_mm", self.smcl_sphere_diameter_mm)?;
+        positive("smcl_sphere_mass_kg", self.smcl_sphere_mass_kg)?;
+        positive(
+            "smcl_sphere_spring_n_per_mm",
+            self.smcl_sphere_spring_n_per_mm,
+        )?;
+        if !(self.fibre_damping_n_s_per_mm >= 0.0 && self.fibre_damping_n_s_per_mm.is_finite()) {
+            return Err(format!(
+                "[model] fibre_damping_n_s_per_mm is {}, expected ≥ 0",
+                self.fibre_damping_n_s_per_mm
+            ));
+        }
+        let c = &self.contact;
+        positive("contact.cartilage_stiffness", c.cartilage_stiffness)?;
+        positive("contact.meniscus_stiffness", c.meniscus_stiffness)?;
+        positive("contact.exponent", c.exponent)?;
+        positive("contact.damping_depth_mm", c.damping_depth_mm)?;
+        positive("contact.search_mm", c.search_mm)?;
+        if c.damping_n_s_per_mm < 0.0 {
+            return Err("[model.contact] damping_n_s_per_mm is negative, expected ≥ 0".into());
+        }
+        for (key, k) in &self.stiffness_n_per_mm {
+            let known = crate::model::ligaments::FIBRES
+                .iter()
+                .any(|f| f.name == key || f.structure == key);
+            if !known {
+                return Err(format!(
+                    "[model.stiffness_n_per_mm] {key}: expected a fibre or structure name of the catalogue"
+                ));
+            }
+            positive(&format!("stiffness_n_per_mm.{key}"), *k)?;
+        }
+        for (key, shape) in &self.toe {
+            if !TOE_SOURCES.contains(&key.as_str()) {
+                return Err(format!(
+                    "[model.toe.{key}]: expected one of {}",
+                    TOE_SOURCES.join(", ")
+                ));
+            }
+            let (e, f) = (&shape.elongation_fraction, &shape.force_fraction);
+            let increasing = e.windows(2).all(|w| w[1] > w[0]);
+            if e.len() != f.len() || e.len() < 4 || !increasing || e[0] != 0.0 || f[0] != 0.0 {
+                return Err(format!(
+                    "[model.toe.{key}]: expected ≥ 4 nodes, elongation_fraction strictly increasing from 0, force_fraction of the same length starting at 0"
+                ));
+            }
+            if f.iter().any(|v| !v.is_finite() || *v < 0.0) {
+                return Err(format!(
+                    "[model.toe.{key}] force_fraction: expected finite values ≥ 0"
+                ));
+            }
+        }
+        if self.patellofemoral {
+            return Err("[model] patellofemoral = true: the MPFL, LPFL and patellar tendon are not in the 45-fibre insertions catalogue yet, expected false".into());
+        }
+        Ok(())
+    }
+}

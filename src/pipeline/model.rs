@@ -1,0 +1,111 @@
+//! `kneeprep all` (without `--then-simulate`): the coords stage, then the knee model.
+//!
+//! Writes, besides the coords stage's outputs: `model.json` (the [`KneeModel`]),
+//! `model/<part>.stl` (every part in FemCS at extension, as the model uses them) and
+//! `model_report.md`.
+
+use std::path::Path;
+
+use crate::config::Pipeline;
+use crate::error::{output, Error};
+use crate::io;
+use crate::model::{self, KneeModel, ModelGeometry, ModelInput};
+use crate::pipeline::coords::{self, CoordsStage};
+use crate::progress::Ui;
+
+/// Where the model's part meshes go, relative to the run directory.
+pub const PART_DIR: &str = "model";
+
+/// What the stage produced.
+pub struct ModelStage {
+    pub coords: CoordsStage,
+    pub model: KneeModel,
+    pub geometry: ModelGeometry,
+}
+
+/// Run coords and build the model; write everything into `out_dir`.
+pub fn run(
+    pipeline: &Pipeline,
+    pipeline_path: &Path,
+    out_dir: &Path,
+    ui: &Ui,
+) -> Result<ModelStage, Error> {
+    if pipeline.input.insertions.is_none() {
+        return Err(Error::Config(crate::config::ConfigError {
+            path: pipeline_path.to_path_buf(),
+            message: "[input] insertions is missing, expected the ligament insertions CSV the model needs".into(),
+        }));
+    }
+    let coords = coords::run(pipeline, pipeline_path, out_dir, ui)?;
+    let fibres = coords
+        .fibres_femcs
+        .as_deref()
+        .expect("insertions were given and read");
+    let femcs_from_tibcs = coords.femur.frame_from_scanner() * coords.tibia.scanner_from_frame();
+    let input = ModelInput {
+        specimen: &pipeline.specimen.name,
+        side: pipeline.specimen.side,
+        parts: &coords.femcs_parts,
+        menisci: &coords.cuts.menisci,
+        fibres,
+        femcs_from_tibcs,
+        part_dir: PART_DIR,
+    };
+    let bar = ui.bar(1, "model");
+    let (model, geometry) = model::build(&input, &pipeline.model)?;
+    bar.finish_and_clear();
+    write(&model, &geometry, out_dir, pipeline.mesh.stl)?;
+    for warning in &model.warnings {
+        ui.note(&format!("warning: {warning}"));
+    }
+    ui.note(&format!(
+        "model written to {} ({} bodies, {} fibres, {} contact pairs)",
+        out_dir.join("model.json").display(),
+        model.bodies.len(),
+        model.fibres.len(),
+        model.contacts.len()
+    ));
+    Ok(ModelStage {
+        coords,
+        model,
+        geometry,
+    })
+}
+
+/// Write `model.json`, its parts and `model_report.md`.
+pub fn write(
+    model: &KneeModel,
+    geometry: &ModelGeometry,
+    out_dir: &Path,
+    stl: io::stl::StlFormat,
+) -> Result<(), Error> {
+    for (name, mesh) in &geometry.parts {
+        let path = out_dir.join(PART_DIR).join(format!("{name}.stl"));
+        io::stl::write(&path, mesh, name, stl).map_err(output(&path))?;
+    }
+    let path = out_dir.join("model.json");
+    io::atomic::write_bytes(
+        &path,
+        &serde_json::to_vec_pretty(model).expect("the model serialises"),
+    )
+    .map_err(output(&path))?;
+    let path = out_dir.join("model_report.md");
+    io::atomic::write_bytes(
+        &path,
+        crate::report::model_report::markdown(model).as_bytes(),
+    )
+    .map_err(output(&path))?;
+    Ok(())
+}
+
+/// Read a `model.json`.
+pub fn read(path: &Path) -> Result<KneeModel, Error> {
+    let fail = |message: String| {
+        Error::Config(crate::config::ConfigError {
+            path: path.to_path_buf(),
+            message,
+        })
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    serde_json::from_slice(&bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))
+}
