@@ -81,6 +81,8 @@ pub struct Pipeline {
     pub cut: CutOptions,
     #[serde(default)]
     pub model: crate::model::options::ModelOptions,
+    #[serde(default)]
+    pub simulate: crate::simulate::options::SimulateOptions,
 }
 
 /// The resolved form of `[input]`.
@@ -211,6 +213,7 @@ impl Pipeline {
             ));
         }
         self.model.validate()?;
+        self.simulate.validate()?;
         let sigma = self.mesh.presmooth_sigma_voxels;
         if !(0.0..=3.0).contains(&sigma) {
             return Err(format!(

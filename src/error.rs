@@ -30,6 +30,8 @@ pub enum Error {
     Kinematics(#[from] crate::pipeline::kinematics::KinematicsError),
     #[error("model: {0}")]
     Model(#[from] crate::model::ModelError),
+    #[error("simulation: {0}")]
+    Simulation(#[from] crate::pipeline::simulate::SimulationError),
     #[error("cannot write {}: {source}", path.display())]
     Output {
         path: PathBuf,
@@ -52,6 +54,8 @@ impl Error {
             Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
             Error::Cutting(crate::cut::CuttingError::Empty { .. }) => 2,
             Error::Cutting(_) => 1,
+            Error::Simulation(crate::pipeline::simulate::SimulationError::Model(_)) => 2,
+            Error::Simulation(_) => 1,
             Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
         }
     }

@@ -16,6 +16,7 @@ pub mod phantom;
 pub mod pipeline;
 pub mod progress;
 pub mod report;
+pub mod simulate;
 pub mod smooth;
 pub mod surface;
 pub mod tissue;

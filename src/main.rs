@@ -45,6 +45,12 @@ enum Command {
         /// Output directory [default: out/<specimen name>].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Then the contact assessment, the slack-length calibration and passive flexion.
+        #[arg(long)]
+        then_simulate: bool,
+        /// Go on when the calibration misses a target (outputs marked `_uncalibrated`).
+        #[arg(long, requires = "then_simulate")]
+        allow_uncalibrated: bool,
     },
     /// Measured body poses (OpenSim .sto or CSV) → Grood–Suntay kinematics CSV, in the
     /// frames of a `coords` run.
@@ -94,7 +100,8 @@ enum Command {
         #[arg(long, default_value_t = 0.0)]
         pose_deg: f64,
     },
-    /// Generate the built-in demo specimen and run every stage on it (as `all`).
+    /// Generate the built-in demo specimen and run every stage on it (as `all
+    /// --then-simulate`).
     Demo {
         /// Output directory; the specimen goes into <out>/specimen.
         #[arg(long, default_value = "out/demo")]
@@ -157,10 +164,22 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         Command::All {
             pipeline: path,
             out,
+            then_simulate,
+            allow_uncalibrated,
         } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
-            pipeline::model::run(&pipeline, &path, &out_dir, &ui)?;
+            let stage = pipeline::model::run(&pipeline, &path, &out_dir, &ui)?;
+            if then_simulate {
+                pipeline::simulate::run(
+                    &pipeline,
+                    &stage.model,
+                    &stage.geometry,
+                    &out_dir,
+                    allow_uncalibrated,
+                    &ui,
+                )?;
+            }
         }
         Command::Kinematics {
             poses,
@@ -263,7 +282,8 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 .map_err(kneeprep::error::output(&specimen))?;
             let path = specimen.join("pipeline.toml");
             let pipeline = Pipeline::load(&path)?;
-            pipeline::model::run(&pipeline, &path, &out, &ui)?;
+            let stage = pipeline::model::run(&pipeline, &path, &out, &ui)?;
+            pipeline::simulate::run(&pipeline, &stage.model, &stage.geometry, &out, false, &ui)?;
             ui.note(&format!(
                 "demo specimen in {}; results in {}",
                 specimen.display(),

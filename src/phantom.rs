@@ -178,6 +178,19 @@ impl Dimensions {
     }
 }
 
+/// Radius of the epicondyles' bony prominences (mm), centred 1 mm inside each condyle's widest
+/// point so that they stand 3 mm proud of it on the flexion axis.
+const EPICONDYLE_BUMP_RADIUS: f64 = 4.0;
+
+/// Centres of the medial and lateral epicondyle prominences.
+fn epicondyle_bumps(d: &Dimensions) -> [Vector3<f64>; 2] {
+    let [(cm, rm), (cl, rl)] = d.condyles();
+    [
+        cm - Vector3::x() * (rm - 1.0),
+        cl + Vector3::x() * (rl - 1.0),
+    ]
+}
+
 /// Top of the femoral shaft and bottom of the tibial shaft (z, mm): inside any grid, so the
 /// proximal femoral section is a full circle on the shaft axis.
 pub const FEMORAL_SHAFT_TOP: f64 = 55.0;
@@ -194,6 +207,9 @@ pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
     let l = |t: Tissue| labels[&t] as u8;
     let condyles = d.condyles();
     let femur_raw = condyles.iter().any(|(c, r)| (p - c).norm() <= *r)
+        || epicondyle_bumps(d)
+            .iter()
+            .any(|b| (p - b).norm() <= EPICONDYLE_BUMP_RADIUS)
         || in_ellipsoid(
             p,
             Vector3::new(0.0, -2.0, 14.0),
@@ -389,8 +405,8 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
 
     // Landmarks, analytic, in the anatomical frame then the scanner's.
     let [(cm, rm), (cl, rl)] = d.condyles();
-    let medial_epicondyle = cm - Vector3::x() * rm;
-    let lateral_epicondyle = cl + Vector3::x() * rl;
+    let medial_epicondyle = cm - Vector3::x() * (rm + EPICONDYLE_BUMP_RADIUS - 1.0);
+    let lateral_epicondyle = cl + Vector3::x() * (rl + EPICONDYLE_BUMP_RADIUS - 1.0);
     let sulcus_dir = (medial_epicondyle + Vector3::new(0.0, -4.8, 3.2) - cm).normalize();
     let medial_sulcus = cm + sulcus_dir * rm;
     let shaft_top = Vector3::new(0.0, 0.0, FEMORAL_SHAFT_TOP - 1.0);
@@ -655,18 +671,19 @@ fn surface_point(
 fn insertion_rules(d: &Dimensions) -> Vec<(&'static str, Tissue, Vector3<f64>, Vector3<f64>)> {
     use Tissue::{Femur, Fibula, LateralMeniscus as Lm, MedialMeniscus as Mm, Tibia};
     let [(cm, _), (cl, _)] = d.condyles();
+    let [bump_m, bump_l] = epicondyle_bumps(d);
     let v = Vector3::new;
     let top = d.plateau_top_z;
     let mut rules = vec![];
-    // ACL: lateral condyle's notch wall, posterior, below the notch roof (z < −8) → anterior
-    // intercondylar area.
+    // ACL: the lower notch wall of the lateral condyle, facing the tibia → far anterior
+    // intercondylar area (25–28 mm long).
     for (n, (y, z, tx, ty)) in [
-        (-6.0, -9.0, 1.0, 10.0),
-        (-9.0, -10.5, 4.0, 9.0),
-        (-7.5, -9.5, 2.0, 11.5),
-        (-10.0, -12.0, 3.5, 6.5),
-        (-12.0, -13.0, 5.0, 7.5),
-        (-9.0, -14.0, 2.5, 5.0),
+        (-4.0, -10.0, 1.0, 19.0),
+        (-6.0, -11.0, 4.0, 18.0),
+        (-5.0, -10.5, 2.0, 20.0),
+        (-7.0, -12.5, 3.5, 15.5),
+        (-8.5, -13.5, 5.0, 16.5),
+        (-6.5, -14.0, 2.5, 14.0),
     ]
     .into_iter()
     .enumerate()
@@ -701,17 +718,19 @@ fn insertion_rules(d: &Dimensions) -> Vec<(&'static str, Tissue, Vector3<f64>, V
             ["sMCL_Dist_A", "sMCL_Dist_C", "sMCL_Dist_P"][n],
         );
         let middle = (v(-20.0, y, top - 10.0), v(-1.0, 0.0, 0.0));
+        // On the lower face of the epicondyle, close to the flexion axis, so that flexion
+        // keeps the sMCL nearly isometric, as it is.
         rules.push((
             prox,
             Femur,
-            cm + v(0.0, y * 0.5, 4.0),
-            v(-1.0, y * 0.05, 0.2),
+            bump_m + v(0.0, y * 0.5, 0.0),
+            v(-1.0, y * 0.05, -0.25),
         ));
         rules.push((prox, Tibia, middle.0, middle.1));
         rules.push((dist, Tibia, middle.0, middle.1));
         rules.push((dist, Tibia, v(-5.0, y * 0.6, -85.0), v(-1.0, 0.0, 0.0)));
     }
-    // POL: posterior of the medial epicondyle → posteromedial plateau rim.
+    // POL: posterior of the medial epicondyle → posteromedial tibia, 8 mm below the plateau.
     for (n, (a, b)) in [(0.3, -3.0), (0.5, -6.0), (0.7, -9.0)]
         .into_iter()
         .enumerate()
@@ -721,16 +740,16 @@ fn insertion_rules(d: &Dimensions) -> Vec<(&'static str, Tissue, Vector3<f64>, V
         rules.push((
             name,
             Tibia,
-            v(-25.0, -12.0 + b, top - 3.0),
+            v(-28.0, -20.0 + b, top - 8.0),
             v(-0.6, -1.0, 0.0),
         ));
     }
     // Lateral side: LCL and ALL from the lateral epicondyle, FFL from behind it.
-    rules.push(("LCL", Femur, cl, v(1.0, 0.0, 0.1)));
+    rules.push(("LCL", Femur, bump_l, v(1.0, 0.0, -1.0)));
     rules.push(("LCL", Fibula, v(36.0, -18.0, -42.0), v(0.3, 0.2, 1.0)));
-    rules.push(("ALL", Femur, cl, v(1.0, 0.25, 0.1)));
+    rules.push(("ALL", Femur, bump_l, v(1.0, 0.3, -1.0)));
     rules.push(("ALL", Tibia, v(25.0, 12.0, top - 5.0), v(1.0, 0.6, 0.0)));
-    rules.push(("FFL", Femur, cl, v(0.6, -1.0, 0.4)));
+    rules.push(("FFL", Femur, cl, v(0.6, -1.0, -0.3)));
     rules.push(("FFL", Fibula, v(36.0, -18.0, -42.0), v(0.2, -1.0, 0.5)));
     // Posterior capsule: behind each condyle, up the femur → posterior plateau rim.
     // The oblique popliteal ligament runs from behind the lateral condyle across to the medial

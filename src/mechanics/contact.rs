@@ -2,7 +2,11 @@
 //!
 //! Depth: every vertex of each mesh is tested against the other mesh (parry3d BVH with
 //! angle-weighted pseudo-normals, searching `search_mm` deep); a vertex inside has depth =
-//! its distance to the other surface, and pushes along that surface's outward normal there.
+//! its distance to the other surface. It pushes along its own mesh's inward vertex normal (an
+//! A vertex inside B pushes A back along −n_A; a B vertex inside A pushes A along +n_B): fixed
+//! in its body, so the direction turns smoothly with the poses. The direction to the nearest
+//! point of the other surface would jump wherever that point moves from one face to another —
+//! on a cartilage sheet's rim, from the top face to the side wall — and with it the moment.
 //! Penetrating vertices of both meshes are grouped into connected patches (mesh adjacency on
 //! each side; an A-side and a B-side group whose extents overlap are one patch), and each
 //! patch — one connected intersection, as ADAMS takes it — carries one force
@@ -64,6 +68,8 @@ pub struct ContactSurface {
     pub mesh: TriMesh,
     parry: ParryMesh,
     adjacency: Adjacency,
+    /// Outward unit vertex normals, body frame.
+    normals: Vec<Vector3<f64>>,
     lo: Point3<f64>,
     hi: Point3<f64>,
 }
@@ -80,17 +86,20 @@ impl ContactSurface {
             ParryMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).ok()?;
         let [lo, hi] = measure::bounds(&mesh)?;
         let adjacency = Adjacency::new(&mesh);
+        let normals = crate::mesh::adjacency::vertex_normals(&mesh);
         Some(Self {
             mesh,
             parry,
             adjacency,
+            normals,
             lo,
             hi,
         })
     }
 
-    /// Depth (mm) and outward normal (this body's frame) of a point inside, searched to `search`.
-    fn penetration(&self, p: &Point3<f64>, search: f64) -> Option<(f64, Vector3<f64>)> {
+    /// Depth (mm) of a point inside, searched to `search`: its distance to the nearest
+    /// surface point.
+    fn penetration(&self, p: &Point3<f64>, search: f64) -> Option<f64> {
         let grow = Vector3::repeat(search);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
             return None;
@@ -102,9 +111,8 @@ impl ContactSurface {
         if !proj.is_inside {
             return None;
         }
-        let d = proj.point - q;
-        let depth = d.length();
-        (depth > 0.0).then(|| (depth, Vector3::new(d.x, d.y, d.z) / depth))
+        let depth = (proj.point - q).length();
+        (depth > 0.0).then_some(depth)
     }
 
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
@@ -397,14 +405,15 @@ fn side_hits(
         .par_iter()
         .filter_map(|&v| {
             let p = from.mesh.vertices[v as usize];
-            let (depth, n_into) = into.penetration(&(into_from_from * p), search)?;
-            let outward = state_into.world_from_body.rotation * n_into;
+            let depth = into.penetration(&(into_from_from * p), search)?;
+            // Out of `into`: back along this vertex's own inward normal.
+            let out = -(state_from.world_from_body.rotation * from.normals[v as usize]);
             Some(Hit {
                 on_a,
                 vertex: v,
                 depth,
-                point: state_from.world_from_body * p + outward * (depth / 2.0),
-                normal_on_a: if on_a { outward } else { -outward },
+                point: state_from.world_from_body * p + out * (depth / 2.0),
+                normal_on_a: if on_a { out } else { -out },
             })
         })
         .collect()

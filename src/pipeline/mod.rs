@@ -5,6 +5,7 @@ pub mod coords;
 pub mod kinematics;
 pub mod model;
 pub mod segment_to_mesh;
+pub mod simulate;
 
 use std::path::{Path, PathBuf};
 

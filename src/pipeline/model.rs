@@ -109,3 +109,19 @@ pub fn read(path: &Path) -> Result<KneeModel, Error> {
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
     serde_json::from_slice(&bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))
 }
+
+/// Read the part meshes a `model.json` names, relative to `run_dir`.
+pub fn read_geometry(model: &KneeModel, run_dir: &Path) -> Result<ModelGeometry, Error> {
+    let mut geometry = ModelGeometry::default();
+    for part in model.bodies.iter().flat_map(|b| &b.parts) {
+        let path = run_dir.join(&part.file);
+        let mesh = io::stl::read(&path).map_err(|e| {
+            Error::Config(crate::config::ConfigError {
+                path: path.clone(),
+                message: format!("cannot read the model part {}: {e}", part.name),
+            })
+        })?;
+        geometry.parts.insert(part.name.clone(), mesh);
+    }
+    Ok(geometry)
+}

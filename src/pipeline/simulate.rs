@@ -1,0 +1,406 @@
+//! `kneeprep all --then-simulate`: after the model, the contact assessment, the slack-length
+//! calibration and passive flexion (SPEC sections 6–7).
+//!
+//! Writes into the run directory: `assessment.json`; `slack_lengths.csv`
+//! (`fiber,structure,l_e_mm,l0_mm,percent_of_le`, l_e in the settled extension state) and
+//! `calibration.json`; and, every `output_step_deg` of the femur's rotation:
+//! - `kinematics.csv`: the Grood–Suntay coordinates
+//!   `flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm` and the femur's
+//!   prescribed rotation `femur_rotation_deg` (the key of the other files);
+//! - `ligament_forces.csv`: `flexion_deg` (the femur's rotation) and `<structure>_N`, the
+//!   magnitude of the vector sum of each structure's fibre forces, `sMCL_N` being its proximal
+//!   part's; `fiber_forces.csv`: every fibre's tension;
+//! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
+//!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
+//! - `convergence.csv`: per row the residuals, Newton iterations, smallest increment and
+//!   whether the solution was limited by the contact force's granularity;
+//! - `sanity.json`: the physiological checks of the run, measured.
+//!
+//! A calibration that misses a target stops the run (after `calibration.json` is written)
+//! unless `--allow-uncalibrated`, which marks every output file's name with `_uncalibrated`.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::config::Pipeline;
+use crate::error::{output, Error};
+use crate::io;
+use crate::model::{KneeModel, ModelGeometry};
+use crate::progress::Ui;
+use crate::simulate::assessment::{self, Assessment};
+use crate::simulate::calibration::{self, Calibration};
+use crate::simulate::flexion::{self, FlexionRow};
+use crate::simulate::system::System;
+
+/// Why the simulation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulationError {
+    #[error("the model cannot be simulated: {0}")]
+    Model(String),
+    #[error("contact assessment: the equilibrium at full extension did not converge (residual {force:.3} N at {worst}; largest forces {dominant})")]
+    Assessment {
+        force: f64,
+        worst: String,
+        dominant: String,
+    },
+    #[error("slack-length calibration: {0}")]
+    Calibration(String),
+    #[error("slack-length calibration missed its targets within ±{bound} % ({groups}); see calibration.json, or pass --allow-uncalibrated")]
+    Uncalibrated { bound: f64, groups: String },
+    #[error(transparent)]
+    Flexion(#[from] flexion::FlexionError),
+}
+
+/// What the run produced.
+pub struct SimulationRun {
+    pub assessment: Assessment,
+    pub calibration: Calibration,
+    pub rows: Vec<FlexionRow>,
+    pub system: System,
+    pub sanity: Sanity,
+}
+
+/// Run the simulation of `model` and write its outputs into `out_dir`.
+pub fn run(
+    pipeline: &Pipeline,
+    model: &KneeModel,
+    geometry: &ModelGeometry,
+    out_dir: &Path,
+    allow_uncalibrated: bool,
+    ui: &Ui,
+) -> Result<SimulationRun, Error> {
+    let options = &pipeline.simulate;
+    let mut system =
+        System::new(model, geometry).map_err(|m| Error::Simulation(SimulationError::Model(m)))?;
+
+    let bar = ui.bar(3, "setting up");
+    bar.set_message("contact assessment");
+    let assessment = assessment::assess(
+        &mut system,
+        &options.statics,
+        options.assessment_force_limit_n,
+    )
+    .map_err(|e| {
+        Error::Simulation(SimulationError::Assessment {
+            force: e.force_residual_n,
+            worst: e.worst,
+            dominant: e.dominant.join(", "),
+        })
+    })?;
+    write_json(&out_dir.join("assessment.json"), &assessment)?;
+    bar.inc(1);
+    bar.set_message("slack-length calibration");
+    let settled = assessment.settled.clone().expect("assessment settles");
+    let calibration = calibration::calibrate(
+        &mut system,
+        &settled,
+        &options.statics,
+        &options.calibration,
+    )
+    .map_err(|e| Error::Simulation(SimulationError::Calibration(e.to_string())))?;
+    system.set_slack_lengths(&calibration.slack_lengths_mm);
+    let suffix = if calibration.converged {
+        ""
+    } else {
+        "_uncalibrated"
+    };
+    write_json(
+        &out_dir.join(format!("calibration{suffix}.json")),
+        &calibration,
+    )?;
+    if !calibration.converged && !allow_uncalibrated {
+        let groups: Vec<String> = calibration
+            .groups
+            .iter()
+            .filter(|g| !g.met)
+            .map(|g| {
+                format!(
+                    "{} {:.2} N of {} N at x = {:.1} %",
+                    g.group, g.achieved_n, g.target_n, g.percent
+                )
+            })
+            .collect();
+        return Err(Error::Simulation(SimulationError::Uncalibrated {
+            bound: options.calibration.max_percent,
+            groups: groups.join(", "),
+        }));
+    }
+    let extension = system.evaluate(&settled).fibre_length_mm;
+    write_text(
+        &out_dir.join(format!("slack_lengths{suffix}.csv")),
+        &slack_lengths_csv(&system, &extension, &calibration.slack_lengths_mm),
+    )?;
+    bar.inc(1);
+    bar.finish_and_clear();
+
+    let start = calibration
+        .equilibrium
+        .as_ref()
+        .expect("calibration ends at an equilibrium")
+        .configuration
+        .clone();
+    let steps = (options.flexion_max_deg / options.output_step_deg).round() as u64;
+    let bar = ui.bar(steps, "passive flexion");
+    let rows = flexion::sweep(
+        &system,
+        &start,
+        options.flexion_max_deg,
+        options.output_step_deg,
+        options.max_halvings,
+        options.rate_deg_per_s,
+        (options.wedge_damping_n_s_per_mm > 0.0).then_some(options.wedge_damping_n_s_per_mm),
+        &options.statics,
+        &|deg| {
+            bar.set_position((deg / options.output_step_deg).round() as u64);
+        },
+    )
+    .map_err(|e| Error::Simulation(e.into()))?;
+    bar.finish_and_clear();
+
+    let file = |name: &str| out_dir.join(format!("{name}{suffix}.csv"));
+    write_text(&file("kinematics"), &kinematics_csv(&rows))?;
+    write_text(&file("ligament_forces"), &ligament_csv(&system, &rows))?;
+    write_text(&file("fiber_forces"), &fibre_csv(&system, &rows))?;
+    write_text(&file("contact_forces"), &contact_csv(&system, &rows))?;
+    write_text(&file("convergence"), &convergence_csv(&rows))?;
+    let sanity = sanity(&system, &rows);
+    write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
+    ui.note(&format!(
+        "passive flexion to {}° written to {}",
+        options.flexion_max_deg,
+        file("kinematics").display()
+    ));
+    Ok(SimulationRun {
+        assessment,
+        calibration,
+        rows,
+        system,
+        sanity,
+    })
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), Error> {
+    io::atomic::write_bytes(path, text.as_bytes()).map_err(output(path))
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
+    io::atomic::write_bytes(
+        path,
+        &serde_json::to_vec_pretty(value).expect("results serialise"),
+    )
+    .map_err(output(path))
+}
+
+fn slack_lengths_csv(system: &System, extension: &[f64], slack: &[f64]) -> String {
+    let mut s = String::from("fiber,structure,l_e_mm,l0_mm,percent_of_le\n");
+    for (i, f) in system.model.fibres.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "{},{},{:.6},{:.6},{:.4}",
+            f.name,
+            f.structure,
+            extension[i],
+            slack[i],
+            100.0 * slack[i] / extension[i]
+        );
+    }
+    s
+}
+
+fn kinematics_csv(rows: &[FlexionRow]) -> String {
+    let mut s = String::from(
+        "flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm,femur_rotation_deg\n",
+    );
+    for r in rows {
+        let k = &r.coordinates;
+        let _ = writeln!(
+            s,
+            "{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            k.flexion_rad.to_degrees(),
+            k.varus_rad.to_degrees(),
+            k.internal_rad.to_degrees(),
+            k.medial_mm,
+            k.anterior_mm,
+            k.proximal_mm,
+            r.flexion_deg
+        );
+    }
+    s
+}
+
+fn ligament_csv(system: &System, rows: &[FlexionRow]) -> String {
+    let names: Vec<String> = flexion::structure_forces(system, &rows[0].evaluation)
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect();
+    let mut s = String::from("flexion_deg,sMCL_N");
+    for n in &names {
+        let _ = write!(s, ",{n}_N");
+    }
+    s.push('\n');
+    for r in rows {
+        let forces = flexion::structure_forces(system, &r.evaluation);
+        let smcl = forces
+            .iter()
+            .find(|(n, _)| n == "sMCL_Prox")
+            .map_or(0.0, |(_, f)| *f);
+        let _ = write!(s, "{},{smcl:.6}", r.flexion_deg);
+        for (_, f) in forces {
+            let _ = write!(s, ",{f:.6}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn fibre_csv(system: &System, rows: &[FlexionRow]) -> String {
+    let mut s = String::from("flexion_deg");
+    for f in &system.model.fibres {
+        let _ = write!(s, ",{}_N", f.name);
+    }
+    s.push('\n');
+    for r in rows {
+        let _ = write!(s, "{}", r.flexion_deg);
+        for t in &r.evaluation.fibre_tension_n {
+            let _ = write!(s, ",{t:.6}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn contact_csv(system: &System, rows: &[FlexionRow]) -> String {
+    let mut s = String::from("flexion_deg");
+    for (n, _) in flexion::contact_groups(system, &rows[0].evaluation) {
+        let _ = write!(s, ",{n}");
+    }
+    s.push('\n');
+    for r in rows {
+        let _ = write!(s, "{}", r.flexion_deg);
+        for (_, f) in flexion::contact_groups(system, &r.evaluation) {
+            let _ = write!(s, ",{f:.6}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn convergence_csv(rows: &[FlexionRow]) -> String {
+    let mut s = String::from(
+        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,increment_deg,noise_limited\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{:.6},{:.6},{},{},{}",
+            r.flexion_deg,
+            r.force_residual_n,
+            r.moment_residual_n_mm,
+            r.iterations,
+            r.increment_deg,
+            r.noise_limited
+        );
+    }
+    s
+}
+
+/// The physiological checks of a run (SPEC section 7; issue "The solver"), measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct Sanity {
+    /// Deepest cartilage–cartilage penetration over the run (mm); the limit is 1.5.
+    pub max_cartilage_penetration_mm: f64,
+    pub max_cartilage_penetration_at_deg: f64,
+    /// Tibial internal rotation at 90° of femur rotation minus that at extension (deg), and
+    /// whether it rises over the first 90° (at least as often as it falls, by 1° windows).
+    pub internal_rotation_change_0_90_deg: f64,
+    pub internal_rotation_rises_0_90: bool,
+    /// Where the ACL force peaks (deg) and its value there and at the end (N).
+    pub acl_peak_at_deg: f64,
+    pub acl_peak_n: f64,
+    pub acl_end_n: f64,
+    /// PCL force at 30° and at the end (N).
+    pub pcl_at_30_n: f64,
+    pub pcl_end_n: f64,
+    /// Largest MPC or LPC fibre force above 31° (N).
+    pub capsule_above_31_n: f64,
+}
+
+/// Measure the sanity checks on `rows`.
+pub fn sanity(system: &System, rows: &[FlexionRow]) -> Sanity {
+    let model = &system.model;
+    let cartilage: Vec<usize> = model
+        .contacts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.kind == crate::model::ContactKind::Tibiofemoral)
+        .map(|(i, _)| i)
+        .collect();
+    let (mut deepest, mut deepest_at) = (0.0, 0.0);
+    for r in rows {
+        for &i in &cartilage {
+            if r.evaluation.contact_depth_mm[i] > deepest {
+                deepest = r.evaluation.contact_depth_mm[i];
+                deepest_at = r.flexion_deg;
+            }
+        }
+    }
+    let structure = |r: &FlexionRow, name: &str| {
+        flexion::structure_forces(system, &r.evaluation)
+            .into_iter()
+            .find(|(n, _)| n == name)
+            .map_or(0.0, |(_, f)| f)
+    };
+    let internal: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.flexion_deg, r.coordinates.internal_rad.to_degrees()))
+        .collect();
+    let near = |deg: f64| {
+        rows.iter()
+            .min_by(|a, b| {
+                (a.flexion_deg - deg)
+                    .abs()
+                    .total_cmp(&(b.flexion_deg - deg).abs())
+            })
+            .expect("rows")
+    };
+    let first_90: Vec<&(f64, f64)> = internal.iter().filter(|(d, _)| *d <= 90.0).collect();
+    let rises = first_90.windows(2).filter(|w| w[1].1 > w[0].1).count();
+    let falls = first_90.windows(2).filter(|w| w[1].1 < w[0].1).count();
+    let acl: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.flexion_deg, structure(r, "ACL")))
+        .collect();
+    let (acl_peak_at, acl_peak) = acl
+        .iter()
+        .copied()
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("rows");
+    let capsule: Vec<usize> = model
+        .fibres
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.capsule)
+        .map(|(i, _)| i)
+        .collect();
+    let capsule_above = rows
+        .iter()
+        .filter(|r| r.flexion_deg > 31.0)
+        .flat_map(|r| capsule.iter().map(|&i| r.evaluation.fibre_tension_n[i]))
+        .fold(0.0, f64::max);
+    let last = rows.last().expect("rows");
+    Sanity {
+        max_cartilage_penetration_mm: deepest,
+        max_cartilage_penetration_at_deg: deepest_at,
+        internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
+            - rows[0].coordinates.internal_rad.to_degrees(),
+        internal_rotation_rises_0_90: rises >= falls,
+        acl_peak_at_deg: acl_peak_at,
+        acl_peak_n: acl_peak,
+        acl_end_n: acl.last().map_or(0.0, |a| a.1),
+        pcl_at_30_n: structure(near(30.0), "PCL"),
+        pcl_end_n: structure(last, "PCL"),
+        capsule_above_31_n: capsule_above,
+    }
+}

@@ -1,0 +1,217 @@
+//! Passive flexion (SPEC section 7), quasi-static: the femur turned about the flexion axis from
+//! full extension to `flexion_max_deg`, and at every `output_step_deg` the equilibrium of the
+//! tibia (5 DOF), the wedges and the spheres solved from the previous angle's solution, linearly
+//! extrapolated. A step that does not converge is retried as two half steps, down to
+//! `output_step_deg / 2^max_halvings`; if it still fails the sweep stops with the angle, the
+//! residual and the largest forces. Rows are only written for converged angles.
+//!
+//! The wedges are massless bodies whose motion the IMPACT contacts damp. With
+//! `wedge_damping` = c (N·s/mm) each step solves the wedges' equilibrium with that damping
+//! over the step's duration Δt = Δθ / rate: an implicit-Euler step of a massless damped body,
+//! R(x) − (c/Δt)(x − x_prev) = 0 for their coordinates (rotations with c·(10 mm)²). It is the
+//! overdamped continuation that carries the menisci through states where a wedge is barely
+//! held; the tibia's equilibrium stays undamped.
+
+use super::statics::{self, StaticsOptions};
+use super::system::{Configuration, Evaluation, System, TibiaFreedom};
+use crate::frames::grood_suntay::{coordinates, JointCoordinates};
+
+/// One output angle.
+#[derive(Debug, Clone)]
+pub struct FlexionRow {
+    /// The femur's prescribed rotation (deg).
+    pub flexion_deg: f64,
+    pub coordinates: JointCoordinates,
+    pub evaluation: Evaluation,
+    pub configuration: Configuration,
+    /// Newton iterations spent reaching this angle from the previous one.
+    pub iterations: usize,
+    pub force_residual_n: f64,
+    pub moment_residual_n_mm: f64,
+    /// The smallest increment used on the way here (deg).
+    pub increment_deg: f64,
+    pub last_step: f64,
+    /// Accepted at the contact force's noise floor (see [`statics::StaticsOptions`]).
+    pub noise_limited: bool,
+}
+
+/// A sweep that stopped.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, after halving the step to {increment_deg:.4}°); largest forces: {}", dominant.join(", "))]
+pub struct FlexionError {
+    pub angle_deg: f64,
+    pub worst: String,
+    pub force_residual_n: f64,
+    pub moment_residual_n_mm: f64,
+    pub increment_deg: f64,
+    pub dominant: Vec<String>,
+}
+
+/// The Grood–Suntay coordinates of configuration `c`.
+pub fn joint_coordinates(system: &System, c: &Configuration) -> JointCoordinates {
+    let femcs_from_tibcs = system.model.joints.femcs_from_tibcs();
+    let world_from_femcs = system.femur_pose(c.flexion_rad);
+    let world_from_tibcs = System::tibia_pose(&c.tibia) * femcs_from_tibcs;
+    coordinates(&world_from_femcs, &world_from_tibcs, system.model.side)
+}
+
+/// Sweep from `start` (the calibrated extension state, flexion 0).
+pub fn sweep(
+    system: &System,
+    start: &Configuration,
+    flexion_max_deg: f64,
+    output_step_deg: f64,
+    max_halvings: u32,
+    rate_deg_per_s: f64,
+    wedge_damping: Option<f64>,
+    statics_options: &StaticsOptions,
+    progress: &dyn Fn(f64),
+) -> Result<Vec<FlexionRow>, FlexionError> {
+    let freedom = TibiaFreedom::Five;
+    let first =
+        statics::solve(system, start, freedom, statics_options).map_err(|e| FlexionError {
+            angle_deg: 0.0,
+            worst: e.worst,
+            force_residual_n: e.force_residual_n,
+            moment_residual_n_mm: e.moment_residual_n_mm,
+            increment_deg: output_step_deg,
+            dominant: e.dominant,
+        })?;
+    let row = |eq: statics::Equilibrium, deg: f64, iterations: usize, increment: f64| FlexionRow {
+        flexion_deg: deg,
+        coordinates: joint_coordinates(system, &eq.configuration),
+        iterations,
+        force_residual_n: eq.force_residual_n,
+        moment_residual_n_mm: eq.moment_residual_n_mm,
+        increment_deg: increment,
+        last_step: eq.last_step,
+        noise_limited: eq.noise_limited,
+        evaluation: eq.evaluation,
+        configuration: eq.configuration,
+    };
+    let mut rows = vec![row(first.clone(), 0.0, first.iterations, output_step_deg)];
+    let mut previous: Option<Configuration> = None;
+    let mut current = first.configuration;
+    let steps = (flexion_max_deg / output_step_deg).round() as usize;
+    for k in 1..=steps {
+        let target = (k as f64 * output_step_deg).min(flexion_max_deg);
+        // Walk to `target` from the current angle, halving on failure.
+        let mut angle = target - output_step_deg;
+        let mut increment = output_step_deg;
+        let mut smallest = increment;
+        let mut iterations = 0;
+        let mut last = None;
+        while angle < target - 1e-9 {
+            let next = (angle + increment).min(target);
+            let mut guess = current.clone();
+            if let Some(p) = &previous {
+                // Linear extrapolation from the last two solutions, per degree.
+                let span = current.flexion_rad - p.flexion_rad;
+                if span.abs() > 1e-12 {
+                    let s = (next.to_radians() - current.flexion_rad) / span;
+                    for i in 0..5 {
+                        guess.tibia[i] += s * (current.tibia[i] - p.tibia[i]);
+                    }
+                    guess.bodies += (&current.bodies - &p.bodies) * s;
+                }
+            }
+            guess.flexion_rad = next.to_radians();
+            let damping = wedge_damping.map(|c| {
+                let dt = (next - angle) / rate_deg_per_s;
+                statics::Damping {
+                    previous: system.pack(&current, freedom),
+                    mu: system.wedge_damping(c / dt, freedom),
+                }
+            });
+            match statics::solve_damped(system, &guess, freedom, statics_options, damping.as_ref())
+            {
+                Ok(eq) => {
+                    iterations += eq.iterations;
+                    previous = Some(current.clone());
+                    current = eq.configuration.clone();
+                    angle = next;
+                    last = Some(eq);
+                }
+                Err(e) => {
+                    if increment <= output_step_deg / f64::from(1u32 << max_halvings) {
+                        return Err(FlexionError {
+                            angle_deg: next,
+                            worst: e.worst,
+                            force_residual_n: e.force_residual_n,
+                            moment_residual_n_mm: e.moment_residual_n_mm,
+                            increment_deg: increment,
+                            dominant: e.dominant,
+                        });
+                    }
+                    increment /= 2.0;
+                    smallest = smallest.min(increment);
+                }
+            }
+        }
+        let eq = last.expect("at least one step to each output angle");
+        rows.push(row(eq, target, iterations, smallest));
+        progress(target);
+    }
+    Ok(rows)
+}
+
+/// A structure's resultant at `evaluation`: |Σ over its fibres of the force on the second end|.
+pub fn structure_forces(system: &System, evaluation: &Evaluation) -> Vec<(String, f64)> {
+    let mut names: Vec<String> = vec![];
+    for f in &system.model.fibres {
+        if !names.contains(&f.structure) {
+            names.push(f.structure.clone());
+        }
+    }
+    names
+        .into_iter()
+        .map(|s| {
+            let total = system
+                .model
+                .fibres
+                .iter()
+                .zip(&evaluation.fibre_force)
+                .filter(|(f, _)| f.structure == s)
+                .fold(nalgebra::Vector3::zeros(), |a, (_, v)| a + v);
+            (s, total.norm())
+        })
+        .collect()
+}
+
+/// Contact force totals by group: medial and lateral tibiofemoral, each meniscus (its wedges'
+/// pairs with the femoral cartilage), the bone guard.
+pub fn contact_groups(system: &System, evaluation: &Evaluation) -> Vec<(&'static str, f64)> {
+    use crate::model::ContactKind as K;
+    let sum = |kind: K, side: Option<&str>| {
+        system
+            .model
+            .contacts
+            .iter()
+            .zip(&evaluation.contact_force_n)
+            .filter(|(c, _)| c.kind == kind && (side.is_none() || c.side.as_deref() == side))
+            .map(|(_, f)| f)
+            .sum::<f64>()
+    };
+    vec![
+        ("medial_tf_N", sum(K::Tibiofemoral, Some("medial"))),
+        ("lateral_tf_N", sum(K::Tibiofemoral, Some("lateral"))),
+        (
+            "medial_meniscus_femoral_N",
+            sum(K::MeniscusFemoralCartilage, Some("medial")),
+        ),
+        (
+            "lateral_meniscus_femoral_N",
+            sum(K::MeniscusFemoralCartilage, Some("lateral")),
+        ),
+        (
+            "medial_meniscus_tibial_N",
+            sum(K::MeniscusTibialCartilage, Some("medial")),
+        ),
+        (
+            "lateral_meniscus_tibial_N",
+            sum(K::MeniscusTibialCartilage, Some("lateral")),
+        ),
+        ("meniscus_femur_N", sum(K::MeniscusFemur, None)),
+        ("bone_guard_N", sum(K::BoneGuard, None)),
+    ]
+}

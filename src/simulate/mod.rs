@@ -1,0 +1,10 @@
+//! Stages 6–7 — the simulation (SPEC sections 6 and 7): the model compiled into equations
+//! ([`system`]), static equilibrium ([`statics`]), the contact assessment ([`assessment`]),
+//! the slack-length calibration ([`calibration`]) and passive flexion ([`flexion`]).
+
+pub mod assessment;
+pub mod calibration;
+pub mod flexion;
+pub mod options;
+pub mod statics;
+pub mod system;

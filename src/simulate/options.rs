@@ -1,0 +1,96 @@
+//! `[simulate]`: the setting-up and passive-flexion run (SPEC sections 6–7).
+
+use serde::{Deserialize, Serialize};
+
+use super::calibration::CalibrationOptions;
+use super::statics::StaticsOptions;
+
+/// How the passive flexion is solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Equilibrium at every increment (the default; the loading is slow).
+    #[default]
+    QuasiStatic,
+}
+
+/// `[simulate]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulateOptions {
+    pub method: Method,
+    /// Flexion at the end of the run (deg). Default 130.
+    pub flexion_max_deg: f64,
+    /// Flexion rate (deg/s). Default 1.35: it sets the time step of the wedges' damping.
+    pub rate_deg_per_s: f64,
+    /// Output (and solution) increment (deg). Default 1.
+    pub output_step_deg: f64,
+    /// A failed increment is halved up to this many times. Default 4 (1/16 of the step).
+    pub max_halvings: u32,
+    /// Damping of the massless wedges' motion (N·s/mm; see `simulate::flexion`). Default 1.
+    pub wedge_damping_n_s_per_mm: f64,
+    /// Contact force above which the assessment acts (N). Default 10.
+    pub assessment_force_limit_n: f64,
+    pub statics: StaticsOptions,
+    pub calibration: CalibrationOptions,
+}
+
+impl Default for SimulateOptions {
+    fn default() -> Self {
+        Self {
+            method: Method::QuasiStatic,
+            flexion_max_deg: 130.0,
+            rate_deg_per_s: 1.35,
+            output_step_deg: 1.0,
+            max_halvings: 4,
+            wedge_damping_n_s_per_mm: 1.0,
+            assessment_force_limit_n: 10.0,
+            statics: StaticsOptions::default(),
+            calibration: CalibrationOptions::default(),
+        }
+    }
+}
+
+impl SimulateOptions {
+    /// Check ranges; the message names the key and what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.flexion_max_deg > 0.0 && self.flexion_max_deg <= 160.0) {
+            return Err(format!(
+                "[simulate] flexion_max_deg is {}, expected 0 < angle ≤ 160",
+                self.flexion_max_deg
+            ));
+        }
+        if !(self.output_step_deg >= 0.05 && self.output_step_deg <= 10.0) {
+            return Err(format!(
+                "[simulate] output_step_deg is {}, expected 0.05 to 10",
+                self.output_step_deg
+            ));
+        }
+        if !(self.rate_deg_per_s > 0.0 && self.rate_deg_per_s.is_finite()) {
+            return Err(format!(
+                "[simulate] rate_deg_per_s is {}, expected a positive rate",
+                self.rate_deg_per_s
+            ));
+        }
+        if self.max_halvings > 10 {
+            return Err(format!(
+                "[simulate] max_halvings is {}, expected 0 to 10",
+                self.max_halvings
+            ));
+        }
+        if !(self.wedge_damping_n_s_per_mm >= 0.0 && self.wedge_damping_n_s_per_mm.is_finite()) {
+            return Err("[simulate] wedge_damping_n_s_per_mm: expected ≥ 0".into());
+        }
+        let s = &self.statics;
+        if !(s.force_tolerance_n > 0.0 && s.moment_tolerance_n_mm > 0.0 && s.max_step_mm > 0.0) {
+            return Err("[simulate.statics] expected positive tolerances and max_step_mm".into());
+        }
+        let c = &self.calibration;
+        if !(c.tolerance_n > 0.0 && c.max_percent > 0.0 && c.max_percent <= 50.0) {
+            return Err(
+                "[simulate.calibration] expected tolerance_n > 0 and 0 < max_percent ≤ 50".into(),
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,842 @@
+//! The knee as equations: the [`KneeModel`] compiled once into a [`System`] (contact surfaces,
+//! force laws, the degrees of freedom), and the generalised forces at a configuration.
+//!
+//! Configuration q (mm, rad), all in the ground frame (FemCS at extension):
+//! - tibia, 5 DOF: (a, b, tx, ty, tz), world_from_tibia = T(t) · R_Z(b) · R_X(a). The rotation
+//!   about the flexion axis (FemCS Y) is locked to ground; a is the rotation about the long
+//!   axis, b about the anterior–posterior axis.
+//! - each meniscus wedge, 6 DOF: (tx, ty, tz, ωx, ωy, ωz), world_from_wedge =
+//!   T(c + t) · exp(ω) · T(−c), c the wedge's centroid at extension.
+//! - each sMCL sphere, 2 DOF: (u, v) along two unit vectors of its planar joint's plane, in the
+//!   tibia's frame: world_from_sphere = world_from_tibia · T(u e₁ + v e₂).
+//! - the femur turns about the flexion axis by the prescribed angle θ.
+//!
+//! Residual: for each free DOF the generalised force, the virtual work per unit change of that
+//! coordinate. For a wedge: its net force and its net moment about its current centroid; for
+//! the tibia: the net force on the tibia and its spheres, and the moments about the tibial
+//! origin's current position along the current long axis (a) and world Z (b); for a sphere: its
+//! net force along e₁ and e₂ (the plane's normal reaction goes to the tibia). Equilibrium is
+//! R(q) = 0 (quasi-static; all velocities zero, so no damping acts).
+//!
+//! Every element's wrench is computed in the ground frame as a force and a moment about the
+//! ground origin, so that sums over elements are plain sums.
+
+use std::sync::Mutex;
+
+use nalgebra::{DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
+
+use crate::mechanics::contact::{self, BodyState, ContactCache, ContactSurface};
+use crate::mechanics::ligament::{capsule_switch, Fibre};
+use crate::mechanics::wedge_joint::WedgeJoint;
+use crate::model::{BodyKind, KneeModel, ModelGeometry, Motion};
+
+/// Force (N) and moment about the ground origin (N·mm), ground frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Wrench {
+    pub force: Vector3<f64>,
+    pub moment: Vector3<f64>,
+}
+
+impl Wrench {
+    /// A force `force` applied at `point`.
+    pub fn at(point: &Point3<f64>, force: Vector3<f64>) -> Self {
+        Self {
+            force,
+            moment: point.coords.cross(&force),
+        }
+    }
+
+    fn add(&mut self, other: &Wrench) {
+        self.force += other.force;
+        self.moment += other.moment;
+    }
+
+    fn negate(&self) -> Wrench {
+        Wrench {
+            force: -self.force,
+            moment: -self.moment,
+        }
+    }
+}
+
+/// How a body moves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Role {
+    Femur,
+    Tibia,
+    /// Index of the first DOF, centroid at extension.
+    Wedge {
+        first: usize,
+        centroid: Point3<f64>,
+    },
+    /// Index of the first DOF and the plane's two directions in the tibia's frame.
+    Sphere {
+        first: usize,
+        e1: Vector3<f64>,
+        e2: Vector3<f64>,
+    },
+}
+
+/// An element of the system: what it acts on and how.
+enum Element {
+    Fibre {
+        index: usize,
+        law: Fibre,
+        bodies: [usize; 2],
+        points: [Point3<f64>; 2],
+        capsule: bool,
+    },
+    Spring {
+        law: Fibre,
+        bodies: [usize; 2],
+        points: [Point3<f64>; 2],
+    },
+    WedgeJoint {
+        joint: WedgeJoint,
+        /// I and J.
+        bodies: [usize; 2],
+        femcs_from_joint: Isometry3<f64>,
+    },
+    Contact {
+        index: usize,
+        bodies: [usize; 2],
+        surfaces: [usize; 2],
+        params: crate::mechanics::contact::ContactParams,
+    },
+    Load,
+}
+
+/// Which tibial DOFs are free: (a, b, tx, ty, tz), or only the translation along one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TibiaFreedom {
+    /// All five.
+    Five,
+    /// Only translation along this ground-frame unit axis (the calibration's proximal–distal).
+    Along(Vector3<f64>),
+}
+
+/// The compiled model. Immutable but for the contact caches.
+pub struct System {
+    pub model: KneeModel,
+    roles: Vec<Role>,
+    tibia: usize,
+    femur: usize,
+    surfaces: Vec<ContactSurface>,
+    elements: Vec<Element>,
+    /// Elements touching each body.
+    touching: Vec<Vec<usize>>,
+    caches: Vec<Mutex<ContactCache>>,
+    /// Number of wedge and sphere DOFs (after the tibia's).
+    pub body_dofs: usize,
+    flexion_axis: Vector3<f64>,
+}
+
+/// Per-element results at a configuration, for the outputs.
+#[derive(Debug, Clone, Default)]
+pub struct Evaluation {
+    /// Tension of each fibre of the model (N), in model order.
+    pub fibre_tension_n: Vec<f64>,
+    /// Each fibre's force on its second end's body, i.e. along the fibre towards the first
+    /// (ground frame, N): the vector summed into a structure's resultant.
+    pub fibre_force: Vec<Vector3<f64>>,
+    /// Each fibre's current length (mm).
+    pub fibre_length_mm: Vec<f64>,
+    /// Magnitude of each contact pair's force (N) and its deepest patch (mm).
+    pub contact_force_n: Vec<f64>,
+    pub contact_depth_mm: Vec<f64>,
+    /// Net wrench on each body.
+    pub body_wrench: Vec<Wrench>,
+}
+
+/// A configuration: the prescribed flexion and the free coordinates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Configuration {
+    pub flexion_rad: f64,
+    /// Tibia (a, b, tx, ty, tz).
+    pub tibia: [f64; 5],
+    /// Wedge and sphere coordinates.
+    pub bodies: DVector<f64>,
+}
+
+impl System {
+    /// Compile `model` with its part meshes.
+    pub fn new(model: &KneeModel, geometry: &ModelGeometry) -> Result<System, String> {
+        let index = |name: &str| {
+            model
+                .body_index(name)
+                .ok_or_else(|| format!("model.json names an unknown body {name:?}"))
+        };
+        let femur = index("femur")?;
+        let tibia = index("tibia")?;
+        let mut roles = vec![];
+        let mut next = 0;
+        for b in &model.bodies {
+            let role = match (&b.kind, &b.motion) {
+                (BodyKind::Femur, _) => Role::Femur,
+                (BodyKind::Tibia, _) => Role::Tibia,
+                (BodyKind::MeniscusWedge { .. }, _) => {
+                    let mesh = b
+                        .parts
+                        .first()
+                        .and_then(|p| geometry.parts.get(&p.name))
+                        .ok_or_else(|| format!("no mesh for wedge {}", b.name))?;
+                    let centroid = mesh
+                        .vertices
+                        .iter()
+                        .fold(Vector3::zeros(), |a, p| a + p.coords)
+                        / mesh.vertices.len().max(1) as f64;
+                    next += 6;
+                    Role::Wedge {
+                        first: next - 6,
+                        centroid: Point3::from(centroid),
+                    }
+                }
+                (BodyKind::SmclSphere { .. }, Motion::Planar { normal, .. }) => {
+                    let n = Vector3::from(*normal).normalize();
+                    let helper = if n.x.abs() < 0.9 {
+                        Vector3::x()
+                    } else {
+                        Vector3::y()
+                    };
+                    let e1 = n.cross(&helper).normalize();
+                    let e2 = n.cross(&e1);
+                    next += 2;
+                    Role::Sphere {
+                        first: next - 2,
+                        e1,
+                        e2,
+                    }
+                }
+                (BodyKind::SmclSphere { .. }, _) => {
+                    return Err(format!("sphere {} is not on a planar joint", b.name))
+                }
+            };
+            roles.push(role);
+        }
+        let mut surface_index = std::collections::BTreeMap::new();
+        let mut surfaces = vec![];
+        let mut surface_of = |part: &str| -> Result<usize, String> {
+            if let Some(&i) = surface_index.get(part) {
+                return Ok(i);
+            }
+            let mesh = geometry
+                .parts
+                .get(part)
+                .ok_or_else(|| format!("no mesh for part {part:?}"))?;
+            let s = ContactSurface::new(mesh.clone())
+                .ok_or_else(|| format!("part {part:?} has no triangles"))?;
+            surfaces.push(s);
+            surface_index.insert(part.to_string(), surfaces.len() - 1);
+            Ok(surfaces.len() - 1)
+        };
+        let mut elements = vec![];
+        for (i, f) in model.fibres.iter().enumerate() {
+            elements.push(Element::Fibre {
+                index: i,
+                law: f.law_with_slack(f.slack_length_mm),
+                bodies: [index(&f.ends[0].body)?, index(&f.ends[1].body)?],
+                points: f.ends.clone().map(|e| Point3::from(e.point_mm)),
+                capsule: f.capsule,
+            });
+        }
+        for s in &model.springs {
+            elements.push(Element::Spring {
+                law: s.law(),
+                bodies: [index(&s.ends[0].body)?, index(&s.ends[1].body)?],
+                points: s.ends.clone().map(|e| Point3::from(e.point_mm)),
+            });
+        }
+        for j in &model.wedge_joints {
+            elements.push(Element::WedgeJoint {
+                joint: WedgeJoint {
+                    stiffness: j.stiffness.matrix(),
+                    damping_s: j.damping_s,
+                    rest: Isometry3::identity(),
+                },
+                bodies: [index(&j.i)?, index(&j.j)?],
+                femcs_from_joint: j.femcs_from_joint(),
+            });
+        }
+        for (i, c) in model.contacts.iter().enumerate() {
+            elements.push(Element::Contact {
+                index: i,
+                bodies: [index(&c.a.body)?, index(&c.b.body)?],
+                surfaces: [surface_of(&c.a.part)?, surface_of(&c.b.part)?],
+                params: c.params.clone(),
+            });
+        }
+        elements.push(Element::Load);
+        let mut touching = vec![vec![]; model.bodies.len()];
+        for (e, element) in elements.iter().enumerate() {
+            let bodies: Vec<usize> = match element {
+                Element::Fibre { bodies, .. }
+                | Element::Spring { bodies, .. }
+                | Element::WedgeJoint { bodies, .. }
+                | Element::Contact { bodies, .. } => bodies.to_vec(),
+                Element::Load => vec![tibia],
+            };
+            for b in bodies {
+                if !touching[b].contains(&e) {
+                    touching[b].push(e);
+                }
+            }
+        }
+        let caches = model
+            .contacts
+            .iter()
+            .map(|_| Mutex::new(ContactCache::default()))
+            .collect();
+        Ok(System {
+            model: model.clone(),
+            roles,
+            tibia,
+            femur,
+            surfaces,
+            elements,
+            touching,
+            caches,
+            body_dofs: next,
+            flexion_axis: Vector3::from(model.joints.flexion_axis),
+        })
+    }
+
+    /// The reference configuration at flexion `flexion_rad`: everything as at extension.
+    pub fn reference(&self, flexion_rad: f64) -> Configuration {
+        Configuration {
+            flexion_rad,
+            tibia: [0.0; 5],
+            bodies: DVector::zeros(self.body_dofs),
+        }
+    }
+
+    /// The tibia's pose from its five coordinates.
+    pub fn tibia_pose(tibia: &[f64; 5]) -> Isometry3<f64> {
+        let [a, b, tx, ty, tz] = *tibia;
+        Isometry3::from_parts(
+            Translation3::new(tx, ty, tz),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), b)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), a),
+        )
+    }
+
+    pub fn femur_pose(&self, flexion_rad: f64) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_scaled_axis(self.flexion_axis * flexion_rad),
+        )
+    }
+
+    /// World pose of every body.
+    pub fn poses(&self, c: &Configuration) -> Vec<Isometry3<f64>> {
+        let tibia = Self::tibia_pose(&c.tibia);
+        self.roles
+            .iter()
+            .map(|role| match *role {
+                Role::Femur => self.femur_pose(c.flexion_rad),
+                Role::Tibia => tibia,
+                Role::Wedge { first, centroid } => {
+                    let q = c.bodies.rows(first, 6);
+                    let t = Vector3::new(q[0], q[1], q[2]);
+                    let w = Vector3::new(q[3], q[4], q[5]);
+                    Isometry3::from_parts(
+                        Translation3::from(centroid.coords + t),
+                        UnitQuaternion::from_scaled_axis(w),
+                    ) * Translation3::from(-centroid.coords)
+                }
+                Role::Sphere { first, e1, e2 } => {
+                    let (u, v) = (c.bodies[first], c.bodies[first + 1]);
+                    tibia * Translation3::from(e1 * u + e2 * v)
+                }
+            })
+            .collect()
+    }
+
+    /// Wrenches of element `e` on its bodies.
+    fn element_wrenches(
+        &self,
+        e: usize,
+        poses: &[Isometry3<f64>],
+        flexion_rad: f64,
+        out: &mut Evaluation,
+    ) -> Vec<(usize, Wrench)> {
+        match &self.elements[e] {
+            Element::Fibre {
+                index,
+                law,
+                bodies,
+                points,
+                capsule,
+            } => {
+                let (w, tension, length, pull) = line_force(law, bodies, points, poses);
+                let factor = if *capsule {
+                    capsule_switch(flexion_rad).0
+                } else {
+                    1.0
+                };
+                out.fibre_tension_n[*index] = tension * factor;
+                out.fibre_force[*index] = pull * factor;
+                out.fibre_length_mm[*index] = length;
+                w.into_iter()
+                    .map(|(b, w)| {
+                        (
+                            b,
+                            Wrench {
+                                force: w.force * factor,
+                                moment: w.moment * factor,
+                            },
+                        )
+                    })
+                    .collect()
+            }
+            Element::Spring {
+                law,
+                bodies,
+                points,
+            } => line_force(law, bodies, points, poses).0.to_vec(),
+            Element::WedgeJoint {
+                joint,
+                bodies: [i, j],
+                femcs_from_joint,
+            } => {
+                let world_from_mi = poses[*i] * femcs_from_joint;
+                let world_from_mj = poses[*j] * femcs_from_joint;
+                let j_from_i = world_from_mj.inverse() * world_from_mi;
+                let w = joint.wrench(&j_from_i, &nalgebra::Vector6::zeros());
+                let r = world_from_mj.rotation;
+                let to_world = |v: nalgebra::Vector6<f64>, origin: Point3<f64>| {
+                    let force = r * Vector3::new(v[0], v[1], v[2]);
+                    let torque = r * Vector3::new(v[3], v[4], v[5]);
+                    Wrench {
+                        force,
+                        moment: torque + origin.coords.cross(&force),
+                    }
+                };
+                let oi = Point3::from(world_from_mi.translation.vector);
+                let oj = Point3::from(world_from_mj.translation.vector);
+                vec![(*i, to_world(w.on_i, oi)), (*j, to_world(w.on_j, oj))]
+            }
+            Element::Contact {
+                index,
+                bodies: [a, b],
+                surfaces: [sa, sb],
+                params,
+            } => {
+                let mut cache = self.caches[*index].lock().expect("cache lock");
+                let result = contact::evaluate(
+                    &self.surfaces[*sa],
+                    &BodyState::at_rest(poses[*a]),
+                    &self.surfaces[*sb],
+                    &BodyState::at_rest(poses[*b]),
+                    params,
+                    &mut cache,
+                );
+                let force = Vector3::from(result.force_on_a);
+                let origin_a = poses[*a].translation.vector;
+                let on_a = Wrench {
+                    force,
+                    moment: Vector3::from(result.moment_on_a) + origin_a.cross(&force),
+                };
+                out.contact_force_n[*index] = force.norm();
+                out.contact_depth_mm[*index] = result
+                    .patches
+                    .iter()
+                    .map(|p| p.depth_mm)
+                    .fold(0.0, f64::max);
+                vec![(*a, on_a), (*b, on_a.negate())]
+            }
+            Element::Load => {
+                let (force, moment) = self.model.loads.wrench_on_tibia();
+                let pose = poses[self.tibia];
+                let f = pose.rotation * force;
+                // The moment about the body origin, carried to the ground origin.
+                let m = pose.rotation * moment + pose.translation.vector.cross(&f);
+                vec![(
+                    self.tibia,
+                    Wrench {
+                        force: f,
+                        moment: m,
+                    },
+                )]
+            }
+        }
+    }
+
+    fn empty_evaluation(&self) -> Evaluation {
+        Evaluation {
+            fibre_tension_n: vec![0.0; self.model.fibres.len()],
+            fibre_force: vec![Vector3::zeros(); self.model.fibres.len()],
+            fibre_length_mm: vec![0.0; self.model.fibres.len()],
+            contact_force_n: vec![0.0; self.model.contacts.len()],
+            contact_depth_mm: vec![0.0; self.model.contacts.len()],
+            body_wrench: vec![Wrench::default(); self.model.bodies.len()],
+        }
+    }
+
+    /// Every element's wrenches, in element order (deterministic whatever the thread count).
+    fn all_wrenches(
+        &self,
+        c: &Configuration,
+        elements: &[usize],
+    ) -> (Vec<Vec<(usize, Wrench)>>, Evaluation) {
+        let poses = self.poses(c);
+        let results: Vec<(Vec<(usize, Wrench)>, Evaluation)> = elements
+            .par_iter()
+            .map(|&e| {
+                let mut out = self.empty_evaluation();
+                let w = self.element_wrenches(e, &poses, c.flexion_rad, &mut out);
+                (w, out)
+            })
+            .collect();
+        let mut evaluation = self.empty_evaluation();
+        let mut wrenches = Vec::with_capacity(results.len());
+        for (&e, (w, out)) in elements.iter().zip(results) {
+            match &self.elements[e] {
+                Element::Fibre { index, .. } => {
+                    evaluation.fibre_tension_n[*index] = out.fibre_tension_n[*index];
+                    evaluation.fibre_force[*index] = out.fibre_force[*index];
+                    evaluation.fibre_length_mm[*index] = out.fibre_length_mm[*index];
+                }
+                Element::Contact { index, .. } => {
+                    evaluation.contact_force_n[*index] = out.contact_force_n[*index];
+                    evaluation.contact_depth_mm[*index] = out.contact_depth_mm[*index];
+                }
+                _ => {}
+            }
+            for (b, wrench) in &w {
+                evaluation.body_wrench[*b].add(wrench);
+            }
+            wrenches.push(w);
+        }
+        (wrenches, evaluation)
+    }
+
+    /// All element results at `c`.
+    pub fn evaluate(&self, c: &Configuration) -> Evaluation {
+        let all: Vec<usize> = (0..self.elements.len()).collect();
+        self.all_wrenches(c, &all).1
+    }
+
+    /// The residual (generalised forces) of the free DOFs from the bodies' net wrenches:
+    /// tibia first (its free DOFs per `freedom`), then wedges and spheres.
+    pub fn residual(
+        &self,
+        c: &Configuration,
+        body_wrench: &[Wrench],
+        freedom: TibiaFreedom,
+    ) -> DVector<f64> {
+        let tibia_dofs = match freedom {
+            TibiaFreedom::Five => 5,
+            TibiaFreedom::Along(_) => 1,
+        };
+        let mut r = DVector::zeros(tibia_dofs + self.body_dofs);
+        let tibia_pose = Self::tibia_pose(&c.tibia);
+        let mut tibia_total = body_wrench[self.tibia];
+        for (b, role) in self.roles.iter().enumerate() {
+            match *role {
+                Role::Wedge { first, centroid } => {
+                    let w = &body_wrench[b];
+                    let t = Vector3::new(c.bodies[first], c.bodies[first + 1], c.bodies[first + 2]);
+                    let centre = centroid.coords + t;
+                    let moment = w.moment - centre.cross(&w.force);
+                    for k in 0..3 {
+                        r[tibia_dofs + first + k] = w.force[k];
+                        r[tibia_dofs + first + 3 + k] = moment[k];
+                    }
+                }
+                Role::Sphere { first, e1, e2 } => {
+                    let w = &body_wrench[b];
+                    r[tibia_dofs + first] = w.force.dot(&(tibia_pose.rotation * e1));
+                    r[tibia_dofs + first + 1] = w.force.dot(&(tibia_pose.rotation * e2));
+                    tibia_total.add(w);
+                }
+                _ => {}
+            }
+        }
+        let t = tibia_pose.translation.vector;
+        let moment_t = tibia_total.moment - t.cross(&tibia_total.force);
+        match freedom {
+            TibiaFreedom::Five => {
+                let long =
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), c.tibia[1]) * Vector3::x();
+                r[0] = moment_t.dot(&long);
+                r[1] = moment_t.dot(&Vector3::z());
+                r[2] = tibia_total.force.x;
+                r[3] = tibia_total.force.y;
+                r[4] = tibia_total.force.z;
+            }
+            TibiaFreedom::Along(axis) => r[0] = tibia_total.force.dot(&axis),
+        }
+        r
+    }
+
+    /// Residual and evaluation at `c`.
+    pub fn residual_at(
+        &self,
+        c: &Configuration,
+        freedom: TibiaFreedom,
+    ) -> (DVector<f64>, Evaluation) {
+        let e = self.evaluate(c);
+        (self.residual(c, &e.body_wrench, freedom), e)
+    }
+
+    /// The free coordinates as one vector (tibia's free DOFs first).
+    pub fn pack(&self, c: &Configuration, freedom: TibiaFreedom) -> DVector<f64> {
+        let head: Vec<f64> = match freedom {
+            TibiaFreedom::Five => c.tibia.to_vec(),
+            TibiaFreedom::Along(axis) => {
+                vec![Vector3::new(c.tibia[2], c.tibia[3], c.tibia[4]).dot(&axis)]
+            }
+        };
+        DVector::from_iterator(
+            head.len() + self.body_dofs,
+            head.into_iter().chain(c.bodies.iter().copied()),
+        )
+    }
+
+    /// Write `x` (as from [`System::pack`]) into `c`.
+    pub fn unpack(&self, x: &DVector<f64>, c: &mut Configuration, freedom: TibiaFreedom) {
+        let head = match freedom {
+            TibiaFreedom::Five => {
+                c.tibia.copy_from_slice(&x.as_slice()[..5]);
+                5
+            }
+            TibiaFreedom::Along(axis) => {
+                let t = axis * x[0];
+                c.tibia[2] = t.x;
+                c.tibia[3] = t.y;
+                c.tibia[4] = t.z;
+                1
+            }
+        };
+        c.bodies.copy_from(&x.rows(head, self.body_dofs));
+    }
+
+    /// ∂R/∂x by forward differences, re-evaluating for each column only the elements that
+    /// touch the bodies it moves. `h` per coordinate: 1e-4 mm or rad.
+    pub fn jacobian(
+        &self,
+        c: &Configuration,
+        freedom: TibiaFreedom,
+    ) -> (nalgebra::DMatrix<f64>, DVector<f64>, Evaluation) {
+        let all: Vec<usize> = (0..self.elements.len()).collect();
+        let (base_wrenches, evaluation) = self.all_wrenches(c, &all);
+        let r0 = self.residual(c, &evaluation.body_wrench, freedom);
+        let n = r0.len();
+        let x0 = self.pack(c, freedom);
+        let tibia_dofs = n - self.body_dofs;
+        let tibia_and_spheres: Vec<usize> = (0..self.roles.len())
+            .filter(|&b| b == self.tibia || matches!(self.roles[b], Role::Sphere { .. }))
+            .collect();
+        let moved_by = |column: usize| -> Vec<usize> {
+            if column < tibia_dofs {
+                return tibia_and_spheres.clone();
+            }
+            let k = column - tibia_dofs;
+            (0..self.roles.len())
+                .filter(|&b| match self.roles[b] {
+                    Role::Wedge { first, .. } => (first..first + 6).contains(&k),
+                    Role::Sphere { first, .. } => (first..first + 2).contains(&k),
+                    _ => false,
+                })
+                .collect()
+        };
+        const H: f64 = 1e-4;
+        let columns: Vec<DVector<f64>> = (0..n)
+            .into_par_iter()
+            .map(|column| {
+                let bodies = moved_by(column);
+                let mut elements: Vec<usize> = bodies
+                    .iter()
+                    .flat_map(|&b| self.touching[b].iter().copied())
+                    .collect();
+                elements.sort_unstable();
+                elements.dedup();
+                let mut x = x0.clone();
+                x[column] += H;
+                let mut moved = c.clone();
+                self.unpack(&x, &mut moved, freedom);
+                let poses = self.poses(&moved);
+                let mut body_wrench = evaluation.body_wrench.clone();
+                let mut scratch = self.empty_evaluation();
+                for &e in &elements {
+                    for (b, w) in &base_wrenches[e] {
+                        body_wrench[*b].add(&w.negate());
+                    }
+                    for (b, w) in self.element_wrenches(e, &poses, moved.flexion_rad, &mut scratch)
+                    {
+                        body_wrench[b].add(&w);
+                    }
+                }
+                (self.residual(&moved, &body_wrench, freedom) - &r0) / H
+            })
+            .collect();
+        let j = nalgebra::DMatrix::from_columns(&columns);
+        (j, r0, evaluation)
+    }
+
+    /// Names of the elements with the largest forces at `evaluation`, for error messages.
+    pub fn dominant_elements(&self, evaluation: &Evaluation, count: usize) -> Vec<String> {
+        let mut forces: Vec<(f64, String)> = self
+            .model
+            .fibres
+            .iter()
+            .zip(&evaluation.fibre_tension_n)
+            .map(|(f, t)| (*t, f.name.clone()))
+            .chain(
+                self.model
+                    .contacts
+                    .iter()
+                    .zip(&evaluation.contact_force_n)
+                    .map(|(c, f)| (*f, c.name.clone())),
+            )
+            .collect();
+        forces.sort_by(|a, b| b.0.total_cmp(&a.0));
+        forces
+            .into_iter()
+            .take(count)
+            .map(|(f, n)| format!("{n} {f:.1} N"))
+            .collect()
+    }
+
+    /// A name for entry `index` of a residual with `freedom`: the body and the coordinate.
+    pub fn dof_name(&self, index: usize, freedom: TibiaFreedom) -> String {
+        let tibia_dofs = match freedom {
+            TibiaFreedom::Five => 5,
+            TibiaFreedom::Along(_) => 1,
+        };
+        if index < tibia_dofs {
+            let names = match freedom {
+                TibiaFreedom::Five => [
+                    "rotation about the long axis",
+                    "rotation about Z",
+                    "x",
+                    "y",
+                    "z",
+                ],
+                TibiaFreedom::Along(_) => ["along the long axis"; 5],
+            };
+            return format!("tibia {}", names[index]);
+        }
+        let k = index - tibia_dofs;
+        for (b, role) in self.roles.iter().enumerate() {
+            match *role {
+                Role::Wedge { first, .. } if (first..first + 6).contains(&k) => {
+                    let names = ["x", "y", "z", "rotation x", "rotation y", "rotation z"];
+                    return format!("{} {}", self.model.bodies[b].name, names[k - first]);
+                }
+                Role::Sphere { first, .. } if (first..first + 2).contains(&k) => {
+                    return format!("{} {}", self.model.bodies[b].name, ["u", "v"][k - first]);
+                }
+                _ => {}
+            }
+        }
+        format!("coordinate {index}")
+    }
+
+    /// μ per coordinate (as [`System::pack`]): `mu_translation` (N/mm) for each wedge
+    /// translation, × (10 mm)² for each wedge rotation, 0 elsewhere.
+    pub fn wedge_damping(&self, mu_translation: f64, freedom: TibiaFreedom) -> DVector<f64> {
+        let tibia_dofs = match freedom {
+            TibiaFreedom::Five => 5,
+            TibiaFreedom::Along(_) => 1,
+        };
+        let mut mu = DVector::zeros(tibia_dofs + self.body_dofs);
+        for role in &self.roles {
+            if let Role::Wedge { first, .. } = *role {
+                for k in 0..6 {
+                    mu[tibia_dofs + first + k] = if k < 3 {
+                        mu_translation
+                    } else {
+                        mu_translation * 100.0
+                    };
+                }
+            }
+        }
+        mu
+    }
+
+    /// For each wedge and sphere DOF: whether it is a rotation.
+    pub fn dof_kinds(&self) -> Vec<bool> {
+        let mut kinds = vec![false; self.body_dofs];
+        for role in &self.roles {
+            if let Role::Wedge { first, .. } = role {
+                kinds[first + 3..first + 6].fill(true);
+            }
+        }
+        kinds
+    }
+
+    /// The femur's index among the bodies.
+    pub fn femur_index(&self) -> usize {
+        self.femur
+    }
+
+    /// The tibia's index among the bodies.
+    pub fn tibia_index(&self) -> usize {
+        self.tibia
+    }
+
+    /// Replace each fibre's slack length (mm), in model order.
+    pub fn set_slack_lengths(&mut self, slack_mm: &[f64]) {
+        for element in &mut self.elements {
+            if let Element::Fibre { index, law, .. } = element {
+                law.slack_length_mm = slack_mm[*index];
+            }
+        }
+        for (f, l0) in self.model.fibres.iter_mut().zip(slack_mm) {
+            f.slack_length_mm = *l0;
+        }
+    }
+
+    /// Scale every wedge joint's stiffness by `factor` and re-reference its rest pose to the
+    /// wedges' relative pose in `c` when `rest_here` is set.
+    pub fn adjust_wedge_joints(&mut self, factor: f64, c: Option<&Configuration>) {
+        let poses = c.map(|c| self.poses(c));
+        for element in &mut self.elements {
+            if let Element::WedgeJoint {
+                joint,
+                bodies: [i, j],
+                femcs_from_joint,
+            } = element
+            {
+                joint.stiffness *= factor;
+                if let Some(poses) = &poses {
+                    let mi = poses[*i] * *femcs_from_joint;
+                    let mj = poses[*j] * *femcs_from_joint;
+                    joint.rest = mj.inverse() * mi;
+                }
+            }
+        }
+    }
+}
+
+/// A tension-only line element between two body points: wrenches on both bodies, the
+/// tension, the length and the force on the second body.
+fn line_force(
+    law: &Fibre,
+    bodies: &[usize; 2],
+    points: &[Point3<f64>; 2],
+    poses: &[Isometry3<f64>],
+) -> ([(usize, Wrench); 2], f64, f64, Vector3<f64>) {
+    let a = poses[bodies[0]] * points[0];
+    let b = poses[bodies[1]] * points[1];
+    let d = b - a;
+    let length = d.norm();
+    let tension = law.force(length, 0.0).force_n;
+    let u = if length > 0.0 {
+        d / length
+    } else {
+        Vector3::zeros()
+    };
+    let on_a = u * tension;
+    (
+        [
+            (bodies[0], Wrench::at(&a, on_a)),
+            (bodies[1], Wrench::at(&b, -on_a)),
+        ],
+        tension,
+        length,
+        -on_a,
+    )
+}
