@@ -146,12 +146,15 @@ pub fn run(
     let rows = flexion::sweep(
         &system,
         &start,
-        options.flexion_max_deg,
-        options.output_step_deg,
-        options.max_halvings,
-        options.rate_deg_per_s,
-        (options.wedge_damping_n_s_per_mm > 0.0).then_some(options.wedge_damping_n_s_per_mm),
-        &options.statics,
+        &flexion::Sweep {
+            flexion_max_deg: options.flexion_max_deg,
+            output_step_deg: options.output_step_deg,
+            max_halvings: options.max_halvings,
+            rate_deg_per_s: options.rate_deg_per_s,
+            wedge_damping: (options.wedge_damping_n_s_per_mm > 0.0)
+                .then_some(options.wedge_damping_n_s_per_mm),
+            statics: &options.statics,
+        },
         &|deg| {
             bar.set_position((deg / options.output_step_deg).round() as u64);
         },

@@ -55,18 +55,32 @@ pub fn joint_coordinates(system: &System, c: &Configuration) -> JointCoordinates
     coordinates(&world_from_femcs, &world_from_tibcs, system.model.side)
 }
 
+/// How a sweep runs: the run's `[simulate]` options and the equilibrium solver's.
+pub struct Sweep<'a> {
+    pub flexion_max_deg: f64,
+    pub output_step_deg: f64,
+    pub max_halvings: u32,
+    pub rate_deg_per_s: f64,
+    /// c (N·s/mm) of the wedges' damping; `None` for none.
+    pub wedge_damping: Option<f64>,
+    pub statics: &'a StaticsOptions,
+}
+
 /// Sweep from `start` (the calibrated extension state, flexion 0).
 pub fn sweep(
     system: &System,
     start: &Configuration,
-    flexion_max_deg: f64,
-    output_step_deg: f64,
-    max_halvings: u32,
-    rate_deg_per_s: f64,
-    wedge_damping: Option<f64>,
-    statics_options: &StaticsOptions,
+    sweep: &Sweep,
     progress: &dyn Fn(f64),
 ) -> Result<Vec<FlexionRow>, FlexionError> {
+    let Sweep {
+        flexion_max_deg,
+        output_step_deg,
+        max_halvings,
+        rate_deg_per_s,
+        wedge_damping,
+        statics: statics_options,
+    } = *sweep;
     let freedom = TibiaFreedom::Five;
     let first =
         statics::solve(system, start, freedom, statics_options).map_err(|e| FlexionError {

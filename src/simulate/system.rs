@@ -93,7 +93,7 @@ enum Element {
         points: [Point3<f64>; 2],
     },
     WedgeJoint {
-        joint: WedgeJoint,
+        joint: Box<WedgeJoint>,
         /// I and J.
         bodies: [usize; 2],
         femcs_from_joint: Isometry3<f64>,
@@ -102,7 +102,7 @@ enum Element {
         index: usize,
         bodies: [usize; 2],
         surfaces: [usize; 2],
-        params: crate::mechanics::contact::ContactParams,
+        params: Box<crate::mechanics::contact::ContactParams>,
     },
     Load,
 }
@@ -249,11 +249,11 @@ impl System {
         }
         for j in &model.wedge_joints {
             elements.push(Element::WedgeJoint {
-                joint: WedgeJoint {
+                joint: Box::new(WedgeJoint {
                     stiffness: j.stiffness.matrix(),
                     damping_s: j.damping_s,
                     rest: Isometry3::identity(),
-                },
+                }),
                 bodies: [index(&j.i)?, index(&j.j)?],
                 femcs_from_joint: j.femcs_from_joint(),
             });
@@ -263,7 +263,7 @@ impl System {
                 index: i,
                 bodies: [index(&c.a.body)?, index(&c.b.body)?],
                 surfaces: [surface_of(&c.a.part)?, surface_of(&c.b.part)?],
-                params: c.params.clone(),
+                params: Box::new(c.params.clone()),
             });
         }
         elements.push(Element::Load);

@@ -1,0 +1,347 @@
+//! The simulation on the demo phantom: assessment, calibration and passive flexion to 130°,
+//! its outputs, convergence, determinism and the physiological checks.
+
+mod common;
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use kneeprep::config::Pipeline;
+use kneeprep::phantom::{self, PhantomOptions};
+use kneeprep::pipeline::model::ModelStage;
+use kneeprep::pipeline::simulate::SimulationRun;
+use kneeprep::progress::Ui;
+use kneeprep::simulate::{assessment, calibration, flexion, statics, system::System};
+
+struct Run {
+    out: PathBuf,
+    pipeline: Pipeline,
+    stage: ModelStage,
+    simulation: SimulationRun,
+}
+
+/// The demo phantom through `all --then-simulate`, once for every test here.
+fn run() -> &'static Run {
+    static RUN: OnceLock<Run> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = common::temp_dir("simulation");
+        let specimen = phantom::knee(&PhantomOptions {
+            spacing_mm: 0.7,
+            ..Default::default()
+        });
+        phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
+        let path = dir.join("specimen/pipeline.toml");
+        let pipeline = Pipeline::load(&path).unwrap();
+        let out = dir.join("out");
+        let ui = Ui { quiet: true };
+        let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
+        let simulation = kneeprep::pipeline::simulate::run(
+            &pipeline,
+            &stage.model,
+            &stage.geometry,
+            &out,
+            false,
+            &ui,
+        )
+        .unwrap();
+        Run {
+            out,
+            pipeline,
+            stage,
+            simulation,
+        }
+    })
+}
+
+fn csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|v| match v {
+                    "true" => 1.0,
+                    "false" => 0.0,
+                    v => v.parse().unwrap(),
+                })
+                .collect()
+        })
+        .collect();
+    (header, rows)
+}
+
+#[test]
+fn outputs_cover_0_to_130_degrees_every_degree() {
+    let r = run();
+    let (header, rows) = csv(&r.out.join("kinematics.csv"));
+    assert_eq!(
+        header,
+        [
+            "flexion_deg",
+            "varus_deg",
+            "internal_deg",
+            "medial_mm",
+            "anterior_mm",
+            "proximal_mm",
+            "femur_rotation_deg"
+        ]
+    );
+    assert_eq!(rows.len(), 131);
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row[6], k as f64);
+        assert!(row.iter().all(|v| v.is_finite()));
+    }
+    // Grood–Suntay flexion follows the femur's rotation (the tibia's own rotations are small).
+    let last = rows.last().unwrap();
+    assert!((last[0] - last[6]).abs() < 5.0, "{last:?}");
+    let (header, rows) = csv(&r.out.join("ligament_forces.csv"));
+    for s in [
+        "ACL_N", "PCL_N", "LCL_N", "sMCL_N", "POL_N", "ALL_N", "OPL_N",
+    ] {
+        assert!(header.iter().any(|h| h == s), "{s} in {header:?}");
+    }
+    assert_eq!(rows.len(), 131);
+    let (header, rows) = csv(&r.out.join("fiber_forces.csv"));
+    assert_eq!(header.len(), 46);
+    assert!(rows.iter().flatten().all(|v| *v >= 0.0), "tension only");
+    let (header, _) = csv(&r.out.join("contact_forces.csv"));
+    assert!(header.contains(&"medial_tf_N".to_string()));
+    assert!(header.contains(&"lateral_tf_N".to_string()));
+    for f in [
+        "assessment.json",
+        "calibration.json",
+        "slack_lengths.csv",
+        "sanity.json",
+    ] {
+        assert!(r.out.join(f).is_file(), "{f}");
+    }
+}
+
+#[test]
+fn calibration_meets_every_target_within_005_n() {
+    let r = run();
+    let c = &r.simulation.calibration;
+    assert!(c.converged);
+    assert_eq!(c.groups.len(), 10);
+    for g in &c.groups {
+        eprintln!(
+            "{}: {:.3} N of {} N at x = {:.2} %",
+            g.group, g.achieved_n, g.target_n, g.percent
+        );
+        assert!((g.achieved_n - g.target_n).abs() <= 0.05, "{}", g.group);
+        assert!(g.percent.abs() <= 10.0);
+    }
+    // slack_lengths.csv: the calibrated groups within ±10 %, the fixed rules exact.
+    let text = std::fs::read_to_string(r.out.join("slack_lengths.csv")).unwrap();
+    assert!(text.starts_with("fiber,structure,l_e_mm,l0_mm,percent_of_le\n"));
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let percent: f64 = f[4].parse().unwrap();
+        let expected = match f[0] {
+            "ALL" => Some(115.0),
+            "PCL_5" | "PCL_6" | "PCL_7" => Some(110.0),
+            _ => None,
+        };
+        match expected {
+            Some(p) => assert!((percent - p).abs() < 1e-3, "{line}"),
+            None if f[1].starts_with("MM_") || f[1].starts_with("LM_") => {}
+            None => assert!((90.0..=110.0).contains(&percent), "{line}"),
+        }
+    }
+}
+
+#[test]
+fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
+    let r = run();
+    let options = &r.pipeline.simulate.statics;
+    let floor = options.noise_floor_factor;
+    for row in &r.simulation.rows {
+        assert!(
+            row.force_residual_n <= floor * options.force_tolerance_n
+                && row.moment_residual_n_mm <= floor * options.moment_tolerance_n_mm,
+            "{}°: {} N, {} N·mm",
+            row.flexion_deg,
+            row.force_residual_n,
+            row.moment_residual_n_mm
+        );
+    }
+    let limited = r.simulation.rows.iter().filter(|r| r.noise_limited).count();
+    eprintln!("{limited} of 131 rows noise-limited");
+    for p in &r.simulation.assessment.pairs {
+        assert!(!p.over_limit, "{} {:.2} N", p.pair, p.force_after_n);
+    }
+}
+
+#[test]
+fn physiological_checks() {
+    let r = run();
+    let s = &r.simulation.sanity;
+    eprintln!("{}", serde_json::to_string_pretty(s).unwrap());
+    assert!(
+        s.max_cartilage_penetration_mm <= 1.5,
+        "{} mm at {}°",
+        s.max_cartilage_penetration_mm,
+        s.max_cartilage_penetration_at_deg
+    );
+    assert_eq!(
+        s.capsule_above_31_n, 0.0,
+        "MPC and LPC carry nothing above 30°"
+    );
+    // No fibre passes through bone at extension (the model's check) — and at 130°?
+    assert!(
+        r.stage.model.warnings.is_empty(),
+        "{:?}",
+        r.stage.model.warnings
+    );
+}
+
+/// Rebuild the calibrated system of the run for the solver-level tests.
+fn calibrated_system() -> (System, kneeprep::simulate::system::Configuration) {
+    let r = run();
+    let mut system = System::new(&r.stage.model, &r.stage.geometry).unwrap();
+    let statics = statics::StaticsOptions::default();
+    let a = assessment::assess(&mut system, &statics, 10.0).unwrap();
+    let c = calibration::calibrate(
+        &mut system,
+        a.settled.as_ref().unwrap(),
+        &statics,
+        &Default::default(),
+    )
+    .unwrap();
+    system.set_slack_lengths(&c.slack_lengths_mm);
+    (system, c.equilibrium.unwrap().configuration)
+}
+
+fn sweep_to(
+    system: &System,
+    start: &kneeprep::simulate::system::Configuration,
+    to_deg: f64,
+    step_deg: f64,
+    statics: &statics::StaticsOptions,
+) -> Result<Vec<flexion::FlexionRow>, flexion::FlexionError> {
+    flexion::sweep(
+        system,
+        start,
+        &flexion::Sweep {
+            flexion_max_deg: to_deg,
+            output_step_deg: step_deg,
+            max_halvings: 4,
+            rate_deg_per_s: 1.35,
+            wedge_damping: Some(1.0),
+            statics,
+        },
+        &|_| {},
+    )
+}
+
+#[test]
+fn halving_the_increment_changes_the_kinematics_by_less_than_01_deg_and_005_mm() {
+    let (system, start) = calibrated_system();
+    let statics = statics::StaticsOptions::default();
+    let full = sweep_to(&system, &start, 30.0, 1.0, &statics).unwrap();
+    let half = sweep_to(&system, &start, 30.0, 0.5, &statics).unwrap();
+    let (mut worst_deg, mut worst_mm) = (0.0f64, 0.0f64);
+    for a in &full {
+        let b = half
+            .iter()
+            .find(|b| (b.flexion_deg - a.flexion_deg).abs() < 1e-9)
+            .unwrap();
+        let (ka, kb) = (a.coordinates, b.coordinates);
+        for (x, y) in [
+            (ka.varus_rad, kb.varus_rad),
+            (ka.internal_rad, kb.internal_rad),
+        ] {
+            worst_deg = worst_deg.max((x - y).abs().to_degrees());
+        }
+        for (x, y) in [
+            (ka.medial_mm, kb.medial_mm),
+            (ka.anterior_mm, kb.anterior_mm),
+            (ka.proximal_mm, kb.proximal_mm),
+        ] {
+            worst_mm = worst_mm.max((x - y).abs());
+        }
+    }
+    eprintln!("1° vs 0.5° increments, 0–30°: {worst_deg:.4}°, {worst_mm:.4} mm");
+    assert!(worst_deg < 0.1 && worst_mm < 0.05);
+}
+
+#[test]
+fn the_same_on_one_thread_as_on_two() {
+    let (system, start) = calibrated_system();
+    let statics = statics::StaticsOptions::default();
+    let two = sweep_to(&system, &start, 5.0, 1.0, &statics).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let one = pool
+        .install(|| sweep_to(&system, &start, 5.0, 1.0, &statics))
+        .unwrap();
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!(a.configuration, b.configuration, "{}°", a.flexion_deg);
+    }
+}
+
+#[test]
+fn a_step_that_cannot_converge_is_an_error_naming_the_angle() {
+    let (system, start) = calibrated_system();
+    let statics = statics::StaticsOptions {
+        max_iterations: 1,
+        force_tolerance_n: 1e-9,
+        moment_tolerance_n_mm: 1e-9,
+        noise_floor_factor: 1.0,
+        ..Default::default()
+    };
+    let err = flexion::sweep(
+        &system,
+        &start,
+        &flexion::Sweep {
+            flexion_max_deg: 10.0,
+            output_step_deg: 1.0,
+            max_halvings: 1,
+            rate_deg_per_s: 1.35,
+            wedge_damping: Some(1.0),
+            statics: &statics,
+        },
+        &|_| {},
+    )
+    .unwrap_err();
+    let text = err.to_string();
+    assert!(text.contains("did not converge at"), "{text}");
+    assert!(text.contains("largest forces"), "{text}");
+}
+
+#[test]
+fn unreachable_targets_are_reported_by_group() {
+    let r = run();
+    let mut system = System::new(&r.stage.model, &r.stage.geometry).unwrap();
+    let statics = statics::StaticsOptions::default();
+    let a = assessment::assess(&mut system, &statics, 10.0).unwrap();
+    let c = calibration::calibrate(
+        &mut system,
+        a.settled.as_ref().unwrap(),
+        &statics,
+        &calibration::CalibrationOptions {
+            max_percent: 0.5,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(!c.converged);
+    let missed: Vec<&str> = c
+        .groups
+        .iter()
+        .filter(|g| !g.met)
+        .map(|g| g.group.as_str())
+        .collect();
+    assert!(missed.contains(&"ACL"), "{missed:?}");
+    for g in c.groups.iter().filter(|g| !g.met) {
+        assert!(g.percent.abs() <= 0.5 + 1e-12);
+    }
+}
