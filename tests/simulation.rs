@@ -124,6 +124,32 @@ fn outputs_cover_0_to_130_degrees_every_degree() {
 }
 
 #[test]
+fn every_plot_is_drawn_and_not_blank() {
+    let r = run();
+    for (name, size) in [
+        ("kinematics", (1560, 760)),
+        ("ligament_forces", (900, 560)),
+        ("contact_forces", (900, 560)),
+        ("calibration", (900, 480)),
+    ] {
+        let png = r.out.join(format!("plots/{name}.png"));
+        let image = image::open(&png).unwrap().to_rgb8();
+        assert_eq!(image.dimensions(), size, "{name}");
+        // Not blank: a fair share of the pixels are neither white nor grey.
+        let coloured = image
+            .pixels()
+            .filter(|p| {
+                let [r, g, b] = p.0;
+                r.max(g).max(b) - r.min(g).min(b) > 60
+            })
+            .count();
+        assert!(coloured > 500, "{name}: {coloured} coloured pixels");
+        let svg = std::fs::read_to_string(r.out.join(format!("plots/{name}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.len() > 2000, "{name}.svg");
+    }
+}
+
+#[test]
 fn calibration_meets_every_target_within_005_n() {
     let r = run();
     let c = &r.simulation.calibration;

@@ -168,6 +168,7 @@ pub fn run(
     write_text(&file("fiber_forces"), &fibre_csv(&system, &rows))?;
     write_text(&file("contact_forces"), &contact_csv(&system, &rows))?;
     write_text(&file("convergence"), &convergence_csv(&rows))?;
+    write_plots(&system, &rows, &calibration, out_dir, suffix)?;
     let sanity = sanity(&system, &rows);
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
     ui.note(&format!(
@@ -182,6 +183,130 @@ pub fn run(
         system,
         sanity,
     })
+}
+
+/// `plots/{kinematics,ligament_forces,contact_forces,calibration}{suffix}.{png,svg}`.
+fn write_plots(
+    system: &System,
+    rows: &[FlexionRow],
+    calibration: &Calibration,
+    out_dir: &Path,
+    suffix: &str,
+) -> Result<(), Error> {
+    use crate::report::plots::{self, Plot, Series};
+    let x = |r: &FlexionRow| r.flexion_deg;
+    let coordinate = |title: &str, unit: &str, f: &dyn Fn(&FlexionRow) -> f64| Plot {
+        title: title.into(),
+        x_label: "femur rotation (deg)".into(),
+        y_label: unit.into(),
+        series: vec![Series {
+            name: title.into(),
+            points: rows.iter().map(|r| (x(r), f(r))).collect(),
+            highlight: true,
+        }],
+    };
+    let kinematics = plots::render(
+        &[
+            coordinate("varus", "varus (deg)", &|r| {
+                r.coordinates.varus_rad.to_degrees()
+            }),
+            coordinate("internal rotation", "internal (deg)", &|r| {
+                r.coordinates.internal_rad.to_degrees()
+            }),
+            coordinate("medial", "medial (mm)", &|r| r.coordinates.medial_mm),
+            coordinate("anterior", "anterior (mm)", &|r| r.coordinates.anterior_mm),
+            coordinate("proximal", "proximal (mm)", &|r| r.coordinates.proximal_mm),
+        ],
+        3,
+        (520, 380),
+    );
+    let structures: Vec<Vec<(String, f64)>> = rows
+        .iter()
+        .map(|r| flexion::structure_forces(system, &r.evaluation))
+        .collect();
+    let highlighted = ["ACL", "PCL", "LCL", "sMCL_Prox", "POL"];
+    let ligaments = plots::render(
+        &[Plot {
+            title: "ligament forces (resultant per structure)".into(),
+            x_label: "femur rotation (deg)".into(),
+            y_label: "force (N)".into(),
+            series: structures[0]
+                .iter()
+                .enumerate()
+                .map(|(k, (name, _))| Series {
+                    name: if name == "sMCL_Prox" {
+                        "sMCL".into()
+                    } else {
+                        name.clone()
+                    },
+                    points: rows
+                        .iter()
+                        .zip(&structures)
+                        .map(|(r, s)| (x(r), s[k].1))
+                        .collect(),
+                    highlight: highlighted.contains(&name.as_str()),
+                })
+                .collect(),
+        }],
+        1,
+        (900, 560),
+    );
+    let groups: Vec<Vec<(&str, f64)>> = rows
+        .iter()
+        .map(|r| flexion::contact_groups(system, &r.evaluation))
+        .collect();
+    let contacts = plots::render(
+        &[Plot {
+            title: "contact forces".into(),
+            x_label: "femur rotation (deg)".into(),
+            y_label: "force (N)".into(),
+            series: groups[0]
+                .iter()
+                .enumerate()
+                .map(|(k, (name, _))| Series {
+                    name: name.trim_end_matches("_N").replace('_', " "),
+                    points: rows
+                        .iter()
+                        .zip(&groups)
+                        .map(|(r, g)| (x(r), g[k].1))
+                        .collect(),
+                    highlight: !name.starts_with("bone") && !name.starts_with("meniscus_femur"),
+                })
+                .collect(),
+        }],
+        1,
+        (900, 560),
+    );
+    let names: Vec<String> = calibration.groups.iter().map(|g| g.group.clone()).collect();
+    let calibration_plot = plots::bars(
+        "slack-length calibration at full extension",
+        "group force (N)",
+        &names,
+        &[
+            (
+                "target",
+                calibration.groups.iter().map(|g| g.target_n).collect(),
+            ),
+            (
+                "achieved",
+                calibration.groups.iter().map(|g| g.achieved_n).collect(),
+            ),
+        ],
+        (900, 480),
+    );
+    for (name, picture) in [
+        ("kinematics", kinematics),
+        ("ligament_forces", ligaments),
+        ("contact_forces", contacts),
+        ("calibration", calibration_plot),
+    ] {
+        let base = out_dir.join("plots");
+        let png = base.join(format!("{name}{suffix}.png"));
+        io::atomic::write_bytes(&png, &picture.png).map_err(output(&png))?;
+        let svg = base.join(format!("{name}{suffix}.svg"));
+        write_text(&svg, &picture.svg)?;
+    }
+    Ok(())
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), Error> {

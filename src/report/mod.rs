@@ -1,4 +1,5 @@
 //! Pictures and reports a person checks a run with.
 
 pub mod model_report;
+pub mod plots;
 pub mod slices;

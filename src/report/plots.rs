@@ -1,0 +1,269 @@
+//! Line plots of a run (plotters), each as PNG and SVG: the Grood–Suntay kinematics, the
+//! ligament forces, the contact forces and the calibration. Text is set in DejaVu Sans, built
+//! into the binary (`assets/fonts`, its licence beside it), so no system font is needed.
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+/// One curve.
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+    /// Drawn thick and in colour; the others thin and grey.
+    pub highlight: bool,
+}
+
+/// One panel: axes with their units, and its curves.
+pub struct Plot {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
+}
+
+/// A picture in both formats.
+pub struct Picture {
+    pub png: Vec<u8>,
+    pub svg: String,
+}
+
+static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The font is a fixed, valid file: failing here is a build defect.
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+            .map_err(|_| ())
+            .expect("the built-in font loads");
+    });
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 190, 207),
+];
+
+fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    (lo - pad)..(hi + pad)
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    plots: &[Plot],
+    columns: usize,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let rows = plots.len().div_ceil(columns);
+    let areas = root.split_evenly((rows, columns));
+    for (plot, area) in plots.iter().zip(areas) {
+        let xs = range(
+            plot.series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| p.0)),
+        );
+        let ys = range(
+            plot.series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| p.1)),
+        );
+        let mut chart = ChartBuilder::on(&area)
+            .caption(&plot.title, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xs, ys)?;
+        chart
+            .configure_mesh()
+            .x_desc(&plot.x_label)
+            .y_desc(&plot.y_label)
+            .label_style(("sans-serif", 13))
+            .axis_desc_style(("sans-serif", 14))
+            .draw()?;
+        let mut colour = 0;
+        let mut labelled = false;
+        for s in &plot.series {
+            let style = if s.highlight {
+                let c = COLOURS[colour % COLOURS.len()];
+                colour += 1;
+                c.stroke_width(2)
+            } else {
+                RGBColor(170, 170, 170).stroke_width(1)
+            };
+            let drawn = chart.draw_series(LineSeries::new(s.points.iter().copied(), style))?;
+            if s.highlight {
+                labelled = true;
+                drawn
+                    .label(s.name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+            }
+        }
+        if labelled {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()?;
+        }
+    }
+    root.present()
+}
+
+/// Draw `plots` in a grid of `columns`, `panel` pixels each.
+pub fn render(plots: &[Plot], columns: usize, panel: (u32, u32)) -> Picture {
+    register_font();
+    let columns = columns.max(1);
+    let rows = plots.len().div_ceil(columns).max(1) as u32;
+    let size = (panel.0 * columns as u32, panel.1 * rows);
+    let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
+    draw(
+        BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area(),
+        plots,
+        columns,
+    )
+    .expect("drawing into memory cannot fail");
+    let image = image::RgbImage::from_raw(size.0, size.1, buffer).expect("buffer of the size");
+    let mut svg = String::new();
+    draw(
+        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
+        plots,
+        columns,
+    )
+    .expect("drawing into a string cannot fail");
+    Picture {
+        png: crate::io::picture::png(&image),
+        svg,
+    }
+}
+
+fn draw_bars<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    series: &[(&str, Vec<f64>)],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let n = categories.len().max(1);
+    let top = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .fold(0.0, f64::max)
+        * 1.1
+        + 1e-3;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 {
+                categories.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc(y_label)
+        .label_style(("sans-serif", 12))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()?;
+    let width = 0.8 / series.len().max(1) as f64;
+    for (k, (name, values)) in series.iter().enumerate() {
+        let colour = COLOURS[k % COLOURS.len()];
+        chart
+            .draw_series(values.iter().enumerate().map(|(i, v)| {
+                let x0 = i as f64 - 0.4 + k as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width * 0.9, *v)], colour.filled())
+            }))?
+            .label(*name)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    root.present()
+}
+
+/// A grouped bar chart: one group of bars per category, one bar per series.
+pub fn bars(
+    title: &str,
+    y_label: &str,
+    categories: &[String],
+    series: &[(&str, Vec<f64>)],
+    size: (u32, u32),
+) -> Picture {
+    register_font();
+    let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
+    draw_bars(
+        BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area(),
+        title,
+        y_label,
+        categories,
+        series,
+    )
+    .expect("drawing into memory cannot fail");
+    let image = image::RgbImage::from_raw(size.0, size.1, buffer).expect("buffer of the size");
+    let mut svg = String::new();
+    draw_bars(
+        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
+        title,
+        y_label,
+        categories,
+        series,
+    )
+    .expect("drawing into a string cannot fail");
+    Picture {
+        png: crate::io::picture::png(&image),
+        svg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sine_is_drawn_with_its_axes() {
+        let plot = Plot {
+            title: "sine".into(),
+            x_label: "angle (deg)".into(),
+            y_label: "value (1)".into(),
+            series: vec![Series {
+                name: "sin".into(),
+                points: (0..=360)
+                    .map(|d| (f64::from(d), f64::from(d).to_radians().sin()))
+                    .collect(),
+                highlight: true,
+            }],
+        };
+        let picture = render(&[plot], 1, (500, 300));
+        let image = image::load_from_memory(&picture.png).unwrap().to_rgb8();
+        assert_eq!(image.dimensions(), (500, 300));
+        let coloured = image.pixels().filter(|p| p.0 == [31, 119, 180]).count();
+        assert!(coloured > 300, "{coloured} curve pixels");
+        assert!(picture.svg.contains("angle (deg)") && picture.svg.contains("<polyline"));
+    }
+}
