@@ -1,5 +1,6 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 
@@ -147,6 +148,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             let stage = pipeline::segment_to_mesh::run(&pipeline, &out_dir, &ui)?;
+            pipeline::report::write(&out_dir, &[])?;
             ui.note(&format!(
                 "{} surfaces written to {}",
                 stage.surfaces.len(),
@@ -159,7 +161,15 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
+            let started = Instant::now();
             pipeline::coords::run(&pipeline, &path, &out_dir, &ui)?;
+            pipeline::report::write(
+                &out_dir,
+                &[(
+                    "coords (all stages)".into(),
+                    started.elapsed().as_secs_f64(),
+                )],
+            )?;
         }
         Command::All {
             pipeline: path,
@@ -169,8 +179,14 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
+            let started = Instant::now();
             let stage = pipeline::model::run(&pipeline, &path, &out_dir, &ui)?;
+            let mut timings = vec![(
+                "meshes, frames, cutting, model".to_string(),
+                started.elapsed().as_secs_f64(),
+            )];
             if then_simulate {
+                let started = Instant::now();
                 pipeline::simulate::run(
                     &pipeline,
                     &stage.model,
@@ -179,7 +195,12 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                     allow_uncalibrated,
                     &ui,
                 )?;
+                timings.push((
+                    "assessment, calibration, passive flexion".into(),
+                    started.elapsed().as_secs_f64(),
+                ));
             }
+            pipeline::report::write(&out_dir, &timings)?;
         }
         Command::Kinematics {
             poses,
@@ -282,8 +303,21 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 .map_err(kneeprep::error::output(&specimen))?;
             let path = specimen.join("pipeline.toml");
             let pipeline = Pipeline::load(&path)?;
+            let started = Instant::now();
             let stage = pipeline::model::run(&pipeline, &path, &out, &ui)?;
+            let model_s = started.elapsed().as_secs_f64();
+            let started = Instant::now();
             pipeline::simulate::run(&pipeline, &stage.model, &stage.geometry, &out, false, &ui)?;
+            pipeline::report::write(
+                &out,
+                &[
+                    ("meshes, frames, cutting, model".into(), model_s),
+                    (
+                        "assessment, calibration, passive flexion".into(),
+                        started.elapsed().as_secs_f64(),
+                    ),
+                ],
+            )?;
             ui.note(&format!(
                 "demo specimen in {}; results in {}",
                 specimen.display(),

@@ -150,6 +150,36 @@ fn every_plot_is_drawn_and_not_blank() {
 }
 
 #[test]
+fn the_report_links_every_picture_and_needs_no_network() {
+    let r = run();
+    kneeprep::pipeline::report::write(&r.out, &[("test".into(), 1.0)]).unwrap();
+    let html = std::fs::read_to_string(r.out.join("report.html")).unwrap();
+    let mut pictures = vec![];
+    for sub in ["plots", "qc"] {
+        for e in std::fs::read_dir(r.out.join(sub)).unwrap() {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            if name.ends_with(".png") {
+                pictures.push(format!("{sub}/{name}"));
+            }
+        }
+    }
+    assert!(pictures.len() >= 14, "{pictures:?}");
+    for p in &pictures {
+        assert!(html.contains(&format!("<img src=\"{p}\"")), "{p}");
+    }
+    for section in [
+        "Meshes",
+        "Frames",
+        "Slack-length calibration",
+        "resolved.toml",
+        "Timings",
+    ] {
+        assert!(html.contains(section), "{section}");
+    }
+    assert!(!html.contains("<script") && !html.contains("http://") && !html.contains("https://"));
+}
+
+#[test]
 fn calibration_meets_every_target_within_005_n() {
     let r = run();
     let c = &r.simulation.calibration;

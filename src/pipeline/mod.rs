@@ -4,6 +4,7 @@
 pub mod coords;
 pub mod kinematics;
 pub mod model;
+pub mod report;
 pub mod segment_to_mesh;
 pub mod simulate;
 

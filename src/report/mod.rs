@@ -1,5 +1,6 @@
 //! Pictures and reports a person checks a run with.
 
+pub mod html;
 pub mod model_report;
 pub mod plots;
 pub mod slices;

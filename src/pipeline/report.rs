@@ -1,0 +1,56 @@
+//! `report.html` for a run directory, from the files the stages wrote there.
+
+use std::path::Path;
+
+use crate::error::{output, Error};
+use crate::io;
+use crate::report::html::{page, RunFiles};
+
+fn json(dir: &Path, name: &str) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join(name)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+fn pictures(dir: &Path, sub: &str) -> Vec<String> {
+    let mut found: Vec<String> = std::fs::read_dir(dir.join(sub))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.ends_with(".png").then(|| format!("{sub}/{name}"))
+        })
+        .collect();
+    found.sort();
+    found
+}
+
+/// Write `report.html` into `dir`. `timings_s` are the command's stages and their seconds;
+/// the mesh stage's own timings are added from `mesh_report.json`.
+pub fn write(dir: &Path, timings_s: &[(String, f64)]) -> Result<(), Error> {
+    let mesh_report = json(dir, "mesh_report.json");
+    let mut timings: Vec<(String, f64)> = mesh_report
+        .as_ref()
+        .and_then(|m| m["timings_s"].as_object().cloned())
+        .into_iter()
+        .flatten()
+        .filter_map(|(k, v)| v.as_f64().map(|v| (format!("segment-to-mesh: {k}"), v)))
+        .collect();
+    timings.extend(timings_s.iter().cloned());
+    let calibration =
+        json(dir, "calibration.json").or_else(|| json(dir, "calibration_uncalibrated.json"));
+    let sanity = json(dir, "sanity.json").or_else(|| json(dir, "sanity_uncalibrated.json"));
+    let run = RunFiles {
+        resolved_toml: std::fs::read_to_string(dir.join("resolved.toml")).ok(),
+        mesh_report,
+        frames: json(dir, "frames.json"),
+        model: json(dir, "model.json"),
+        calibration,
+        sanity,
+        assessment: json(dir, "assessment.json"),
+        timings_s: timings,
+        pictures: [pictures(dir, "plots"), pictures(dir, "qc")].concat(),
+    };
+    let path = dir.join("report.html");
+    io::atomic::write_bytes(&path, page(&run).as_bytes()).map_err(output(&path))
+}

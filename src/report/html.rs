@@ -1,0 +1,237 @@
+//! `report.html`: one self-contained page of a run — no network, no JavaScript — built from
+//! the run directory's own outputs, with the pictures linked beside it.
+
+use std::fmt::Write as _;
+
+use serde_json::Value;
+
+/// What the page is made of: the run's files as read (absent ones are `None`).
+pub struct RunFiles {
+    pub resolved_toml: Option<String>,
+    pub mesh_report: Option<Value>,
+    pub frames: Option<Value>,
+    pub model: Option<Value>,
+    pub calibration: Option<Value>,
+    pub sanity: Option<Value>,
+    pub assessment: Option<Value>,
+    /// Stage → seconds.
+    pub timings_s: Vec<(String, f64)>,
+    /// Pictures that exist, relative to the run directory.
+    pub pictures: Vec<String>,
+}
+
+fn escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn number(v: &Value, digits: usize) -> String {
+    v.as_f64()
+        .map_or_else(|| escape(&v.to_string()), |x| format!("{x:.digits$}"))
+}
+
+/// The page.
+pub fn page(run: &RunFiles) -> String {
+    let mut s = String::new();
+    let w = &mut s;
+    let specimen = run
+        .model
+        .as_ref()
+        .and_then(|m| m["specimen"].as_str().map(str::to_string))
+        .or_else(|| {
+            run.mesh_report
+                .as_ref()
+                .and_then(|m| m["specimen"].as_str().map(str::to_string))
+        })
+        .unwrap_or_default();
+    let _ = write!(
+        w,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>kneeprep — {0}</title>\
+<style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}}\
+table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\
+th{{background:#f3f3f3}}td:first-child,th:first-child{{text-align:left}}img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}}\
+pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#a40}}</style></head><body>\n\
+<h1>kneeprep run — {0}</h1>\n<p>kneeprep {1}</p>\n",
+        escape(&specimen),
+        env!("CARGO_PKG_VERSION")
+    );
+
+    // Warnings.
+    let mut warnings: Vec<String> = vec![];
+    for source in [&run.mesh_report, &run.model] {
+        if let Some(list) = source.as_ref().and_then(|v| v["warnings"].as_array()) {
+            warnings.extend(list.iter().filter_map(|x| x.as_str().map(str::to_string)));
+        }
+    }
+    if !warnings.is_empty() {
+        let _ = writeln!(w, "<h2>Warnings</h2><ul>");
+        for x in &warnings {
+            let _ = writeln!(w, "<li class=\"warn\">{}</li>", escape(x));
+        }
+        let _ = writeln!(w, "</ul>");
+    }
+
+    if !run.timings_s.is_empty() {
+        let _ = writeln!(
+            w,
+            "<h2>Timings</h2><table><tr><th>stage</th><th>s</th></tr>"
+        );
+        for (stage, t) in &run.timings_s {
+            let _ = writeln!(w, "<tr><td>{}</td><td>{t:.2}</td></tr>", escape(stage));
+        }
+        let _ = writeln!(w, "</table>");
+    }
+
+    if let Some(tissues) = run
+        .mesh_report
+        .as_ref()
+        .and_then(|m| m["tissues"].as_object())
+    {
+        let _ = writeln!(
+            w,
+            "<h2>Meshes</h2><table><tr><th>tissue</th><th>mask volume (mm³)</th><th>final volume (mm³)</th><th>smoothing ΔV (%)</th><th>area (mm²)</th><th>triangles</th><th>closed, manifold</th></tr>"
+        );
+        for (name, t) in tissues {
+            let closed =
+                t["watertight"].as_bool() == Some(true) && t["manifold"].as_bool() == Some(true);
+            let _ = writeln!(
+                w,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                escape(name),
+                number(&t["mask_volume_mm3"], 0),
+                number(&t["volume_mm3"], 0),
+                number(&t["smoothing"]["volume_change_percent"], 2),
+                number(&t["area_mm2"], 0),
+                t["triangles"],
+                if closed { "yes" } else { "no" }
+            );
+        }
+        let _ = writeln!(w, "</table>");
+    }
+
+    if let Some(frames) = &run.frames {
+        let _ = writeln!(
+            w,
+            "<h2>Frames (scanner mm)</h2><table><tr><th>frame</th><th>origin</th><th>X</th><th>Y</th><th>Z</th></tr>"
+        );
+        for key in ["femur", "tibia"] {
+            let f = &frames[key];
+            let v = |k: &str| {
+                f[k].as_array().map_or(String::new(), |a| {
+                    a.iter()
+                        .map(|x| number(x, 3))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                })
+            };
+            let _ = writeln!(
+                w,
+                "<tr><td>{key}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                v("origin_mm"),
+                v("x"),
+                v("y"),
+                v("z")
+            );
+        }
+        let _ = writeln!(w, "</table>");
+    }
+
+    if let Some(model) = &run.model {
+        let count = |k: &str| model[k].as_array().map_or(0, Vec::len);
+        let _ = writeln!(
+            w,
+            "<h2>Model</h2><p>{} bodies, {} ligament fibres, {} springs, {} wedge joints, {} contact pairs — see <a href=\"model_report.md\">model_report.md</a> and <a href=\"model.json\">model.json</a>.</p>",
+            count("bodies"),
+            count("fibres"),
+            count("springs"),
+            count("wedge_joints"),
+            count("contacts")
+        );
+    }
+    if let Some(a) = &run.assessment {
+        let _ = writeln!(w, "<h2>Contact assessment</h2><ul>");
+        for x in a["actions"].as_array().into_iter().flatten() {
+            let _ = writeln!(w, "<li>{}</li>", escape(x.as_str().unwrap_or_default()));
+        }
+        let _ = writeln!(w, "</ul>");
+    }
+    if let Some(c) = &run.calibration {
+        let _ = writeln!(
+            w,
+            "<h2>Slack-length calibration</h2><p>{} after {} iterations; largest error {} N.</p><table><tr><th>group</th><th>target (N)</th><th>achieved (N)</th><th>x (%)</th></tr>",
+            if c["converged"].as_bool() == Some(true) { "Every target met" } else { "<span class=\"warn\">Targets missed</span>" },
+            c["iterations"],
+            number(&c["largest_error_n"], 4)
+        );
+        for g in c["groups"].as_array().into_iter().flatten() {
+            let _ = writeln!(
+                w,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                escape(g["group"].as_str().unwrap_or_default()),
+                number(&g["target_n"], 1),
+                number(&g["achieved_n"], 3),
+                number(&g["percent"], 2)
+            );
+        }
+        let _ = writeln!(w, "</table>");
+    }
+    if let Some(sanity) = run.sanity.as_ref().and_then(Value::as_object) {
+        let _ = writeln!(
+            w,
+            "<h2>Physiological checks (measured)</h2><table><tr><th>check</th><th>value</th></tr>"
+        );
+        for (k, v) in sanity {
+            let _ = writeln!(
+                w,
+                "<tr><td>{}</td><td>{}</td></tr>",
+                escape(k),
+                number(v, 3)
+            );
+        }
+        let _ = writeln!(w, "</table>");
+    }
+    if !run.pictures.is_empty() {
+        let _ = writeln!(w, "<h2>Pictures</h2>");
+        for p in &run.pictures {
+            let _ = writeln!(
+                w,
+                "<figure><img src=\"{0}\" alt=\"{0}\"><figcaption>{0}</figcaption></figure>",
+                escape(p)
+            );
+        }
+    }
+    if let Some(toml) = &run.resolved_toml {
+        let _ = writeln!(
+            w,
+            "<h2>Pipeline as run (resolved.toml)</h2><pre>{}</pre>",
+            escape(toml)
+        );
+    }
+    let _ = writeln!(w, "</body></html>");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn escapes_and_links() {
+        let page = page(&RunFiles {
+            resolved_toml: Some("name = \"<knee>\"".into()),
+            mesh_report: None,
+            frames: None,
+            model: None,
+            calibration: None,
+            sanity: None,
+            assessment: None,
+            timings_s: vec![("coords".into(), 1.5)],
+            pictures: vec!["plots/kinematics.png".into()],
+        });
+        assert!(page.contains("&lt;knee&gt;"));
+        assert!(page.contains("<img src=\"plots/kinematics.png\""));
+        assert!(!page.contains("<script"));
+    }
+}
