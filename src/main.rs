@@ -53,6 +53,17 @@ enum Command {
         #[arg(long, requires = "then_simulate")]
         allow_uncalibrated: bool,
     },
+    /// Overlay two kinematics tables (run directories or kinematics CSVs, e.g. a measured
+    /// trial from `kneeprep kinematics`) and give the RMS difference per coordinate.
+    Compare {
+        /// Run directory or kinematics CSV.
+        a: PathBuf,
+        /// Run directory or kinematics CSV.
+        b: PathBuf,
+        /// Where compare.png, compare.svg and compare.csv go.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Measured body poses (OpenSim .sto or CSV) → Grood–Suntay kinematics CSV, in the
     /// frames of a `coords` run.
     Kinematics {
@@ -201,6 +212,13 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 ));
             }
             pipeline::report::write(&out_dir, &timings)?;
+        }
+        Command::Compare { a, b, out } => {
+            let differences = pipeline::compare::run(&a, &b, &out)?;
+            let names = ["varus", "internal", "medial", "anterior", "proximal"];
+            for (name, (rms, n)) in names.iter().zip(&differences) {
+                println!("{name}: RMS {rms:.3} over {n} samples");
+            }
         }
         Command::Kinematics {
             poses,

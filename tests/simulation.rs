@@ -180,6 +180,48 @@ fn the_report_links_every_picture_and_needs_no_network() {
 }
 
 #[test]
+fn compare_overlays_two_tables_with_their_rms_difference() {
+    let r = run();
+    let dir = common::temp_dir("compare");
+    let text = std::fs::read_to_string(r.out.join("kinematics.csv")).unwrap();
+    let mut lines = text.lines();
+    let mut shifted = format!("{}\n", lines.next().unwrap());
+    for line in lines {
+        let mut f: Vec<String> = line.split(',').map(str::to_string).collect();
+        f[1] = (f[1].parse::<f64>().unwrap() + 1.0).to_string();
+        shifted += &(f.join(",") + "\n");
+    }
+    std::fs::write(dir.join("shifted.csv"), shifted).unwrap();
+    let (code, stdout, stderr) = common::kneeprep(&[
+        "compare",
+        r.out.to_str().unwrap(),
+        dir.join("shifted.csv").to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("varus: RMS 1.000 over 131 samples"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("internal: RMS 0.000"), "{stdout}");
+    assert!(dir.join("out/compare.png").is_file() && dir.join("out/compare.csv").is_file());
+    std::fs::write(dir.join("bad.csv"), "flexion_deg,varus_deg\n1,2\n3,4\n").unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "compare",
+        r.out.to_str().unwrap(),
+        dir.join("bad.csv").to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("bad.csv") && stderr.contains("internal_deg"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn calibration_meets_every_target_within_005_n() {
     let r = run();
     let c = &r.simulation.calibration;

@@ -1,6 +1,7 @@
 //! The run order of the stages, and where their outputs go. Stages are pure functions; this
 //! module reads inputs, calls them in order and writes results atomically.
 
+pub mod compare;
 pub mod coords;
 pub mod kinematics;
 pub mod model;
