@@ -26,8 +26,15 @@ fn bench(c: &mut Criterion) {
     }
     let pipeline = Pipeline::load(&root.join("pipelines/lenhart2015.toml")).unwrap();
     let out = std::env::temp_dir().join("kneeprep-bench-contact");
-    let stage =
-        kneeprep::pipeline::segment_to_mesh::run(&pipeline, &out, &Ui { quiet: true }).unwrap();
+    let stage = kneeprep::pipeline::segment_to_mesh::run(
+        &pipeline,
+        &out,
+        &Ui {
+            quiet: true,
+            verbose: false,
+        },
+    )
+    .unwrap();
     let surface = |t: Tissue| ContactSurface::new(stage.smoothed_mesh(t).unwrap().clone()).unwrap();
     let fc = surface(Tissue::FemoralCartilage);
     let (mtc, ltc) = (

@@ -15,6 +15,10 @@ struct Cli {
     /// Print nothing to stderr on success (no progress, no notes).
     #[arg(long, global = true)]
     quiet: bool,
+    /// Also log what each stage decided (landmarks, cuts, meniscus shifts, calibration,
+    /// convergence).
+    #[arg(long, global = true, conflicts_with = "quiet")]
+    verbose: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -150,7 +154,10 @@ fn check_spacing(spacing_mm: f64) -> Result<(), kneeprep::Error> {
 }
 
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
-    let ui = Ui { quiet: cli.quiet };
+    let ui = Ui {
+        quiet: cli.quiet,
+        verbose: cli.verbose,
+    };
     match cli.command {
         Command::SegmentToMesh {
             pipeline: path,

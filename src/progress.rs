@@ -1,4 +1,5 @@
-//! Progress bars on stderr (indicatif), hidden with `--quiet` or when stderr is no terminal.
+//! Progress bars on stderr (indicatif), hidden with `--quiet` or when stderr is no terminal;
+//! notes unless `--quiet`; each stage's decisions with `--verbose`.
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -6,6 +7,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Ui {
     pub quiet: bool,
+    /// Also log what each stage decided (`--verbose`).
+    pub verbose: bool,
 }
 
 impl Ui {
@@ -24,6 +27,13 @@ impl Ui {
         );
         bar.set_prefix(stage.to_string());
         bar
+    }
+
+    /// A line about a stage's decision, with `--verbose` only.
+    pub fn detail(&self, line: &str) {
+        if self.verbose && !self.quiet {
+            eprintln!("  {line}");
+        }
     }
 
     /// A line for the person, unless quiet.

@@ -41,8 +41,16 @@ fn lenhart2015_frames_and_equivariance() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml");
     let pipeline = Pipeline::load(&path).unwrap();
     let out = common::temp_dir("frames-lenhart");
-    let stage =
-        kneeprep::pipeline::coords::run(&pipeline, &path, &out, &Ui { quiet: true }).unwrap();
+    let stage = kneeprep::pipeline::coords::run(
+        &pipeline,
+        &path,
+        &out,
+        &Ui {
+            quiet: true,
+            verbose: false,
+        },
+    )
+    .unwrap();
     let (femur, tibia) = (stage.femur, stage.tibia);
     assert_orthonormal(&femur);
     assert_orthonormal(&tibia);

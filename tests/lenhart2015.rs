@@ -48,7 +48,15 @@ fn check_bones(name: &str, mean_max: f64, p99_max: f64, volume_change_max: f64) 
     let knee = shared.join("knees/lenhart2015");
     let pipeline = pipeline(name);
     let out = common::temp_dir(name);
-    let stage = segment_to_mesh::run(&pipeline, &out, &Ui { quiet: true }).unwrap();
+    let stage = segment_to_mesh::run(
+        &pipeline,
+        &out,
+        &Ui {
+            quiet: true,
+            verbose: false,
+        },
+    )
+    .unwrap();
     assert_eq!(stage.surfaces.len(), 10);
     for s in &stage.surfaces {
         let check = topology::check(&s.mesh);

@@ -27,7 +27,16 @@ fn phantom_run() -> &'static (PathBuf, ModelStage) {
         let path = dir.join("specimen/pipeline.toml");
         let pipeline = Pipeline::load(&path).unwrap();
         let out = dir.join("out");
-        let run = stage::run(&pipeline, &path, &out, &Ui { quiet: true }).unwrap();
+        let run = stage::run(
+            &pipeline,
+            &path,
+            &out,
+            &Ui {
+                quiet: true,
+                verbose: false,
+            },
+        )
+        .unwrap();
         (out, run)
     })
 }
@@ -350,7 +359,16 @@ fn lenhart2015_builds_a_complete_model() {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml");
     let pipeline = Pipeline::load(&path).unwrap();
     let out = common::temp_dir("model-lenhart");
-    let run = stage::run(&pipeline, &path, &out, &Ui { quiet: true }).unwrap();
+    let run = stage::run(
+        &pipeline,
+        &path,
+        &out,
+        &Ui {
+            quiet: true,
+            verbose: false,
+        },
+    )
+    .unwrap();
     let m = &run.model;
     assert_eq!(m.fibres.len(), 45);
     let report = std::fs::read_to_string(out.join("model_report.md")).unwrap();

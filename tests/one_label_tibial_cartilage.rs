@@ -28,9 +28,16 @@ fn one_label_plates_are_split_medial_and_lateral() {
     std::fs::write(dir.join("pipeline.toml"), text).unwrap();
     let path = dir.join("pipeline.toml");
     let pipeline = Pipeline::load(&path).unwrap();
-    let stage =
-        kneeprep::pipeline::coords::run(&pipeline, &path, &dir.join("out"), &Ui { quiet: true })
-            .unwrap();
+    let stage = kneeprep::pipeline::coords::run(
+        &pipeline,
+        &path,
+        &dir.join("out"),
+        &Ui {
+            quiet: true,
+            verbose: false,
+        },
+    )
+    .unwrap();
     let surface = stage
         .meshes
         .surfaces

@@ -21,7 +21,16 @@ fn run(name: &str, options: PhantomOptions) -> (PathBuf, CoordsStage, serde_json
     phantom::write_specimen(&dir.join("specimen"), name, &specimen).unwrap();
     let path = dir.join("specimen/pipeline.toml");
     let pipeline = Pipeline::load(&path).unwrap();
-    let stage = coords::run(&pipeline, &path, &dir.join("out"), &Ui { quiet: true }).unwrap();
+    let stage = coords::run(
+        &pipeline,
+        &path,
+        &dir.join("out"),
+        &Ui {
+            quiet: true,
+            verbose: false,
+        },
+    )
+    .unwrap();
     let truth =
         serde_json::from_str(&std::fs::read_to_string(dir.join("specimen/truth.json")).unwrap())
             .unwrap();

@@ -33,7 +33,10 @@ fn run() -> &'static Run {
         let path = dir.join("specimen/pipeline.toml");
         let pipeline = Pipeline::load(&path).unwrap();
         let out = dir.join("out");
-        let ui = Ui { quiet: true };
+        let ui = Ui {
+            quiet: true,
+            verbose: false,
+        };
         let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
         let simulation = kneeprep::pipeline::simulate::run(
             &pipeline,

@@ -141,7 +141,7 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<(f64, usize)>, Erro
                     differences[k - 1].0
                 ),
                 x_label: "flexion (deg)".into(),
-                y_label: format!("{column}"),
+                y_label: column.to_string(),
                 series: vec![series(&rows_a, "A".into()), series(&rows_b, "B".into())],
             }
         })

@@ -315,6 +315,17 @@ pub fn run(
             cuts.menisci.insert(tissue.name(), w);
         }
     }
+    for (tissue, split) in &cuts.splits {
+        ui.detail(&format!(
+            "cut: {tissue} split medial/lateral through FemCS y = {:.2} mm ({}), {:.0} / {:.0} mm³",
+            split.point_mm[1], split.placed, split.medial_volume_mm3, split.lateral_volume_mm3
+        ));
+    }
+    ui.detail(&format!(
+        "frames: tibial ellipse slice {} of {}",
+        tibia_diagnostics.chosen + 1,
+        tibia_diagnostics.slices.len()
+    ));
     let path = out_dir.join("cuts.json");
     io::atomic::write_bytes(
         &path,

@@ -55,6 +55,18 @@ pub fn run(
     let (model, geometry) = model::build(&input, &pipeline.model)?;
     bar.finish_and_clear();
     write(&model, &geometry, out_dir, pipeline.mesh.stl)?;
+    for shift in &model.meniscus_shifts {
+        ui.detail(&format!(
+            "model: {} moved {:.2} mm proximally out of its tibial cartilage ({:.2} → {:.2} mm)",
+            shift.meniscus,
+            nalgebra::Vector3::from(shift.shift_mm).norm(),
+            shift.depth_before_mm,
+            shift.depth_after_mm
+        ));
+    }
+    for (name, w) in &wedge_counts(&model) {
+        ui.detail(&format!("model: {name}: {w} wedges"));
+    }
     for warning in &model.warnings {
         ui.note(&format!("warning: {warning}"));
     }
@@ -124,4 +136,18 @@ pub fn read_geometry(model: &KneeModel, run_dir: &Path) -> Result<ModelGeometry,
         geometry.parts.insert(part.name.clone(), mesh);
     }
     Ok(geometry)
+}
+
+/// Wedge counts per meniscus.
+fn wedge_counts(model: &KneeModel) -> Vec<(String, usize)> {
+    let mut counts: Vec<(String, usize)> = vec![];
+    for b in &model.bodies {
+        if let crate::model::BodyKind::MeniscusWedge { meniscus, .. } = &b.kind {
+            match counts.iter_mut().find(|(m, _)| m == meniscus) {
+                Some((_, n)) => *n += 1,
+                None => counts.push((meniscus.clone(), 1)),
+            }
+        }
+    }
+    counts
 }

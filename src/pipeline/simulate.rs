@@ -90,6 +90,9 @@ pub fn run(
         })
     })?;
     write_json(&out_dir.join("assessment.json"), &assessment)?;
+    for action in &assessment.actions {
+        ui.detail(&format!("assessment: {action}"));
+    }
     bar.inc(1);
     bar.set_message("slack-length calibration");
     let settled = assessment.settled.clone().expect("assessment settles");
@@ -110,6 +113,12 @@ pub fn run(
         &out_dir.join(format!("calibration{suffix}.json")),
         &calibration,
     )?;
+    for g in &calibration.groups {
+        ui.detail(&format!(
+            "calibration: {} {:.3} N of {} N at x = {:.2} %",
+            g.group, g.achieved_n, g.target_n, g.percent
+        ));
+    }
     if !calibration.converged && !allow_uncalibrated {
         let groups: Vec<String> = calibration
             .groups
@@ -161,6 +170,12 @@ pub fn run(
     )
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
+    for r in rows.iter().filter(|r| (r.flexion_deg % 10.0).abs() < 1e-9) {
+        ui.detail(&format!(
+            "flexion {:>5.1}°: {} iterations, residual {:.3} N / {:.3} N·mm, smallest increment {}°",
+            r.flexion_deg, r.iterations, r.force_residual_n, r.moment_residual_n_mm, r.increment_deg
+        ));
+    }
 
     let file = |name: &str| out_dir.join(format!("{name}{suffix}.csv"));
     write_text(&file("kinematics"), &kinematics_csv(&rows))?;
