@@ -150,6 +150,25 @@ fn every_plot_is_drawn_and_not_blank() {
         let svg = std::fs::read_to_string(r.out.join(format!("plots/{name}.svg"))).unwrap();
         assert!(svg.starts_with("<svg") && svg.len() > 2000, "{name}.svg");
     }
+    // The QC pictures: one slice overlay per tissue, the tibial ellipses, the wedges.
+    let qc: Vec<PathBuf> = std::fs::read_dir(r.out.join("qc"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(qc.len(), 10 + 2, "{qc:?}");
+    for png in &qc {
+        let image = image::open(png).unwrap().to_rgb8();
+        let (w, h) = image.dimensions();
+        assert!(w >= 250 && h >= 200, "{}: {w}×{h}", png.display());
+        let coloured = image
+            .pixels()
+            .filter(|p| {
+                let [r, g, b] = p.0;
+                r.max(g).max(b) - r.min(g).min(b) > 60
+            })
+            .count();
+        assert!(coloured > 100, "{}: {coloured}", png.display());
+    }
 }
 
 #[test]
