@@ -20,8 +20,6 @@ pub struct SpherePlacement {
     pub centre_mm: Point3<f64>,
     /// Outward unit normal of the tibial surface: the planar joint's normal.
     pub normal: Vector3<f64>,
-    /// How far the junction lay from the tibial surface (mm).
-    pub junction_distance_mm: f64,
 }
 
 /// Place a sphere of `radius_mm` at `junction` on `tibia` (both FemCS); `normals` are the
@@ -45,7 +43,6 @@ pub fn place_sphere(
     Some(SpherePlacement {
         centre_mm: closest + normal * outside.max(radius_mm),
         normal,
-        junction_distance_mm: (junction - closest).norm(),
     })
 }
 
@@ -65,7 +62,6 @@ mod tests {
         assert!((s.centre_mm.coords.norm() - 20.5).abs() < 0.1);
         let radial = junction.coords.normalize();
         assert!(s.normal.dot(&radial) > 2f64.to_radians().cos());
-        assert!((s.junction_distance_mm - (junction.coords.norm() - 20.0).abs()).abs() < 0.1);
         // A junction 2 mm off the surface is kept where it is.
         let off = Point3::from(radial * 22.0);
         let s = place_sphere(&ball, &field, &n, &off, 0.5).unwrap();

@@ -12,8 +12,9 @@
 //!   part's; `fiber_forces.csv`: every fibre's tension;
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
-//! - `convergence.csv`: per row the residuals, Newton iterations, smallest increment and
-//!   whether the solution was limited by the contact force's granularity;
+//! - `convergence.csv`: per row the residuals, Newton iterations, smallest increment, the last
+//!   Newton update's Euclidean norm (mm and rad together) and whether the solution was limited
+//!   by the contact force's granularity;
 //! - `sanity.json`: the physiological checks of the run, measured.
 //!
 //! A calibration that misses a target stops the run (after `calibration.json` is written)
@@ -432,17 +433,18 @@ fn contact_csv(system: &System, rows: &[FlexionRow]) -> String {
 
 fn convergence_csv(rows: &[FlexionRow]) -> String {
     let mut s = String::from(
-        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,increment_deg,noise_limited\n",
+        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,increment_deg,last_newton_step,noise_limited\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{:.6},{:.6},{},{},{}",
+            "{},{:.6},{:.6},{},{},{:.3e},{}",
             r.flexion_deg,
             r.force_residual_n,
             r.moment_residual_n_mm,
             r.iterations,
             r.increment_deg,
+            r.last_step,
             r.noise_limited
         );
     }

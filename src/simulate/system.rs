@@ -121,7 +121,6 @@ pub struct System {
     pub model: KneeModel,
     roles: Vec<Role>,
     tibia: usize,
-    femur: usize,
     surfaces: Vec<ContactSurface>,
     elements: Vec<Element>,
     /// Elements touching each body.
@@ -167,7 +166,7 @@ impl System {
                 .body_index(name)
                 .ok_or_else(|| format!("model.json names an unknown body {name:?}"))
         };
-        let femur = index("femur")?;
+        index("femur")?;
         let tibia = index("tibia")?;
         let mut roles = vec![];
         let mut next = 0;
@@ -291,7 +290,6 @@ impl System {
             model: model.clone(),
             roles,
             tibia,
-            femur,
             surfaces,
             elements,
             touching,
@@ -765,16 +763,6 @@ impl System {
             }
         }
         kinds
-    }
-
-    /// The femur's index among the bodies.
-    pub fn femur_index(&self) -> usize {
-        self.femur
-    }
-
-    /// The tibia's index among the bodies.
-    pub fn tibia_index(&self) -> usize {
-        self.tibia
     }
 
     /// Replace each fibre's slack length (mm), in model order.
