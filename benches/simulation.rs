@@ -45,9 +45,9 @@ fn bench(c: &mut Criterion) {
         &flexion::Sweep {
             flexion_max_deg: 40.0,
             output_step_deg: 1.0,
-            max_halvings: 4,
+            max_halvings: 6,
             rate_deg_per_s: 1.35,
-            wedge_damping: Some(1.0),
+            wedge_damping: Some(3.0),
             statics: &options,
         },
         &|_| {},

@@ -351,9 +351,9 @@ fn sweep_to(
         &flexion::Sweep {
             flexion_max_deg: to_deg,
             output_step_deg: step_deg,
-            max_halvings: 4,
+            max_halvings: 6,
             rate_deg_per_s: 1.35,
-            wedge_damping: Some(1.0),
+            wedge_damping: Some(3.0),
             statics,
         },
         &|_| {},
@@ -464,4 +464,57 @@ fn unreachable_targets_are_reported_by_group() {
     for g in c.groups.iter().filter(|g| !g.met) {
         assert!(g.percent.abs() <= 0.5 + 1e-12);
     }
+}
+
+/// Needs ../shared/data: the lenhart2015 knee (0.4 mm map, its landmarks and insertions)
+/// through `all --then-simulate`, 0–130°; the outputs go to the test log.
+#[test]
+fn lenhart2015_flexes_from_0_to_130_degrees() {
+    let Some(_) = common::shared_data() else {
+        return;
+    };
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml");
+    let pipeline = Pipeline::load(&path).unwrap();
+    let out = common::temp_dir("simulation-lenhart");
+    let ui = Ui {
+        quiet: true,
+        verbose: false,
+    };
+    let started = std::time::Instant::now();
+    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
+    let model_s = started.elapsed().as_secs_f64();
+    let started = std::time::Instant::now();
+    let sim = kneeprep::pipeline::simulate::run(
+        &pipeline,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &ui,
+    )
+    .unwrap();
+    eprintln!(
+        "lenhart2015: model {model_s:.1} s, simulation {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(sim.calibration.converged);
+    for g in &sim.calibration.groups {
+        eprintln!(
+            "calibration {}: {:.3} N at x = {:.2} %",
+            g.group, g.achieved_n, g.percent
+        );
+        assert!((g.achieved_n - g.target_n).abs() <= 0.05);
+    }
+    assert_eq!(sim.rows.len(), 131);
+    eprintln!(
+        "{}",
+        std::fs::read_to_string(out.join("kinematics.csv")).unwrap()
+    );
+    eprintln!(
+        "{}",
+        std::fs::read_to_string(out.join("ligament_forces.csv")).unwrap()
+    );
+    eprintln!("{}", serde_json::to_string_pretty(&sim.sanity).unwrap());
+    assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
+    assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
 }

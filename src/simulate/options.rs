@@ -25,9 +25,11 @@ pub struct SimulateOptions {
     pub rate_deg_per_s: f64,
     /// Output (and solution) increment (deg). Default 1.
     pub output_step_deg: f64,
-    /// A failed increment is halved up to this many times. Default 4 (1/16 of the step).
+    /// A failed increment is halved up to this many times. Default 6 (1/64 of the step).
     pub max_halvings: u32,
-    /// Damping of the massless wedges' motion (N·s/mm; see `simulate::flexion`). Default 1.
+    /// Damping of the massless wedges' motion (N·s/mm; see `simulate::flexion`). Default 3,
+    /// half the contacts' full IMPACT damping (6 N·s/mm): with 1, lenhart2015's medial
+    /// meniscus stopped converging at 117°.
     pub wedge_damping_n_s_per_mm: f64,
     /// Contact force above which the assessment acts (N). Default 10.
     pub assessment_force_limit_n: f64,
@@ -42,8 +44,8 @@ impl Default for SimulateOptions {
             flexion_max_deg: 130.0,
             rate_deg_per_s: 1.35,
             output_step_deg: 1.0,
-            max_halvings: 4,
-            wedge_damping_n_s_per_mm: 1.0,
+            max_halvings: 6,
+            wedge_damping_n_s_per_mm: 3.0,
             assessment_force_limit_n: 10.0,
             statics: StaticsOptions::default(),
             calibration: CalibrationOptions::default(),
