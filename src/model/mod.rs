@@ -42,8 +42,6 @@ pub enum Source {
     Protocol,
     /// Given in the pipeline file.
     Pipeline,
-    /// Measured on this specimen's geometry.
-    Geometry,
 }
 
 /// What kind of body.

@@ -9,7 +9,6 @@ fn source(s: Source) -> &'static str {
     match s {
         Source::Protocol => "protocol",
         Source::Pipeline => "pipeline",
-        Source::Geometry => "geometry",
     }
 }
 
