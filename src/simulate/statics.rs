@@ -2,7 +2,8 @@
 //! (Levenberg–Marquardt) with a backtracking line search.
 //!
 //! Each iteration solves (J − μ W) δ = −R, J = ∂R/∂x by locality-aware forward differences
-//! ([`System::jacobian`]), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
+//! ([`System::jacobian`]; kept for the next iteration after a full step that cut the residual
+//! by 4× or more, recomputed otherwise or when the kept one makes no progress), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
 //! that μ (N/mm) means the same for both. μ is the proximal (overdamped) term that carries the
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
@@ -175,12 +176,22 @@ pub fn solve_damped(
             .map(|v| v * v)
             .sum::<f64>()
     };
+    // ∂R/∂x without the damping term; reused while full Newton steps cut the residual by 4×
+    // or more (a chord step), recomputed otherwise.
+    let mut jacobian: Option<DMatrix<f64>> = None;
     for iteration in 0..options.max_iterations {
-        let (j, r, evaluation) = system.jacobian(&c, freedom);
+        let stale = jacobian.is_some();
+        let (j_undamped, r, evaluation) = match jacobian.take() {
+            Some(j) => {
+                let (r, e) = system.residual_at(&c, freedom);
+                (j, r, e)
+            }
+            None => system.jacobian(&c, freedom),
+        };
         let r = damped(r, &c);
         let j = match damping {
-            Some(d) => j - DMatrix::from_diagonal(&d.mu),
-            None => j,
+            Some(d) => &j_undamped - DMatrix::from_diagonal(&d.mu),
+            None => j_undamped.clone(),
         };
         if tolerance_met(&r) {
             let (f, m) = residual_sizes(&r, &rot);
@@ -197,6 +208,7 @@ pub fn solve_damped(
         let x = system.pack(&c, freedom);
         let current = merit(&r);
         let mut accepted = false;
+        let mut merit_after = current;
         for _attempt in 0..8 {
             let a = &j
                 - DMatrix::from_diagonal(&DVector::from_iterator(
@@ -231,6 +243,7 @@ pub fn solve_damped(
                 // flat and the proximal step is what closes it.
                 let m = merit(&trial_r);
                 if m < current * (1.0 - 1e-4 * alpha) || (alpha == 1.0 && m <= current) {
+                    merit_after = m;
                     c = trial;
                     last_step = (&delta * alpha).norm();
                     accepted = true;
@@ -242,9 +255,19 @@ pub fn solve_damped(
                 if alpha == 1.0 && cap == 1.0 {
                     mu = (mu * 0.3).max(1e-6);
                 }
+                if alpha == 1.0 && merit_after < 0.25 * current {
+                    jacobian = Some(j_undamped.clone());
+                }
+                break;
+            }
+            if stale {
                 break;
             }
             mu *= 10.0;
+        }
+        if !accepted && stale {
+            // The reused Jacobian could not make progress: a fresh one next.
+            continue;
         }
         if !accepted {
             let (f, m) = residual_sizes(&r, &rot);
