@@ -106,6 +106,8 @@ pub fn sweep(
     let mut rows = vec![row(first.clone(), 0.0, first.iterations, output_step_deg)];
     let mut previous: Option<Configuration> = None;
     let mut current = first.configuration;
+    // The last solve's Jacobian: the next angle's first iterations reuse it while it works.
+    let mut hint: Option<nalgebra::DMatrix<f64>> = None;
     let steps = (flexion_max_deg / output_step_deg).round() as usize;
     for k in 1..=steps {
         let target = (k as f64 * output_step_deg).min(flexion_max_deg);
@@ -137,9 +139,16 @@ pub fn sweep(
                     mu: system.wedge_damping(c / dt, freedom),
                 }
             });
-            match statics::solve_damped(system, &guess, freedom, statics_options, damping.as_ref())
-            {
-                Ok(eq) => {
+            match statics::solve_damped(
+                system,
+                &guess,
+                freedom,
+                statics_options,
+                damping.as_ref(),
+                hint.take(),
+            ) {
+                Ok(mut eq) => {
+                    hint = eq.jacobian.take();
                     iterations += eq.iterations;
                     previous = Some(current.clone());
                     current = eq.configuration.clone();

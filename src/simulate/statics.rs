@@ -3,7 +3,8 @@
 //!
 //! Each iteration solves (J − μ W) δ = −R, J = ∂R/∂x by locality-aware forward differences
 //! ([`System::jacobian`]; kept for the next iteration after a full step that cut the residual
-//! by 4× or more, recomputed otherwise or when the kept one makes no progress), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
+//! by 4× or more — and handed on to the next flexion angle's solve — recomputed otherwise or
+//! when the kept one makes no progress), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
 //! that μ (N/mm) means the same for both. μ is the proximal (overdamped) term that carries the
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
@@ -69,6 +70,8 @@ pub struct Equilibrium {
     /// No step could reduce the residual further, and it was within `noise_floor_factor` ×
     /// the tolerances: accepted as limited by the contact force's granularity.
     pub noise_limited: bool,
+    /// ∂R/∂x (without damping) of the last iteration, for a nearby solve to start from.
+    pub jacobian: Option<DMatrix<f64>>,
 }
 
 /// A solve that did not converge.
@@ -125,7 +128,7 @@ pub fn solve(
     freedom: TibiaFreedom,
     options: &StaticsOptions,
 ) -> Result<Equilibrium, NotConverged> {
-    solve_damped(system, start, freedom, options, None)
+    solve_damped(system, start, freedom, options, None, None)
 }
 
 /// Viscous resistance of some coordinates to moving from where they were one time step ago:
@@ -137,13 +140,15 @@ pub struct Damping {
     pub mu: DVector<f64>,
 }
 
-/// [`solve`] with the residual R(x) − μ ⊙ (x − x_prev) when `damping` is given.
+/// [`solve`] with the residual R(x) − μ ⊙ (x − x_prev) when `damping` is given, starting
+/// from the Jacobian `hint` (a nearby solve's) when given: it is kept only while it works.
 pub fn solve_damped(
     system: &System,
     start: &Configuration,
     freedom: TibiaFreedom,
     options: &StaticsOptions,
     damping: Option<&Damping>,
+    hint: Option<DMatrix<f64>>,
 ) -> Result<Equilibrium, NotConverged> {
     const ROTATION_SCALE_MM: f64 = 10.0;
     let rot = rotational(system, freedom);
@@ -178,7 +183,7 @@ pub fn solve_damped(
     };
     // ∂R/∂x without the damping term; reused while full Newton steps cut the residual by 4×
     // or more (a chord step), recomputed otherwise.
-    let mut jacobian: Option<DMatrix<f64>> = None;
+    let mut jacobian: Option<DMatrix<f64>> = hint;
     for iteration in 0..options.max_iterations {
         let stale = jacobian.is_some();
         let (j_undamped, r, evaluation) = match jacobian.take() {
@@ -203,6 +208,7 @@ pub fn solve_damped(
                 moment_residual_n_mm: m,
                 last_step,
                 noise_limited: false,
+                jacobian: Some(j_undamped),
             });
         }
         let x = system.pack(&c, freedom);
@@ -282,6 +288,7 @@ pub fn solve_damped(
                     moment_residual_n_mm: m,
                     last_step,
                     noise_limited: true,
+                    jacobian: Some(j_undamped),
                 });
             }
             return Err(NotConverged {
@@ -306,6 +313,7 @@ pub fn solve_damped(
             moment_residual_n_mm: m,
             last_step,
             noise_limited: !tolerance_met(&r),
+            jacobian: jacobian.take(),
         });
     }
     Err(NotConverged {
