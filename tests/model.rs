@@ -18,25 +18,9 @@ use nalgebra::{Point3, Vector3};
 fn phantom_run() -> &'static (PathBuf, ModelStage) {
     static RUN: OnceLock<(PathBuf, ModelStage)> = OnceLock::new();
     RUN.get_or_init(|| {
-        let dir = common::temp_dir("model-phantom");
-        let specimen = phantom::knee(&PhantomOptions {
-            spacing_mm: 0.7,
-            ..Default::default()
-        });
-        phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
-        let path = dir.join("specimen/pipeline.toml");
-        let pipeline = Pipeline::load(&path).unwrap();
+        let (dir, path, pipeline) = common::demo_phantom("model-phantom");
         let out = dir.join("out");
-        let run = stage::run(
-            &pipeline,
-            &path,
-            &out,
-            &Ui {
-                quiet: true,
-                verbose: false,
-            },
-        )
-        .unwrap();
+        let run = stage::run(&pipeline, &path, &out, &common::QUIET).unwrap();
         (out, run)
     })
 }

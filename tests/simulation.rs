@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use kneeprep::config::Pipeline;
-use kneeprep::phantom::{self, PhantomOptions};
 use kneeprep::pipeline::model::ModelStage;
 use kneeprep::pipeline::simulate::SimulationRun;
 use kneeprep::progress::Ui;
@@ -24,19 +23,9 @@ struct Run {
 fn run() -> &'static Run {
     static RUN: OnceLock<Run> = OnceLock::new();
     RUN.get_or_init(|| {
-        let dir = common::temp_dir("simulation");
-        let specimen = phantom::knee(&PhantomOptions {
-            spacing_mm: 0.7,
-            ..Default::default()
-        });
-        phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
-        let path = dir.join("specimen/pipeline.toml");
-        let pipeline = Pipeline::load(&path).unwrap();
+        let (dir, path, pipeline) = common::demo_phantom("simulation");
         let out = dir.join("out");
-        let ui = Ui {
-            quiet: true,
-            verbose: false,
-        };
+        let ui = common::QUIET;
         let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
         let simulation = kneeprep::pipeline::simulate::run(
             &pipeline,

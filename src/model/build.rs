@@ -204,10 +204,10 @@ pub fn build(
         damping_depth_mm: contact.damping_depth_mm,
         search_mm: contact.search_mm,
     };
-    let surfaces: BTreeMap<String, ContactSurface> = geometry
+    // Built once: the lift below and the contact pairs' initial state both use them.
+    let mut surfaces: BTreeMap<String, ContactSurface> = geometry
         .parts
         .iter()
-        .filter(|(n, _)| n.ends_with("cartilage"))
         .filter_map(|(n, m)| ContactSurface::new(m.clone()).map(|s| (n.clone(), s)))
         .collect();
     let mut shifts = vec![];
@@ -218,16 +218,15 @@ pub fn build(
             .get(meniscus)
             .ok_or_else(|| missing(meniscus, "its wedges and attachments"))?;
         let cartilage = &surfaces[&format!("{}_tibial_cartilage", side_of(meniscus))];
+        let wedge_surfaces: Vec<ContactSurface> = wedges
+            .wedges
+            .iter()
+            .filter_map(|w| ContactSurface::new(w.mesh.clone()))
+            .collect();
         let depth_of = |shift: Vector3<f64>| {
-            wedges
-                .wedges
+            wedge_surfaces
                 .iter()
-                .filter_map(|w| {
-                    let mut m = w.mesh.clone();
-                    m.map_vertices(|p| p + shift);
-                    ContactSurface::new(m)
-                })
-                .map(|s| checks::initial_contact(&s, cartilage, &params(1.0)).0)
+                .map(|s| checks::initial_contact(s, cartilage, &params(1.0), shift).0)
                 .fold(0.0, f64::max)
         };
         let before = depth_of(Vector3::zeros());
@@ -758,16 +757,17 @@ pub fn build(
         ("tibia", "tibia"),
         kc,
     ));
-    let contact_surfaces: BTreeMap<&String, ContactSurface> = geometry
-        .parts
-        .iter()
-        .filter_map(|(n, m)| ContactSurface::new(m.clone()).map(|s| (n, s)))
-        .collect();
+    for (name, (_, _, mesh)) in &wedge_meshes {
+        if let Some(surface) = ContactSurface::new(mesh.clone()) {
+            surfaces.insert(name.clone(), surface);
+        }
+    }
     for c in &mut contacts {
         let (depth, force) = checks::initial_contact(
-            &contact_surfaces[&c.a.part],
-            &contact_surfaces[&c.b.part],
+            &surfaces[&c.a.part],
+            &surfaces[&c.b.part],
             &c.params,
+            Vector3::zeros(),
         );
         c.initial = InitialContact {
             max_depth_mm: depth,

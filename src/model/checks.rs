@@ -4,7 +4,8 @@
 //!   tested against each bone's closed surface; the deepest sample inside a bone is the fibre's
 //!   depth in it. Samples within `2 × max insertion distance` of an end fixed to that bone are
 //!   skipped: an insertion may lie that far inside its own bone.
-//! - Initial contact: each pair evaluated in the reference pose (depth and IMPACT force).
+//! - Initial contact: each pair evaluated in the reference pose (depth and IMPACT force), or
+//!   with one side moved (the meniscus lift).
 
 use nalgebra::Point3;
 
@@ -60,14 +61,20 @@ pub fn deepest_in_bone(
     deepest
 }
 
-/// Depth (mm) and force (N) of a pair in the reference pose.
+/// Depth (mm) and force (N) of a pair in the reference pose, A moved by `a_shift_mm`.
 pub fn initial_contact(
     a: &ContactSurface,
     b: &ContactSurface,
     params: &ContactParams,
+    a_shift_mm: nalgebra::Vector3<f64>,
 ) -> (f64, f64) {
     let rest = BodyState::at_rest(nalgebra::Isometry3::identity());
-    let contact = evaluate(a, &rest, b, &rest, params, &mut ContactCache::default());
+    let moved = BodyState::at_rest(nalgebra::Isometry3::translation(
+        a_shift_mm.x,
+        a_shift_mm.y,
+        a_shift_mm.z,
+    ));
+    let contact = evaluate(a, &moved, b, &rest, params, &mut ContactCache::default());
     let depth = contact
         .patches
         .iter()

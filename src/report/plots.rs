@@ -123,31 +123,54 @@ fn draw<DB: DrawingBackend>(
     root.present()
 }
 
-/// Draw `plots` in a grid of `columns`, `panel` pixels each.
-pub fn render(plots: &[Plot], columns: usize, panel: (u32, u32)) -> Picture {
+/// Something drawn the same way on any plotters backend.
+trait Drawing {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>;
+}
+
+/// Draw `drawing` at `size` pixels, once into a bitmap (PNG) and once as SVG.
+fn picture(drawing: &impl Drawing, size: (u32, u32)) -> Picture {
     register_font();
-    let columns = columns.max(1);
-    let rows = plots.len().div_ceil(columns).max(1) as u32;
-    let size = (panel.0 * columns as u32, panel.1 * rows);
     let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
-    draw(
-        BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area(),
-        plots,
-        columns,
-    )
-    .expect("drawing into memory cannot fail");
+    drawing
+        .draw(BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area())
+        .expect("drawing into memory cannot fail");
     let image = image::RgbImage::from_raw(size.0, size.1, buffer).expect("buffer of the size");
     let mut svg = String::new();
-    draw(
-        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
-        plots,
-        columns,
-    )
-    .expect("drawing into a string cannot fail");
+    drawing
+        .draw(SVGBackend::with_string(&mut svg, size).into_drawing_area())
+        .expect("drawing into a string cannot fail");
     Picture {
         png: crate::io::picture::png(&image),
         svg,
     }
+}
+
+struct Lines<'a> {
+    plots: &'a [Plot],
+    columns: usize,
+}
+
+impl Drawing for Lines<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        draw(root, self.plots, self.columns)
+    }
+}
+
+/// Draw `plots` in a grid of `columns`, `panel` pixels each.
+pub fn render(plots: &[Plot], columns: usize, panel: (u32, u32)) -> Picture {
+    let columns = columns.max(1);
+    let rows = plots.len().div_ceil(columns).max(1) as u32;
+    picture(
+        &Lines { plots, columns },
+        (panel.0 * columns as u32, panel.1 * rows),
+    )
 }
 
 fn draw_bars<DB: DrawingBackend>(
@@ -207,6 +230,22 @@ fn draw_bars<DB: DrawingBackend>(
     root.present()
 }
 
+struct Bars<'a> {
+    title: &'a str,
+    y_label: &'a str,
+    categories: &'a [String],
+    series: &'a [(&'a str, Vec<f64>)],
+}
+
+impl Drawing for Bars<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        draw_bars(root, self.title, self.y_label, self.categories, self.series)
+    }
+}
+
 /// A grouped bar chart: one group of bars per category, one bar per series.
 pub fn bars(
     title: &str,
@@ -215,30 +254,15 @@ pub fn bars(
     series: &[(&str, Vec<f64>)],
     size: (u32, u32),
 ) -> Picture {
-    register_font();
-    let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
-    draw_bars(
-        BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area(),
-        title,
-        y_label,
-        categories,
-        series,
+    picture(
+        &Bars {
+            title,
+            y_label,
+            categories,
+            series,
+        },
+        size,
     )
-    .expect("drawing into memory cannot fail");
-    let image = image::RgbImage::from_raw(size.0, size.1, buffer).expect("buffer of the size");
-    let mut svg = String::new();
-    draw_bars(
-        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
-        title,
-        y_label,
-        categories,
-        series,
-    )
-    .expect("drawing into a string cannot fail");
-    Picture {
-        png: crate::io::picture::png(&image),
-        svg,
-    }
 }
 
 #[cfg(test)]

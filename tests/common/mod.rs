@@ -57,3 +57,23 @@ pub fn single_surface(
     .unwrap()
     .remove(0)
 }
+
+/// No progress, no notes.
+pub const QUIET: kneeprep::progress::Ui = kneeprep::progress::Ui {
+    quiet: true,
+    verbose: false,
+};
+
+/// The demo phantom at 0.7 mm written into a fresh `<temp>/<name>/specimen`: the run
+/// directory's parent, the pipeline file's path and the pipeline.
+pub fn demo_phantom(name: &str) -> (PathBuf, PathBuf, kneeprep::config::Pipeline) {
+    let dir = temp_dir(name);
+    let specimen = kneeprep::phantom::knee(&kneeprep::phantom::PhantomOptions {
+        spacing_mm: 0.7,
+        ..Default::default()
+    });
+    kneeprep::phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
+    let path = dir.join("specimen/pipeline.toml");
+    let pipeline = kneeprep::config::Pipeline::load(&path).unwrap();
+    (dir, path, pipeline)
+}
