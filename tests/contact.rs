@@ -1,7 +1,8 @@
 //! Mesh–mesh contact against analytic overlaps and the IMPACT formula.
 
 use kneeprep::mechanics::contact::{
-    evaluate, BodyState, Contact, ContactCache, ContactParams, ContactSurface,
+    evaluate, evaluate_linearisable, evaluate_linearised, BodyState, Contact, ContactCache,
+    ContactParams, ContactSurface,
 };
 use kneeprep::mesh::shapes::{cuboid, icosphere};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
@@ -196,5 +197,57 @@ fn damping_ramps_in_with_depth() {
             (extra - expected).abs() < 0.05 * expected + 1e-3,
             "depth {depth}: {extra} vs {expected}"
         );
+    }
+}
+
+/// The frozen linearisation reproduces the full evaluation at its own state and follows a
+/// small motion to first order. A sphere pressed 0.5 mm into another: moved 1 µm deeper along
+/// the line of centres, the linearised force change matches the full one within 1 %; moved
+/// 1 µm across or turned by 10 µrad (no first-order change for true spheres), both stay within
+/// 1e-4 of the force — the facets' granularity, where the full evaluation's deepest vertex
+/// switches and the frozen one follows its own face.
+#[test]
+fn linearised_contact_follows_small_motions_to_first_order() {
+    let (a, b) = (sphere(10.0), sphere(8.0));
+    let params = ContactParams::protocol(250.0);
+    let (origin, base) = (at(0.0, 0.0, 0.0), at(17.5, 0.0, 0.0));
+    let (full, frozen) = evaluate_linearisable(
+        &a,
+        &origin,
+        &b,
+        &base,
+        &params,
+        &mut ContactCache::default(),
+    );
+    let f0 = Vector3::from(full.force_on_a);
+    let same = evaluate_linearised(&frozen, &a, &origin, &b, &base, &params);
+    assert_eq!(same.force_on_a, full.force_on_a);
+    let forces = |moved: &BodyState| {
+        (
+            Vector3::from(contact(&a, &origin, &b, moved).force_on_a),
+            Vector3::from(evaluate_linearised(&frozen, &a, &origin, &b, moved, &params).force_on_a),
+        )
+    };
+    let (exact, linear) = forces(&at(17.499, 0.0, 0.0));
+    let change = (exact - f0).norm();
+    assert!(change > 0.1, "a 1 µm push changes the force by {change} N");
+    assert!(
+        (exact - linear).norm() < 0.01 * change,
+        "deeper: exact {exact:?} linearised {linear:?} from {f0:?}"
+    );
+    for moved in [
+        at(17.5, 0.001, 0.0),
+        BodyState::at_rest(Isometry3::from_parts(
+            Translation3::new(17.5, 0.0, 0.0),
+            nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 1e-5, 0.0)),
+        )),
+    ] {
+        let (exact, linear) = forces(&moved);
+        for f in [exact, linear] {
+            assert!(
+                (f - f0).norm() < 1e-4 * f0.norm(),
+                "across: exact {exact:?} linearised {linear:?} from {f0:?}"
+            );
+        }
     }
 }

@@ -98,8 +98,8 @@ impl ContactSurface {
     }
 
     /// Depth (mm) of a point inside, searched to `search`: its distance to the nearest
-    /// surface point.
-    fn penetration(&self, p: &Point3<f64>, search: f64) -> Option<f64> {
+    /// surface point, and the unit direction from the point to that surface point.
+    fn penetration(&self, p: &Point3<f64>, search: f64) -> Option<(f64, Vector3<f64>)> {
         let grow = Vector3::repeat(search);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
             return None;
@@ -111,8 +111,12 @@ impl ContactSurface {
         if !proj.is_inside {
             return None;
         }
-        let depth = (proj.point - q).length();
-        (depth > 0.0).then_some(depth)
+        let to_surface = proj.point - q;
+        let depth = to_surface.length();
+        (depth > 0.0).then(|| {
+            let u = to_surface / depth;
+            (depth, Vector3::new(u.x, u.y, u.z))
+        })
     }
 
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
@@ -156,7 +160,8 @@ impl BodyState {
         }
     }
 
-    fn velocity_at(&self, point: &Point3<f64>) -> Vector3<f64> {
+    /// Velocity (mm/s) of the body-fixed point now at `point` (world frame).
+    pub fn velocity_at(&self, point: &Point3<f64>) -> Vector3<f64> {
         self.linear_mm_per_s
             + self
                 .angular_rad_per_s
@@ -290,6 +295,30 @@ struct Hit {
     point: Point3<f64>,
     /// Direction of the force on A, world frame.
     normal_on_a: Vector3<f64>,
+    /// The vertex in the other body's frame, and the unit direction from it to its nearest
+    /// point of the other surface there: ∂depth/∂(vertex position) = −`toward_surface`.
+    into_point: Point3<f64>,
+    toward_surface: Vector3<f64>,
+}
+
+/// One evaluation's penetrating vertices and patches, frozen: [`evaluate_linearised`] moves
+/// the bodies with them held — each depth changed to first order in the vertex's motion, no
+/// vertex entering or leaving, the patches as they were. That is the derivative of the contact
+/// force a Newton Jacobian needs: a vertex enters with zero depth and zero weight, so freezing
+/// the set loses nothing to first order, and no surface query is repeated.
+#[derive(Debug, Clone, Default)]
+pub struct Linearisation {
+    hits: Vec<FrozenHit>,
+    groups: Vec<Vec<usize>>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct FrozenHit {
+    on_a: bool,
+    vertex: u32,
+    depth: f64,
+    into_point: Point3<f64>,
+    toward_surface: Vector3<f64>,
 }
 
 /// Evaluate the contact between `a` and `b`. Pass the same `cache` between calls for a pair.
@@ -301,39 +330,115 @@ pub fn evaluate(
     params: &ContactParams,
     cache: &mut ContactCache,
 ) -> Contact {
+    evaluate_linearisable(a, state_a, b, state_b, params, cache).0
+}
+
+/// [`evaluate`], also returning the [`Linearisation`] about this state.
+pub fn evaluate_linearisable(
+    a: &ContactSurface,
+    state_a: &BodyState,
+    b: &ContactSurface,
+    state_b: &BodyState,
+    params: &ContactParams,
+    cache: &mut ContactCache,
+) -> (Contact, Linearisation) {
     let b_from_a = state_b.world_from_body.inverse() * state_a.world_from_body;
     if !cache.valid_for(&b_from_a) {
         cache.sweep(a, b, &b_from_a, params.search_mm);
     }
     let search = params.search_mm;
-    // A candidate further outside at the sweep than anything has moved since cannot be inside.
-    let moved = cache.motion(&b_from_a).unwrap_or(0.0) + 1e-9;
-    let near = |c: &[(u32, f64)]| -> Vec<u32> {
-        c.iter()
-            .filter(|(_, clearance)| *clearance <= moved)
-            .map(|(v, _)| *v)
-            .collect()
-    };
-    let mut hits = side_hits(
-        a,
-        state_a,
-        b,
-        state_b,
-        &near(&cache.candidates_a),
-        search,
-        true,
+    let then = cache.b_from_a.unwrap_or(b_from_a);
+    let (near_a, near_b) = (
+        near(&cache.candidates_a, a, &then, &b_from_a),
+        near(&cache.candidates_b, b, &then.inverse(), &b_from_a.inverse()),
     );
-    hits.extend(side_hits(
-        b,
-        state_b,
-        a,
-        state_a,
-        &near(&cache.candidates_b),
-        search,
-        false,
-    ));
-
+    let mut hits = side_hits(a, state_a, b, state_b, &near_a, search, true);
+    hits.extend(side_hits(b, state_b, a, state_a, &near_b, search, false));
     let groups = patches(a, b, &hits);
+    let contact = forces(&hits, &groups, state_a, state_b, params);
+    let linearisation = Linearisation {
+        hits: hits
+            .iter()
+            .map(|h| FrozenHit {
+                on_a: h.on_a,
+                vertex: h.vertex,
+                depth: h.depth,
+                into_point: h.into_point,
+                toward_surface: h.toward_surface,
+            })
+            .collect(),
+        groups,
+    };
+    (contact, linearisation)
+}
+
+/// The contact at new states of the bodies with the penetrating set of `frozen` (see
+/// [`Linearisation`]).
+pub fn evaluate_linearised(
+    frozen: &Linearisation,
+    a: &ContactSurface,
+    state_a: &BodyState,
+    b: &ContactSurface,
+    state_b: &BodyState,
+    params: &ContactParams,
+) -> Contact {
+    let b_from_a = state_b.world_from_body.inverse() * state_a.world_from_body;
+    let a_from_b = b_from_a.inverse();
+    let hits: Vec<Hit> = frozen
+        .hits
+        .iter()
+        .map(|h| {
+            let (from, state_from, into_from_from) = if h.on_a {
+                (a, state_a, &b_from_a)
+            } else {
+                (b, state_b, &a_from_b)
+            };
+            let p = from.mesh.vertices[h.vertex as usize];
+            let q = into_from_from * p;
+            let depth = (h.depth - h.toward_surface.dot(&(q - h.into_point))).max(0.0);
+            hit(
+                from,
+                state_from,
+                h.vertex,
+                p,
+                depth,
+                h.on_a,
+                q,
+                h.toward_surface,
+            )
+        })
+        .collect();
+    forces(&hits, &frozen.groups, state_a, state_b, params)
+}
+
+/// The candidates that may be inside now: inside at the sweep, or nearer the other surface
+/// than they have since moved relative to it (`then`, `now`: the other body from this one).
+fn near(
+    candidates: &[(u32, f64)],
+    from: &ContactSurface,
+    then: &Isometry3<f64>,
+    now: &Isometry3<f64>,
+) -> Vec<u32> {
+    candidates
+        .iter()
+        .filter(|&&(v, clearance)| {
+            clearance == 0.0 || {
+                let p = from.mesh.vertices[v as usize];
+                clearance <= (now * p - then * p).norm() + 1e-9
+            }
+        })
+        .map(|&(v, _)| v)
+        .collect()
+}
+
+/// Patch forces from the penetrating vertices grouped into `groups`.
+fn forces(
+    hits: &[Hit],
+    groups: &[Vec<usize>],
+    state_a: &BodyState,
+    state_b: &BodyState,
+    params: &ContactParams,
+) -> Contact {
     let origin_a = Point3::from(state_a.world_from_body.translation.vector);
     let mut total_force = Vector3::zeros();
     let mut total_moment = Vector3::zeros();
@@ -380,12 +485,38 @@ pub fn evaluate(
         moment_on_a: total_moment.into(),
         depths: hits
             .iter()
+            .filter(|h| h.depth > 0.0)
             .map(|h| VertexDepth {
                 on_a: h.on_a,
                 vertex: h.vertex,
                 depth_mm: h.depth,
             })
             .collect(),
+    }
+}
+
+/// A penetrating vertex `v` (at `p` in its body's frame) of `from`, `depth` deep.
+#[allow(clippy::too_many_arguments)]
+fn hit(
+    from: &ContactSurface,
+    state_from: &BodyState,
+    v: u32,
+    p: Point3<f64>,
+    depth: f64,
+    on_a: bool,
+    into_point: Point3<f64>,
+    toward_surface: Vector3<f64>,
+) -> Hit {
+    // Out of the other body: back along this vertex's own inward normal.
+    let out = -(state_from.world_from_body.rotation * from.normals[v as usize]);
+    Hit {
+        on_a,
+        vertex: v,
+        depth,
+        point: state_from.world_from_body * p + out * (depth / 2.0),
+        normal_on_a: if on_a { out } else { -out },
+        into_point,
+        toward_surface,
     }
 }
 
@@ -405,16 +536,9 @@ fn side_hits(
         .par_iter()
         .filter_map(|&v| {
             let p = from.mesh.vertices[v as usize];
-            let depth = into.penetration(&(into_from_from * p), search)?;
-            // Out of `into`: back along this vertex's own inward normal.
-            let out = -(state_from.world_from_body.rotation * from.normals[v as usize]);
-            Some(Hit {
-                on_a,
-                vertex: v,
-                depth,
-                point: state_from.world_from_body * p + out * (depth / 2.0),
-                normal_on_a: if on_a { out } else { -out },
-            })
+            let q = into_from_from * p;
+            let (depth, toward_surface) = into.penetration(&q, search)?;
+            Some(hit(from, state_from, v, p, depth, on_a, q, toward_surface))
         })
         .collect()
 }

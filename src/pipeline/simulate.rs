@@ -34,6 +34,7 @@ use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
+use crate::simulate::{dynamics, options::Method};
 
 /// Why the simulation stopped.
 #[derive(Debug, thiserror::Error)]
@@ -153,22 +154,20 @@ pub fn run(
         .clone();
     let steps = (options.flexion_max_deg / options.output_step_deg).round() as u64;
     let bar = ui.bar(steps, "passive flexion");
-    let rows = flexion::sweep(
-        &system,
-        &start,
-        &flexion::Sweep {
-            flexion_max_deg: options.flexion_max_deg,
-            output_step_deg: options.output_step_deg,
-            max_halvings: options.max_halvings,
-            rate_deg_per_s: options.rate_deg_per_s,
-            wedge_damping: (options.wedge_damping_n_s_per_mm > 0.0)
-                .then_some(options.wedge_damping_n_s_per_mm),
-            statics: &options.statics,
-        },
-        &|deg| {
-            bar.set_position((deg / options.output_step_deg).round() as u64);
-        },
-    )
+    let sweep = flexion::Sweep {
+        flexion_max_deg: options.flexion_max_deg,
+        output_step_deg: options.output_step_deg,
+        max_halvings: options.max_halvings,
+        rate_deg_per_s: options.rate_deg_per_s,
+        wedge_damping: (options.wedge_damping_n_s_per_mm > 0.0)
+            .then_some(options.wedge_damping_n_s_per_mm),
+        statics: &options.statics,
+    };
+    let progress = |deg: f64| bar.set_position((deg / options.output_step_deg).round() as u64);
+    let rows = match options.method {
+        Method::QuasiStatic => flexion::sweep(&system, &start, &sweep, &progress),
+        Method::Dynamic => dynamics::sweep(&system, &start, &sweep, &options.dynamic, &progress),
+    }
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
     for r in rows.iter().filter(|r| (r.flexion_deg % 10.0).abs() < 1e-9) {

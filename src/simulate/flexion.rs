@@ -144,7 +144,7 @@ pub fn sweep(
                 &guess,
                 freedom,
                 statics_options,
-                damping.as_ref(),
+                damping.as_ref().map(statics::Step::Damping),
                 hint.take(),
             ) {
                 Ok(mut eq) => {

@@ -1,9 +1,10 @@
 //! Stages 6–7 — the simulation (SPEC sections 6 and 7): the model compiled into equations
 //! ([`system`]), static equilibrium ([`statics`]), the contact assessment ([`assessment`]),
-//! the slack-length calibration ([`calibration`]) and passive flexion ([`flexion`]).
+//! the slack-length calibration ([`calibration`]) and passive flexion, quasi-static ([`flexion`]) or dynamic ([`dynamics`]).
 
 pub mod assessment;
 pub mod calibration;
+pub mod dynamics;
 pub mod flexion;
 pub mod options;
 pub mod statics;

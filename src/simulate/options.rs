@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::calibration::CalibrationOptions;
+use super::dynamics::DynamicOptions;
 use super::statics::StaticsOptions;
 
 /// How the passive flexion is solved.
@@ -12,6 +13,8 @@ pub enum Method {
     /// Equilibrium at every increment (the default; the loading is slow).
     #[default]
     QuasiStatic,
+    /// The equations of motion integrated by BDF (see `simulate::dynamics`).
+    Dynamic,
 }
 
 /// `[simulate]`.
@@ -35,6 +38,8 @@ pub struct SimulateOptions {
     pub assessment_force_limit_n: f64,
     pub statics: StaticsOptions,
     pub calibration: CalibrationOptions,
+    /// The dynamic method's integrator (used with `method = "dynamic"`).
+    pub dynamic: DynamicOptions,
 }
 
 impl Default for SimulateOptions {
@@ -49,6 +54,7 @@ impl Default for SimulateOptions {
             assessment_force_limit_n: 10.0,
             statics: StaticsOptions::default(),
             calibration: CalibrationOptions::default(),
+            dynamic: DynamicOptions::default(),
         }
     }
 }
@@ -86,6 +92,19 @@ impl SimulateOptions {
         let s = &self.statics;
         if !(s.force_tolerance_n > 0.0 && s.moment_tolerance_n_mm > 0.0 && s.max_step_mm > 0.0) {
             return Err("[simulate.statics] expected positive tolerances and max_step_mm".into());
+        }
+        let d = &self.dynamic;
+        if !(d.error_tolerance > 0.0 && d.error_tolerance <= 0.1) {
+            return Err(format!(
+                "[simulate.dynamic] error_tolerance is {}, expected 0 < tolerance ≤ 0.1",
+                d.error_tolerance
+            ));
+        }
+        if !(d.initial_step_s > 0.0 && d.initial_step_s <= 1.0) {
+            return Err(format!(
+                "[simulate.dynamic] initial_step_s is {}, expected 0 < step ≤ 1 s",
+                d.initial_step_s
+            ));
         }
         let c = &self.calibration;
         if !(c.tolerance_n > 0.0 && c.max_percent > 0.0 && c.max_percent <= 50.0) {

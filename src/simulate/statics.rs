@@ -2,9 +2,10 @@
 //! (Levenberg–Marquardt) with a backtracking line search.
 //!
 //! Each iteration solves (J − μ W) δ = −R, J = ∂R/∂x by locality-aware forward differences
-//! ([`System::jacobian`]; kept for the next iteration after a full step that cut the residual
-//! by 4× or more — and handed on to the next flexion angle's solve — recomputed otherwise or
-//! when the kept one makes no progress), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
+//! with every contact's penetrating set frozen ([`System::jacobian_at`]; differentiated in
+//! full once when the frozen one makes no progress; kept for the next iteration after a full
+//! step that cut the residual by 4× or more — and handed on to the next flexion angle's
+//! solve — recomputed otherwise or when the kept one makes no progress), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
 //! that μ (N/mm) means the same for both. μ is the proximal (overdamped) term that carries the
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
@@ -18,7 +19,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::system::{Configuration, Evaluation, System, TibiaFreedom};
+use super::system::{Configuration, ContactDerivative, Evaluation, System, TibiaFreedom};
 
 /// Options of the equilibrium solve.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -35,8 +36,15 @@ pub struct StaticsOptions {
     /// When no step reduces the residual, a solution within this many tolerances is accepted
     /// and marked noise-limited: the vertex-based contact is piecewise smooth (a vertex crossing
     /// a surface, two contact groups merging into one patch), so its force has a granularity
-    /// of a few hundredths of a newton. Default 4.
+    /// of a few hundredths of a newton. Default 10.
     pub noise_floor_factor: f64,
+    /// When no step reduces the residual, a solution is also accepted (and marked
+    /// noise-limited) if the Newton step from it is shorter than this (mm; rotations × 10 mm)
+    /// and every residual entry beyond its tolerance changes sign across that step: the root is
+    /// then bracketed within the step, on a jump of the contact force (two patches merging), and
+    /// the configuration is known to this precision even though no point has a smaller
+    /// residual. Default 1e-4.
+    pub bracket_step_mm: f64,
     /// Initial proximal term μ (N/mm). Default 0.01.
     pub mu_start: f64,
     /// Largest translation per iteration (mm). Default 0.5.
@@ -50,6 +58,7 @@ impl Default for StaticsOptions {
             moment_tolerance_n_mm: 1.0,
             max_iterations: 40,
             noise_floor_factor: 10.0,
+            bracket_step_mm: 1e-4,
             mu_start: 0.01,
             max_step_mm: 0.5,
         }
@@ -68,7 +77,8 @@ pub struct Equilibrium {
     /// Norm of the last Newton step (mm, rad mixed as in W).
     pub last_step: f64,
     /// No step could reduce the residual further, and it was within `noise_floor_factor` ×
-    /// the tolerances: accepted as limited by the contact force's granularity.
+    /// the tolerances, or the root was bracketed within `bracket_step_mm`: accepted as
+    /// limited by the contact force's granularity.
     pub noise_limited: bool,
     /// ∂R/∂x (without damping) of the last iteration, for a nearby solve to start from.
     pub jacobian: Option<DMatrix<f64>>,
@@ -140,22 +150,114 @@ pub struct Damping {
     pub mu: DVector<f64>,
 }
 
-/// [`solve`] with the residual R(x) − μ ⊙ (x − x_prev) when `damping` is given, starting
-/// from the Jacobian `hint` (a nearby solve's) when given: it is kept only while it works.
+/// One implicit BDF step of the equations of motion, as a root-finding problem in the
+/// configuration x at the new time (see `simulate::dynamics`): the rates are the BDF
+/// derivative ẋ = a x + ẋ₀, the tibia's accelerations v̇ = a ẋ_tibia + v̇₀.
+#[derive(Debug, Clone)]
+pub struct BdfStep {
+    /// a = α₀ / h (1/s).
+    pub rate_per_coordinate: f64,
+    /// ẋ₀ (per packed coordinate, mm/s or rad/s).
+    pub rate_offset: DVector<f64>,
+    /// v̇₀ of the tibia's five coordinates (mm/s², rad/s²).
+    pub acceleration_offset: DVector<f64>,
+    /// The tibia's generalised mass matrix (N·s²/mm, N·mm·s², mixed as its coordinates).
+    pub mass: DMatrix<f64>,
+    /// The femur's flexion rate (rad/s).
+    pub flexion_rate_rad_per_s: f64,
+    /// Viscous drag c_i of each coordinate on its own rate (N·s/mm, N·mm·s/rad).
+    pub drag: DVector<f64>,
+}
+
+/// What turns the equilibrium R(x) = 0 into one step of a continuation in flexion.
+#[derive(Debug, Clone, Copy)]
+pub enum Step<'a> {
+    /// R(x) − μ ⊙ (x − x_prev): an implicit-Euler step of massless damped coordinates.
+    Damping(&'a Damping),
+    /// R(x, ẋ) − c ⊙ ẋ − M v̇ (tibia rows), ẋ and v̇ from the BDF formula.
+    Bdf(&'a BdfStep),
+}
+
+impl Step<'_> {
+    /// The step's rates at x (`None` for the quasi-static step).
+    fn rates(
+        &self,
+        system: &System,
+        x: &DVector<f64>,
+        freedom: TibiaFreedom,
+    ) -> Option<Configuration> {
+        match self {
+            Step::Damping(_) => None,
+            Step::Bdf(b) => {
+                let v = x * b.rate_per_coordinate + &b.rate_offset;
+                let mut rates = system.reference(b.flexion_rate_rad_per_s);
+                system.unpack(&v, &mut rates, freedom);
+                Some(rates)
+            }
+        }
+    }
+
+    /// The step's residual from the system's residual `r` at x.
+    fn residual(&self, r: DVector<f64>, x: &DVector<f64>) -> DVector<f64> {
+        match self {
+            Step::Damping(d) => r - d.mu.component_mul(&(x - &d.previous)),
+            Step::Bdf(b) => {
+                let v = x * b.rate_per_coordinate + &b.rate_offset;
+                let mut r = r - b.drag.component_mul(&v);
+                let n = b.acceleration_offset.len();
+                let a = v.rows(0, n) * b.rate_per_coordinate + &b.acceleration_offset;
+                let inertia = &b.mass * a;
+                let mut head = r.rows_mut(0, n);
+                head -= inertia;
+                r
+            }
+        }
+    }
+
+    /// The step's Jacobian from the system's `j` (taken with the step's rate derivative).
+    fn jacobian(&self, j: &DMatrix<f64>) -> DMatrix<f64> {
+        match self {
+            Step::Damping(d) => j - DMatrix::from_diagonal(&d.mu),
+            Step::Bdf(b) => {
+                let a = b.rate_per_coordinate;
+                let mut j = j - DMatrix::from_diagonal(&(&b.drag * a));
+                let n = b.acceleration_offset.len();
+                let mut block = j.view_mut((0, 0), (n, n));
+                block -= &b.mass * (a * a);
+                j
+            }
+        }
+    }
+
+    fn rate_per_coordinate(&self) -> f64 {
+        match self {
+            Step::Damping(_) => 0.0,
+            Step::Bdf(b) => b.rate_per_coordinate,
+        }
+    }
+}
+
+/// [`solve`] with a continuation `step`'s terms when given, starting from the Jacobian `hint`
+/// (a nearby solve's) when given: it is kept only while it works.
 pub fn solve_damped(
     system: &System,
     start: &Configuration,
     freedom: TibiaFreedom,
     options: &StaticsOptions,
-    damping: Option<&Damping>,
+    step: Option<Step>,
     hint: Option<DMatrix<f64>>,
 ) -> Result<Equilibrium, NotConverged> {
     const ROTATION_SCALE_MM: f64 = 10.0;
     let rot = rotational(system, freedom);
-    let damped = |r: DVector<f64>, c: &Configuration| match damping {
-        Some(d) => r - d.mu.component_mul(&(system.pack(c, freedom) - &d.previous)),
+    let damped = |r: DVector<f64>, c: &Configuration| match step {
+        Some(s) => s.residual(r, &system.pack(c, freedom)),
         None => r,
     };
+    let linearise = |c: &Configuration| {
+        let rates = step.and_then(|s| s.rates(system, &system.pack(c, freedom), freedom));
+        system.linearise(c, freedom, rates.as_ref())
+    };
+    let rate_per_coordinate = step.map_or(0.0, |s| s.rate_per_coordinate());
     let weights: Vec<f64> = rot
         .iter()
         .map(|r| {
@@ -181,21 +283,48 @@ pub fn solve_damped(
             .map(|v| v * v)
             .sum::<f64>()
     };
+    // Whether every residual entry beyond its tolerance changes sign from `r` to `after`.
+    let bracketed = |r: &DVector<f64>, after: &DVector<f64>| {
+        (0..r.len()).all(|k| {
+            let tolerance = if rot[k] {
+                options.moment_tolerance_n_mm
+            } else {
+                options.force_tolerance_n
+            };
+            r[k].abs() <= tolerance || r[k] * after[k] < 0.0
+        })
+    };
     // ∂R/∂x without the damping term; reused while full Newton steps cut the residual by 4×
     // or more (a chord step), recomputed otherwise.
     let mut jacobian: Option<DMatrix<f64>> = hint;
+    // The residual, evaluation and linearisation at `c`, kept from the line search's
+    // accepted trial.
+    let mut at_c = None;
+    // Set after a fresh frozen-contact Jacobian failed to make progress: the next one
+    // differentiates the contacts in full.
+    let mut derivative = ContactDerivative::Frozen;
     for iteration in 0..options.max_iterations {
         let stale = jacobian.is_some();
-        let (j_undamped, r, evaluation) = match jacobian.take() {
-            Some(j) => {
-                let (r, e) = system.residual_at(&c, freedom);
-                (j, r, e)
+        let (r, evaluation, linearisation) = at_c.take().unwrap_or_else(|| linearise(&c));
+        let used = derivative;
+        let j_undamped = match jacobian.take() {
+            Some(j) => j,
+            None => {
+                let j = system.jacobian_at(
+                    &linearisation,
+                    &r,
+                    freedom,
+                    derivative,
+                    rate_per_coordinate,
+                );
+                derivative = ContactDerivative::Frozen;
+                j
             }
-            None => system.jacobian(&c, freedom),
         };
+        let r_undamped = r.clone();
         let r = damped(r, &c);
-        let j = match damping {
-            Some(d) => &j_undamped - DMatrix::from_diagonal(&d.mu),
+        let j = match step {
+            Some(s) => s.jacobian(&j_undamped),
             None => j_undamped.clone(),
         };
         if tolerance_met(&r) {
@@ -244,13 +373,31 @@ pub fn solve_damped(
                 let trial_x = &x + &delta * alpha;
                 let mut trial = c.clone();
                 system.unpack(&trial_x, &mut trial, freedom);
-                let trial_r = damped(system.residual_at(&trial, freedom).0, &trial);
+                let (trial_undamped, trial_evaluation, trial_linearisation) = linearise(&trial);
+                let trial_r = damped(trial_undamped.clone(), &trial);
+                if alpha == 1.0
+                    && largest * cap <= options.bracket_step_mm
+                    && bracketed(&r, &trial_r)
+                {
+                    let (f, m) = residual_sizes(&r, &rot);
+                    return Ok(Equilibrium {
+                        configuration: c,
+                        evaluation,
+                        iterations: iteration,
+                        force_residual_n: f,
+                        moment_residual_n_mm: m,
+                        last_step,
+                        noise_limited: true,
+                        jacobian: Some(j_undamped),
+                    });
+                }
                 // Non-increasing is enough: across a gap (nothing touching yet) the residual is
                 // flat and the proximal step is what closes it.
                 let m = merit(&trial_r);
                 if m < current * (1.0 - 1e-4 * alpha) || (alpha == 1.0 && m <= current) {
                     merit_after = m;
                     c = trial;
+                    at_c = Some((trial_undamped, trial_evaluation, trial_linearisation));
                     last_step = (&delta * alpha).norm();
                     accepted = true;
                     break;
@@ -273,6 +420,11 @@ pub fn solve_damped(
         }
         if !accepted && stale {
             // The reused Jacobian could not make progress: a fresh one next.
+            continue;
+        }
+        if !accepted && used == ContactDerivative::Frozen {
+            derivative = ContactDerivative::Full;
+            at_c = Some((r_undamped, evaluation, linearisation));
             continue;
         }
         if !accepted {
@@ -300,7 +452,13 @@ pub fn solve_damped(
             });
         }
     }
-    let (r, evaluation) = system.residual_at(&c, freedom);
+    let (r, evaluation) = match at_c {
+        Some((r, evaluation, _)) => (r, evaluation),
+        None => {
+            let (r, evaluation, _) = linearise(&c);
+            (r, evaluation)
+        }
+    };
     let r = damped(r, &c);
     let (f, m) = residual_sizes(&r, &rot);
     let floor = options.noise_floor_factor;

@@ -60,6 +60,27 @@ impl Wrench {
     }
 }
 
+/// Every body's pose and, for velocities, its pose `dt` (s) ahead.
+struct Motions {
+    poses: Vec<Isometry3<f64>>,
+    ahead: Option<(Vec<Isometry3<f64>>, f64)>,
+}
+
+impl Motions {
+    fn state(&self, body: usize) -> BodyState {
+        let now = self.poses[body];
+        match &self.ahead {
+            None => BodyState::at_rest(now),
+            Some((ahead, dt)) => BodyState {
+                world_from_body: now,
+                linear_mm_per_s: (ahead[body].translation.vector - now.translation.vector) / *dt,
+                angular_rad_per_s: (ahead[body].rotation * now.rotation.inverse()).scaled_axis()
+                    / *dt,
+            },
+        }
+    }
+}
+
 /// How a body moves.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Role {
@@ -129,6 +150,27 @@ pub struct System {
     /// Number of wedge and sphere DOFs (after the tibia's).
     pub body_dofs: usize,
     flexion_axis: Vector3<f64>,
+}
+
+/// How [`System::jacobian_at`] differentiates a contact.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ContactDerivative {
+    /// The penetrating set frozen (see [`contact::Linearisation`]): no surface query, and no
+    /// noise from vertices crossing a surface or patches merging within the step.
+    Frozen,
+    /// Every column's contacts evaluated in full: what the residual itself does across the
+    /// step, patch merges included — the fallback where the frozen derivative misleads.
+    Full,
+}
+
+/// Every element's wrenches at a configuration and each contact's penetrating set there:
+/// what [`System::jacobian_at`] differentiates.
+pub struct Linearisation {
+    configuration: Configuration,
+    rates: Option<Configuration>,
+    wrenches: Vec<Vec<(usize, Wrench)>>,
+    contacts: Vec<contact::Linearisation>,
+    body_wrench: Vec<Wrench>,
 }
 
 /// Per-element results at a configuration, for the outputs.
@@ -350,14 +392,17 @@ impl System {
             .collect()
     }
 
-    /// Wrenches of element `e` on its bodies.
+    /// Wrenches of element `e` on its bodies. A contact is evaluated in full (its
+    /// linearisation then returned too) or, with `frozen`, linearised about an earlier state.
     fn element_wrenches(
         &self,
         e: usize,
-        poses: &[Isometry3<f64>],
+        motions: &Motions,
         flexion_rad: f64,
         out: &mut Evaluation,
-    ) -> Vec<(usize, Wrench)> {
+        frozen: Option<&[contact::Linearisation]>,
+    ) -> (Vec<(usize, Wrench)>, Option<contact::Linearisation>) {
+        let poses = &motions.poses;
         match &self.elements[e] {
             Element::Fibre {
                 index,
@@ -366,7 +411,7 @@ impl System {
                 points,
                 capsule,
             } => {
-                let (w, tension, length, pull) = line_force(law, bodies, points, poses);
+                let (w, tension, length, pull) = line_force(law, bodies, points, motions);
                 let factor = if *capsule {
                     capsule_switch(flexion_rad).0
                 } else {
@@ -375,7 +420,8 @@ impl System {
                 out.fibre_tension_n[*index] = tension * factor;
                 out.fibre_force[*index] = pull * factor;
                 out.fibre_length_mm[*index] = length;
-                w.into_iter()
+                let w = w
+                    .into_iter()
                     .map(|(b, w)| {
                         (
                             b,
@@ -385,13 +431,14 @@ impl System {
                             },
                         )
                     })
-                    .collect()
+                    .collect();
+                (w, None)
             }
             Element::Spring {
                 law,
                 bodies,
                 points,
-            } => line_force(law, bodies, points, poses).0.to_vec(),
+            } => (line_force(law, bodies, points, motions).0.to_vec(), None),
             Element::WedgeJoint {
                 joint,
                 bodies: [i, j],
@@ -400,7 +447,15 @@ impl System {
                 let world_from_mi = poses[*i] * femcs_from_joint;
                 let world_from_mj = poses[*j] * femcs_from_joint;
                 let j_from_i = world_from_mj.inverse() * world_from_mi;
-                let w = joint.wrench(&j_from_i, &nalgebra::Vector6::zeros());
+                let q_dot = match &motions.ahead {
+                    Some((ahead, dt)) => {
+                        let j_from_i_ahead = (ahead[*j] * femcs_from_joint).inverse()
+                            * (ahead[*i] * femcs_from_joint);
+                        (joint.displacement(&j_from_i_ahead) - joint.displacement(&j_from_i)) / *dt
+                    }
+                    None => nalgebra::Vector6::zeros(),
+                };
+                let w = joint.wrench(&j_from_i, &q_dot);
                 let r = world_from_mj.rotation;
                 let to_world = |v: nalgebra::Vector6<f64>, origin: Point3<f64>| {
                     let force = r * Vector3::new(v[0], v[1], v[2]);
@@ -412,7 +467,10 @@ impl System {
                 };
                 let oi = Point3::from(world_from_mi.translation.vector);
                 let oj = Point3::from(world_from_mj.translation.vector);
-                vec![(*i, to_world(w.on_i, oi)), (*j, to_world(w.on_j, oj))]
+                (
+                    vec![(*i, to_world(w.on_i, oi)), (*j, to_world(w.on_j, oj))],
+                    None,
+                )
             }
             Element::Contact {
                 index,
@@ -420,15 +478,31 @@ impl System {
                 surfaces: [sa, sb],
                 params,
             } => {
-                let mut cache = self.caches[*index].lock().expect("cache lock");
-                let result = contact::evaluate(
-                    &self.surfaces[*sa],
-                    &BodyState::at_rest(poses[*a]),
-                    &self.surfaces[*sb],
-                    &BodyState::at_rest(poses[*b]),
-                    params,
-                    &mut cache,
-                );
+                let (state_a, state_b) = (motions.state(*a), motions.state(*b));
+                let (sa, sb) = (&self.surfaces[*sa], &self.surfaces[*sb]);
+                let (result, linearisation) = match frozen {
+                    Some(frozen) => (
+                        contact::evaluate_linearised(
+                            &frozen[*index],
+                            sa,
+                            &state_a,
+                            sb,
+                            &state_b,
+                            params,
+                        ),
+                        None,
+                    ),
+                    None => {
+                        // Not held across the evaluation: its parallel loops may run another
+                        // evaluation of this pair on this thread (rayon work stealing).
+                        let mut cache = self.caches[*index].lock().expect("cache lock").clone();
+                        let (result, linearisation) = contact::evaluate_linearisable(
+                            sa, &state_a, sb, &state_b, params, &mut cache,
+                        );
+                        *self.caches[*index].lock().expect("cache lock") = cache;
+                        (result, Some(linearisation))
+                    }
+                };
                 let force = Vector3::from(result.force_on_a);
                 let origin_a = poses[*a].translation.vector;
                 let on_a = Wrench {
@@ -441,7 +515,7 @@ impl System {
                     .iter()
                     .map(|p| p.depth_mm)
                     .fold(0.0, f64::max);
-                vec![(*a, on_a), (*b, on_a.negate())]
+                (vec![(*a, on_a), (*b, on_a.negate())], linearisation)
             }
             Element::Load => {
                 let (force, moment) = self.model.loads.wrench_on_tibia();
@@ -449,13 +523,16 @@ impl System {
                 let f = pose.rotation * force;
                 // The moment about the body origin, carried to the ground origin.
                 let m = pose.rotation * moment + pose.translation.vector.cross(&f);
-                vec![(
-                    self.tibia,
-                    Wrench {
-                        force: f,
-                        moment: m,
-                    },
-                )]
+                (
+                    vec![(
+                        self.tibia,
+                        Wrench {
+                            force: f,
+                            moment: m,
+                        },
+                    )],
+                    None,
+                )
             }
         }
     }
@@ -471,24 +548,27 @@ impl System {
         }
     }
 
-    /// Every element's wrenches, in element order (deterministic whatever the thread count).
+    /// Every element's wrenches at `c`, in element order (deterministic whatever the thread
+    /// count), the evaluation and each contact's linearisation.
     fn all_wrenches(
         &self,
         c: &Configuration,
-        elements: &[usize],
-    ) -> (Vec<Vec<(usize, Wrench)>>, Evaluation) {
-        let poses = self.poses(c);
-        let results: Vec<(Vec<(usize, Wrench)>, Evaluation)> = elements
-            .par_iter()
-            .map(|&e| {
+        rates: Option<&Configuration>,
+    ) -> (Linearisation, Evaluation) {
+        let motions = self.motions(c, rates);
+        let results: Vec<_> = (0..self.elements.len())
+            .into_par_iter()
+            .map(|e| {
                 let mut out = self.empty_evaluation();
-                let w = self.element_wrenches(e, &poses, c.flexion_rad, &mut out);
-                (w, out)
+                let (w, linearisation) =
+                    self.element_wrenches(e, &motions, c.flexion_rad, &mut out, None);
+                (w, out, linearisation)
             })
             .collect();
         let mut evaluation = self.empty_evaluation();
         let mut wrenches = Vec::with_capacity(results.len());
-        for (&e, (w, out)) in elements.iter().zip(results) {
+        let mut contacts = vec![contact::Linearisation::default(); self.model.contacts.len()];
+        for (e, (w, out, linearisation)) in results.into_iter().enumerate() {
             match &self.elements[e] {
                 Element::Fibre { index, .. } => {
                     evaluation.fibre_tension_n[*index] = out.fibre_tension_n[*index];
@@ -498,6 +578,9 @@ impl System {
                 Element::Contact { index, .. } => {
                     evaluation.contact_force_n[*index] = out.contact_force_n[*index];
                     evaluation.contact_depth_mm[*index] = out.contact_depth_mm[*index];
+                    if let Some(l) = linearisation {
+                        contacts[*index] = l;
+                    }
                 }
                 _ => {}
             }
@@ -506,13 +589,36 @@ impl System {
             }
             wrenches.push(w);
         }
-        (wrenches, evaluation)
+        let linearisation = Linearisation {
+            configuration: c.clone(),
+            rates: rates.cloned(),
+            wrenches,
+            contacts,
+            body_wrench: evaluation.body_wrench.clone(),
+        };
+        (linearisation, evaluation)
     }
 
     /// All element results at `c`.
     pub fn evaluate(&self, c: &Configuration) -> Evaluation {
-        let all: Vec<usize> = (0..self.elements.len()).collect();
-        self.all_wrenches(c, &all).1
+        self.all_wrenches(c, None).1
+    }
+
+    /// The poses at `c` and, with `rates` (`c`'s time derivative, per second), the poses a
+    /// short time ahead along them, from which every element takes its velocities.
+    fn motions(&self, c: &Configuration, rates: Option<&Configuration>) -> Motions {
+        const AHEAD_S: f64 = 1e-5;
+        Motions {
+            poses: self.poses(c),
+            ahead: rates.map(|r| {
+                let ahead = Configuration {
+                    flexion_rad: c.flexion_rad + AHEAD_S * r.flexion_rad,
+                    tibia: std::array::from_fn(|i| c.tibia[i] + AHEAD_S * r.tibia[i]),
+                    bodies: &c.bodies + &r.bodies * AHEAD_S,
+                };
+                (self.poses(&ahead), AHEAD_S)
+            }),
+        }
     }
 
     /// The residual (generalised forces) of the free DOFs from the bodies' net wrenches:
@@ -578,6 +684,19 @@ impl System {
         (self.residual(c, &e.body_wrench, freedom), e)
     }
 
+    /// Residual and evaluation at `c`, and the linearisation about `c` that
+    /// [`System::jacobian_at`] differentiates.
+    /// With `rates`, the velocity-dependent forces (damping) act too.
+    pub fn linearise(
+        &self,
+        c: &Configuration,
+        freedom: TibiaFreedom,
+        rates: Option<&Configuration>,
+    ) -> (DVector<f64>, Evaluation, Linearisation) {
+        let (linearisation, e) = self.all_wrenches(c, rates);
+        (self.residual(c, &e.body_wrench, freedom), e, linearisation)
+    }
+
     /// The free coordinates as one vector (tibia's free DOFs first).
     pub fn pack(&self, c: &Configuration, freedom: TibiaFreedom) -> DVector<f64> {
         let head: Vec<f64> = match freedom {
@@ -610,16 +729,36 @@ impl System {
         c.bodies.copy_from(&x.rows(head, self.body_dofs));
     }
 
-    /// ∂R/∂x by forward differences, re-evaluating for each column only the elements that
-    /// touch the bodies it moves. `h` per coordinate: 1e-4 mm or rad.
+    /// ∂R/∂x at `c`, with the residual and evaluation there ([`System::linearise`], then
+    /// [`System::jacobian_at`]).
     pub fn jacobian(
         &self,
         c: &Configuration,
         freedom: TibiaFreedom,
     ) -> (nalgebra::DMatrix<f64>, DVector<f64>, Evaluation) {
-        let all: Vec<usize> = (0..self.elements.len()).collect();
-        let (base_wrenches, evaluation) = self.all_wrenches(c, &all);
-        let r0 = self.residual(c, &evaluation.body_wrench, freedom);
+        let (r0, evaluation, linearisation) = self.linearise(c, freedom, None);
+        let j = self.jacobian_at(&linearisation, &r0, freedom, ContactDerivative::Frozen, 0.0);
+        (j, r0, evaluation)
+    }
+
+    /// ∂R/∂x about `linearisation`'s configuration (residual `r0` there) by forward
+    /// differences, re-evaluating for each column only the elements that touch the bodies it
+    /// moves; the contacts as `contacts` says. `h` per coordinate: 1e-4 mm or rad. With
+    /// rates in the linearisation, a column's step h also changes its coordinate's rate by
+    /// `rate_per_coordinate` × h (an implicit integrator's ∂ẋ/∂x, 1/s).
+    pub fn jacobian_at(
+        &self,
+        linearisation: &Linearisation,
+        r0: &DVector<f64>,
+        freedom: TibiaFreedom,
+        contacts: ContactDerivative,
+        rate_per_coordinate: f64,
+    ) -> nalgebra::DMatrix<f64> {
+        let frozen = match contacts {
+            ContactDerivative::Frozen => Some(linearisation.contacts.as_slice()),
+            ContactDerivative::Full => None,
+        };
+        let c = &linearisation.configuration;
         let n = r0.len();
         let x0 = self.pack(c, freedom);
         let tibia_dofs = n - self.body_dofs;
@@ -654,23 +793,61 @@ impl System {
                 x[column] += H;
                 let mut moved = c.clone();
                 self.unpack(&x, &mut moved, freedom);
-                let poses = self.poses(&moved);
-                let mut body_wrench = evaluation.body_wrench.clone();
+                let moved_rates = linearisation.rates.as_ref().map(|rates| {
+                    let mut v = self.pack(rates, freedom);
+                    v[column] += rate_per_coordinate * H;
+                    let mut moved_rates = rates.clone();
+                    self.unpack(&v, &mut moved_rates, freedom);
+                    moved_rates
+                });
+                let motions = self.motions(&moved, moved_rates.as_ref());
+                let mut body_wrench = linearisation.body_wrench.clone();
                 let mut scratch = self.empty_evaluation();
                 for &e in &elements {
-                    for (b, w) in &base_wrenches[e] {
+                    for (b, w) in &linearisation.wrenches[e] {
                         body_wrench[*b].add(&w.negate());
                     }
-                    for (b, w) in self.element_wrenches(e, &poses, moved.flexion_rad, &mut scratch)
-                    {
+                    let (wrenches, _) =
+                        self.element_wrenches(e, &motions, moved.flexion_rad, &mut scratch, frozen);
+                    for (b, w) in wrenches {
                         body_wrench[b].add(&w);
                     }
                 }
-                (self.residual(&moved, &body_wrench, freedom) - &r0) / H
+                (self.residual(&moved, &body_wrench, freedom) - r0) / H
             })
             .collect();
-        let j = nalgebra::DMatrix::from_columns(&columns);
-        (j, r0, evaluation)
+        nalgebra::DMatrix::from_columns(&columns)
+    }
+
+    /// The tibia's generalised mass matrix at `c` for its five coordinates (a, b, tx, ty, tz):
+    /// M = Jᵀ diag(m I₃, I_c) J, J the (centre-of-mass velocity, angular velocity) per unit
+    /// rate of each coordinate, m (kg) and I_c (kg·mm², about the centre of mass) from the
+    /// model; ×1e-3 to N·s²/mm and N·mm·s² (1 N = 1000 kg·mm/s²).
+    pub fn tibia_mass_matrix(&self, c: &Configuration) -> nalgebra::DMatrix<f64> {
+        const E: f64 = 1e-7;
+        let body = &self.model.bodies[self.tibia];
+        let mass = body.mass_kg * 1e-3;
+        let centre = Point3::from(body.centre_of_mass_mm);
+        let pose = Self::tibia_pose(&c.tibia);
+        let r = pose.rotation.to_rotation_matrix();
+        let inertia = r.matrix()
+            * nalgebra::Matrix3::from_fn(|i, j| body.inertia_kg_mm2[i][j] * 1e-3)
+            * r.matrix().transpose();
+        let columns: Vec<(Vector3<f64>, Vector3<f64>)> = (0..5)
+            .map(|k| {
+                let mut moved = c.tibia;
+                moved[k] += E;
+                let ahead = Self::tibia_pose(&moved);
+                (
+                    (ahead * centre - pose * centre) / E,
+                    (ahead.rotation * pose.rotation.inverse()).scaled_axis() / E,
+                )
+            })
+            .collect();
+        nalgebra::DMatrix::from_fn(5, 5, |i, j| {
+            let ((vi, wi), (vj, wj)) = (columns[i], columns[j]);
+            mass * vi.dot(&vj) + wi.dot(&(inertia * wj))
+        })
     }
 
     /// Names of the elements with the largest forces at `evaluation`, for error messages.
@@ -805,13 +982,20 @@ fn line_force(
     law: &Fibre,
     bodies: &[usize; 2],
     points: &[Point3<f64>; 2],
-    poses: &[Isometry3<f64>],
+    motions: &Motions,
 ) -> ([(usize, Wrench); 2], f64, f64, Vector3<f64>) {
-    let a = poses[bodies[0]] * points[0];
-    let b = poses[bodies[1]] * points[1];
+    let length_at = |poses: &[Isometry3<f64>]| {
+        let a = poses[bodies[0]] * points[0];
+        let b = poses[bodies[1]] * points[1];
+        (a, b, (b - a).norm())
+    };
+    let (a, b, length) = length_at(&motions.poses);
     let d = b - a;
-    let length = d.norm();
-    let tension = law.force(length, 0.0).force_n;
+    let rate = match &motions.ahead {
+        Some((ahead, dt)) => (length_at(ahead).2 - length) / dt,
+        None => 0.0,
+    };
+    let tension = law.force(length, rate).force_n;
     let u = if length > 0.0 {
         d / length
     } else {
