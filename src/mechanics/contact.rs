@@ -287,6 +287,7 @@ fn reachable(
     (candidates, radius)
 }
 
+#[derive(Debug, Clone, Copy)]
 struct Hit {
     on_a: bool,
     vertex: u32,
@@ -308,17 +309,8 @@ struct Hit {
 /// the set loses nothing to first order, and no surface query is repeated.
 #[derive(Debug, Clone, Default)]
 pub struct Linearisation {
-    hits: Vec<FrozenHit>,
+    hits: Vec<Hit>,
     groups: Vec<Vec<usize>>,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct FrozenHit {
-    on_a: bool,
-    vertex: u32,
-    depth: f64,
-    into_point: Point3<f64>,
-    toward_surface: Vector3<f64>,
 }
 
 /// Evaluate the contact between `a` and `b`. Pass the same `cache` between calls for a pair.
@@ -356,20 +348,7 @@ pub fn evaluate_linearisable(
     hits.extend(side_hits(b, state_b, a, state_a, &near_b, search, false));
     let groups = patches(a, b, &hits);
     let contact = forces(&hits, &groups, state_a, state_b, params);
-    let linearisation = Linearisation {
-        hits: hits
-            .iter()
-            .map(|h| FrozenHit {
-                on_a: h.on_a,
-                vertex: h.vertex,
-                depth: h.depth,
-                into_point: h.into_point,
-                toward_surface: h.toward_surface,
-            })
-            .collect(),
-        groups,
-    };
-    (contact, linearisation)
+    (contact, Linearisation { hits, groups })
 }
 
 /// The contact at new states of the bodies with the penetrating set of `frozen` (see

@@ -4,7 +4,8 @@
 //!
 //! The femur turns at the prescribed rate θ̇ (`rate_deg_per_s`). The tibia is a rigid body
 //! with the model's mass and inertia: M(q) q̈ = R(q, q̇) in its five coordinates (the
-//! velocity-squared terms are dropped: at 1.35 °/s they are below 1e-6 N). Every element's
+//! velocity-squared terms are dropped: m θ̇² r is about 0.22 kg × (0.024 rad/s)² × 60 mm ≈
+//! 7e-6 N for lenhart2015's tibia at 1.35 °/s). Every element's
 //! protocol damping acts — the ligaments' c_d on their lengthening rate, the IMPACT contact
 //! damping on the depth rate, the wedge joints' Table 2 damping — with the velocities of the
 //! bodies. The meniscus wedges (1e-5 kg/m³) and the sMCL spheres (0.001 kg) are carried as
@@ -16,7 +17,7 @@
 //! Each step solves, for x at t_{n+1} = t_n + h, with the BDF derivative
 //! ẋ = (α₀ x + α₁ x_n + α₂ x_{n−1}) / h, the tibia's v = ẋ_tibia and v̇ likewise,
 //! R(x, ẋ) − c ⊙ ẋ − M v̇ = 0 by the equilibrium solver's damped Newton
-//! ([`statics::solve_damped`] with [`statics::Step::Bdf`]). Variable-step BDF2: ω = h / h_prev,
+//! ([`statics::solve_with_step`] with [`statics::Step::Bdf`]). Variable-step BDF2: ω = h / h_prev,
 //! α₀ = (1 + 2ω)/(1 + ω), α₁ = −(1 + ω), α₂ = ω²/(1 + ω).
 //!
 //! Error control: the local truncation error of BDF2 is −(2/9) h³ x‴, x‴ estimated from the
@@ -29,8 +30,8 @@
 
 use nalgebra::DVector;
 
-use super::flexion::{joint_coordinates, FlexionError, FlexionRow, Sweep};
-use super::statics::{self, BdfStep, Equilibrium};
+use super::flexion::{FlexionError, FlexionRow, Sweep};
+use super::statics::{self, BdfStep};
 use super::system::{Configuration, System, TibiaFreedom};
 
 /// `[simulate.dynamic]`.
@@ -74,34 +75,15 @@ pub fn sweep(
     let output_interval = sweep.output_step_deg / sweep.rate_deg_per_s;
     let end = sweep.flexion_max_deg / sweep.rate_deg_per_s;
     let drag = system.wedge_damping(sweep.wedge_damping.unwrap_or(0.0), freedom);
-    let first =
-        statics::solve(system, start, freedom, sweep.statics).map_err(|e| FlexionError {
-            angle_deg: 0.0,
-            worst: e.worst,
-            force_residual_n: e.force_residual_n,
-            moment_residual_n_mm: e.moment_residual_n_mm,
-            increment_deg: 0.0,
-            dominant: e.dominant,
-        })?;
-    let row = |eq: Equilibrium, deg: f64, iterations: usize, increment_deg: f64| FlexionRow {
-        flexion_deg: deg,
-        coordinates: joint_coordinates(system, &eq.configuration),
-        iterations,
-        force_residual_n: eq.force_residual_n,
-        moment_residual_n_mm: eq.moment_residual_n_mm,
-        increment_deg,
-        last_step: eq.last_step,
-        noise_limited: eq.noise_limited,
-        evaluation: eq.evaluation,
-        configuration: eq.configuration,
-    };
+    let first = statics::solve(system, start, freedom, sweep.statics)
+        .map_err(|e| FlexionError::new(0.0, 0.0, e))?;
     let mut history = vec![Point {
         t: 0.0,
         x: system.pack(&first.configuration, freedom),
         v: DVector::zeros(5),
     }];
     let mut current = first.configuration.clone();
-    let mut rows = vec![row(first, 0.0, 0, 0.0)];
+    let mut rows = vec![FlexionRow::new(system, first, 0.0, 0, 0.0)];
     let mut hint = None;
     let mut h = options.initial_step_s.min(output_interval);
     let smallest_allowed = output_interval / f64::from(1u32 << sweep.max_halvings);
@@ -145,7 +127,7 @@ pub fn sweep(
             let x = &last.x + (&last.x - &p.x) * s;
             system.unpack(&x, &mut guess, freedom);
         }
-        let solved = statics::solve_damped(
+        let solved = statics::solve_with_step(
             system,
             &guess,
             freedom,
@@ -157,14 +139,11 @@ pub fn sweep(
             Ok(eq) => eq,
             Err(e) => {
                 if h_step <= smallest_allowed * (1.0 + 1e-9) {
-                    return Err(FlexionError {
-                        angle_deg: sweep.rate_deg_per_s * t,
-                        worst: e.worst,
-                        force_residual_n: e.force_residual_n,
-                        moment_residual_n_mm: e.moment_residual_n_mm,
-                        increment_deg: sweep.rate_deg_per_s * h_step,
-                        dominant: e.dominant,
-                    });
+                    return Err(FlexionError::new(
+                        sweep.rate_deg_per_s * t,
+                        sweep.rate_deg_per_s * h_step,
+                        e,
+                    ));
                 }
                 h = h_step / 2.0;
                 continue;
@@ -200,7 +179,13 @@ pub fn sweep(
         };
         if (t - output_t).abs() < 1e-9 {
             let deg = (next_output as f64 * sweep.output_step_deg).min(sweep.flexion_max_deg);
-            rows.push(row(eq, deg, iterations, sweep.rate_deg_per_s * smallest));
+            rows.push(FlexionRow::new(
+                system,
+                eq,
+                deg,
+                iterations,
+                sweep.rate_deg_per_s * smallest,
+            ));
             progress(deg);
             (iterations, smallest) = (0, f64::INFINITY);
             next_output += 1;

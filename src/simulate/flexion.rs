@@ -47,6 +47,44 @@ pub struct FlexionError {
     pub dominant: Vec<String>,
 }
 
+impl FlexionRow {
+    /// The row of equilibrium `eq` reached at `flexion_deg`.
+    pub fn new(
+        system: &System,
+        eq: statics::Equilibrium,
+        flexion_deg: f64,
+        iterations: usize,
+        increment_deg: f64,
+    ) -> Self {
+        FlexionRow {
+            flexion_deg,
+            coordinates: joint_coordinates(system, &eq.configuration),
+            iterations,
+            force_residual_n: eq.force_residual_n,
+            moment_residual_n_mm: eq.moment_residual_n_mm,
+            increment_deg,
+            last_step: eq.last_step,
+            noise_limited: eq.noise_limited,
+            evaluation: eq.evaluation,
+            configuration: eq.configuration,
+        }
+    }
+}
+
+impl FlexionError {
+    /// The sweep stopped at `angle_deg` with the increment `increment_deg` because of `e`.
+    pub fn new(angle_deg: f64, increment_deg: f64, e: statics::NotConverged) -> Self {
+        FlexionError {
+            angle_deg,
+            worst: e.worst,
+            force_residual_n: e.force_residual_n,
+            moment_residual_n_mm: e.moment_residual_n_mm,
+            increment_deg,
+            dominant: e.dominant,
+        }
+    }
+}
+
 /// The Grood–Suntay coordinates of configuration `c`.
 pub fn joint_coordinates(system: &System, c: &Configuration) -> JointCoordinates {
     let femcs_from_tibcs = system.model.joints.femcs_from_tibcs();
@@ -82,28 +120,15 @@ pub fn sweep(
         statics: statics_options,
     } = *sweep;
     let freedom = TibiaFreedom::Five;
-    let first =
-        statics::solve(system, start, freedom, statics_options).map_err(|e| FlexionError {
-            angle_deg: 0.0,
-            worst: e.worst,
-            force_residual_n: e.force_residual_n,
-            moment_residual_n_mm: e.moment_residual_n_mm,
-            increment_deg: output_step_deg,
-            dominant: e.dominant,
-        })?;
-    let row = |eq: statics::Equilibrium, deg: f64, iterations: usize, increment: f64| FlexionRow {
-        flexion_deg: deg,
-        coordinates: joint_coordinates(system, &eq.configuration),
-        iterations,
-        force_residual_n: eq.force_residual_n,
-        moment_residual_n_mm: eq.moment_residual_n_mm,
-        increment_deg: increment,
-        last_step: eq.last_step,
-        noise_limited: eq.noise_limited,
-        evaluation: eq.evaluation,
-        configuration: eq.configuration,
-    };
-    let mut rows = vec![row(first.clone(), 0.0, first.iterations, output_step_deg)];
+    let first = statics::solve(system, start, freedom, statics_options)
+        .map_err(|e| FlexionError::new(0.0, output_step_deg, e))?;
+    let mut rows = vec![FlexionRow::new(
+        system,
+        first.clone(),
+        0.0,
+        first.iterations,
+        output_step_deg,
+    )];
     let mut previous: Option<Configuration> = None;
     let mut current = first.configuration;
     // The last solve's Jacobian: the next angle's first iterations reuse it while it works.
@@ -139,7 +164,7 @@ pub fn sweep(
                     mu: system.wedge_damping(c / dt, freedom),
                 }
             });
-            match statics::solve_damped(
+            match statics::solve_with_step(
                 system,
                 &guess,
                 freedom,
@@ -157,14 +182,7 @@ pub fn sweep(
                 }
                 Err(e) => {
                     if increment <= output_step_deg / f64::from(1u32 << max_halvings) {
-                        return Err(FlexionError {
-                            angle_deg: next,
-                            worst: e.worst,
-                            force_residual_n: e.force_residual_n,
-                            moment_residual_n_mm: e.moment_residual_n_mm,
-                            increment_deg: increment,
-                            dominant: e.dominant,
-                        });
+                        return Err(FlexionError::new(next, increment, e));
                     }
                     increment /= 2.0;
                     smallest = smallest.min(increment);
@@ -172,7 +190,7 @@ pub fn sweep(
             }
         }
         let eq = last.expect("at least one step to each output angle");
-        rows.push(row(eq, target, iterations, smallest));
+        rows.push(FlexionRow::new(system, eq, target, iterations, smallest));
         progress(target);
     }
     Ok(rows)

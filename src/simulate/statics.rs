@@ -38,12 +38,11 @@ pub struct StaticsOptions {
     /// a surface, two contact groups merging into one patch), so its force has a granularity
     /// of a few hundredths of a newton. Default 10.
     pub noise_floor_factor: f64,
-    /// When no step reduces the residual, a solution is also accepted (and marked
-    /// noise-limited) if the Newton step from it is shorter than this (mm; rotations × 10 mm)
-    /// and every residual entry beyond its tolerance changes sign across that step: the root is
-    /// then bracketed within the step, on a jump of the contact force (two patches merging), and
-    /// the configuration is known to this precision even though no point has a smaller
-    /// residual. Default 1e-4.
+    /// A point is also accepted (and marked noise-limited) when the full Newton step from it is
+    /// shorter than this (mm; rotations × 10 mm) and every residual entry beyond its tolerance
+    /// changes sign across that step: the root is then bracketed within the step — on a jump
+    /// of the contact force (two patches merging) there may be no point with a smaller
+    /// residual — and the configuration is known to this precision. Default 1e-4.
     pub bracket_step_mm: f64,
     /// Initial proximal term μ (N/mm). Default 0.01.
     pub mu_start: f64,
@@ -138,7 +137,7 @@ pub fn solve(
     freedom: TibiaFreedom,
     options: &StaticsOptions,
 ) -> Result<Equilibrium, NotConverged> {
-    solve_damped(system, start, freedom, options, None, None)
+    solve_with_step(system, start, freedom, options, None, None)
 }
 
 /// Viscous resistance of some coordinates to moving from where they were one time step ago:
@@ -239,7 +238,7 @@ impl Step<'_> {
 
 /// [`solve`] with a continuation `step`'s terms when given, starting from the Jacobian `hint`
 /// (a nearby solve's) when given: it is kept only while it works.
-pub fn solve_damped(
+pub fn solve_with_step(
     system: &System,
     start: &Configuration,
     freedom: TibiaFreedom,
@@ -249,7 +248,7 @@ pub fn solve_damped(
 ) -> Result<Equilibrium, NotConverged> {
     const ROTATION_SCALE_MM: f64 = 10.0;
     let rot = rotational(system, freedom);
-    let damped = |r: DVector<f64>, c: &Configuration| match step {
+    let with_step = |r: DVector<f64>, c: &Configuration| match step {
         Some(s) => s.residual(r, &system.pack(c, freedom)),
         None => r,
     };
@@ -282,6 +281,40 @@ pub fn solve_damped(
             .map(|(v, rot)| if *rot { v / ROTATION_SCALE_MM } else { *v })
             .map(|v| v * v)
             .sum::<f64>()
+    };
+    let within_floor = |r: &DVector<f64>| {
+        let (f, m) = residual_sizes(r, &rot);
+        let floor = options.noise_floor_factor;
+        f <= floor * options.force_tolerance_n && m <= floor * options.moment_tolerance_n_mm
+    };
+    let finish = |configuration: Configuration,
+                  evaluation: Evaluation,
+                  iterations: usize,
+                  r: &DVector<f64>,
+                  last_step: f64,
+                  noise_limited: bool,
+                  jacobian: Option<DMatrix<f64>>| {
+        let (force_residual_n, moment_residual_n_mm) = residual_sizes(r, &rot);
+        Equilibrium {
+            configuration,
+            evaluation,
+            iterations,
+            force_residual_n,
+            moment_residual_n_mm,
+            last_step,
+            noise_limited,
+            jacobian,
+        }
+    };
+    let not_converged = |r: &DVector<f64>, evaluation: &Evaluation, iterations: usize| {
+        let (force_residual_n, moment_residual_n_mm) = residual_sizes(r, &rot);
+        NotConverged {
+            worst: worst(system, r, &rot, freedom),
+            iterations,
+            force_residual_n,
+            moment_residual_n_mm,
+            dominant: system.dominant_elements(evaluation, 4),
+        }
     };
     // Whether every residual entry beyond its tolerance changes sign from `r` to `after`.
     let bracketed = |r: &DVector<f64>, after: &DVector<f64>| {
@@ -322,23 +355,21 @@ pub fn solve_damped(
             }
         };
         let r_undamped = r.clone();
-        let r = damped(r, &c);
+        let r = with_step(r, &c);
         let j = match step {
             Some(s) => s.jacobian(&j_undamped),
             None => j_undamped.clone(),
         };
         if tolerance_met(&r) {
-            let (f, m) = residual_sizes(&r, &rot);
-            return Ok(Equilibrium {
-                configuration: c,
+            return Ok(finish(
+                c,
                 evaluation,
-                iterations: iteration,
-                force_residual_n: f,
-                moment_residual_n_mm: m,
+                iteration,
+                &r,
                 last_step,
-                noise_limited: false,
-                jacobian: Some(j_undamped),
-            });
+                false,
+                Some(j_undamped),
+            ));
         }
         let x = system.pack(&c, freedom);
         let current = merit(&r);
@@ -374,22 +405,20 @@ pub fn solve_damped(
                 let mut trial = c.clone();
                 system.unpack(&trial_x, &mut trial, freedom);
                 let (trial_undamped, trial_evaluation, trial_linearisation) = linearise(&trial);
-                let trial_r = damped(trial_undamped.clone(), &trial);
+                let trial_r = with_step(trial_undamped.clone(), &trial);
                 if alpha == 1.0
                     && largest * cap <= options.bracket_step_mm
                     && bracketed(&r, &trial_r)
                 {
-                    let (f, m) = residual_sizes(&r, &rot);
-                    return Ok(Equilibrium {
-                        configuration: c,
+                    return Ok(finish(
+                        c,
                         evaluation,
-                        iterations: iteration,
-                        force_residual_n: f,
-                        moment_residual_n_mm: m,
+                        iteration,
+                        &r,
                         last_step,
-                        noise_limited: true,
-                        jacobian: Some(j_undamped),
-                    });
+                        true,
+                        Some(j_undamped),
+                    ));
                 }
                 // Non-increasing is enough: across a gap (nothing touching yet) the residual is
                 // flat and the proximal step is what closes it.
@@ -428,28 +457,18 @@ pub fn solve_damped(
             continue;
         }
         if !accepted {
-            let (f, m) = residual_sizes(&r, &rot);
-            let floor = options.noise_floor_factor;
-            if f <= floor * options.force_tolerance_n && m <= floor * options.moment_tolerance_n_mm
-            {
-                return Ok(Equilibrium {
-                    configuration: c,
+            if within_floor(&r) {
+                return Ok(finish(
+                    c,
                     evaluation,
-                    iterations: iteration,
-                    force_residual_n: f,
-                    moment_residual_n_mm: m,
+                    iteration,
+                    &r,
                     last_step,
-                    noise_limited: true,
-                    jacobian: Some(j_undamped),
-                });
+                    true,
+                    Some(j_undamped),
+                ));
             }
-            return Err(NotConverged {
-                worst: worst(system, &r, &rot, freedom),
-                iterations: iteration,
-                force_residual_n: f,
-                moment_residual_n_mm: m,
-                dominant: system.dominant_elements(&evaluation, 4),
-            });
+            return Err(not_converged(&r, &evaluation, iteration));
         }
     }
     let (r, evaluation) = match at_c {
@@ -459,26 +478,18 @@ pub fn solve_damped(
             (r, evaluation)
         }
     };
-    let r = damped(r, &c);
-    let (f, m) = residual_sizes(&r, &rot);
-    let floor = options.noise_floor_factor;
-    if f <= floor * options.force_tolerance_n && m <= floor * options.moment_tolerance_n_mm {
-        return Ok(Equilibrium {
-            configuration: c,
+    let r = with_step(r, &c);
+    if within_floor(&r) {
+        let noise_limited = !tolerance_met(&r);
+        return Ok(finish(
+            c,
             evaluation,
-            iterations: options.max_iterations,
-            force_residual_n: f,
-            moment_residual_n_mm: m,
+            options.max_iterations,
+            &r,
             last_step,
-            noise_limited: !tolerance_met(&r),
-            jacobian: jacobian.take(),
-        });
+            noise_limited,
+            jacobian.take(),
+        ));
     }
-    Err(NotConverged {
-        worst: worst(system, &r, &rot, freedom),
-        iterations: options.max_iterations,
-        force_residual_n: f,
-        moment_residual_n_mm: m,
-        dominant: system.dominant_elements(&evaluation, 4),
-    })
+    Err(not_converged(&r, &evaluation, options.max_iterations))
 }

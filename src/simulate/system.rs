@@ -493,9 +493,11 @@ impl System {
                         None,
                     ),
                     None => {
-                        // Not held across the evaluation: its parallel loops may run another
-                        // evaluation of this pair on this thread (rayon work stealing).
-                        let mut cache = self.caches[*index].lock().expect("cache lock").clone();
+                        // Taken out rather than held across the evaluation: its parallel loops
+                        // may run another evaluation of this pair on this thread (rayon work
+                        // stealing), which then starts from an empty cache — slower, not wrong.
+                        let mut cache =
+                            std::mem::take(&mut *self.caches[*index].lock().expect("cache lock"));
                         let (result, linearisation) = contact::evaluate_linearisable(
                             sa, &state_a, sb, &state_b, params, &mut cache,
                         );
