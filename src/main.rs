@@ -223,8 +223,11 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         Command::Compare { a, b, out } => {
             let differences = pipeline::compare::run(&a, &b, &out)?;
             let names = ["varus", "internal", "medial", "anterior", "proximal"];
-            for (name, (rms, n)) in names.iter().zip(&differences) {
-                println!("{name}: RMS {rms:.3} over {n} samples");
+            for (name, d) in names.iter().zip(&differences) {
+                println!(
+                    "{name}: RMS {:.3} over {} samples; per 10° of flexion A {:+.3}, B {:+.3}",
+                    d.rms, d.samples, d.trend_a_per_10deg, d.trend_b_per_10deg
+                );
             }
         }
         Command::Kinematics {

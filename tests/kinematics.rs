@@ -33,29 +33,9 @@ fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
         out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{stderr}");
-    // Each body's pose in the scan: the mesh_to_world_mm of its bone mesh.
-    let labels: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(knee.join("labels.json")).unwrap()).unwrap();
-    let m = &labels["mesh_to_world_mm"];
-    let bodies = serde_json::json!({"femur_distal_r": m["lenhart2015-R-femur-bone.stl"], "tibia_proximal_r": m["lenhart2015-R-tibia-bone.stl"]});
-    std::fs::write(dir.join("bodies.json"), bodies.to_string()).unwrap();
+    let bodies = common::lenhart_bodies(&knee, &dir);
     let kinematics = |poses: &Path, csv: &Path| {
-        let (code, _, stderr) = common::kneeprep(&[
-            "--quiet",
-            "kinematics",
-            poses.to_str().unwrap(),
-            "--frames",
-            out.join("frames.json").to_str().unwrap(),
-            "--bodies",
-            dir.join("bodies.json").to_str().unwrap(),
-            "--femur-body",
-            "femur_distal_r",
-            "--tibia-body",
-            "tibia_proximal_r",
-            "--out",
-            csv.to_str().unwrap(),
-        ]);
-        (code, stderr)
+        common::lenhart_trial_kinematics(poses, &out.join("frames.json"), &bodies, csv)
     };
     let reference = std::fs::read_to_string(
         knee.join("experimental/dynamic_mri/knee_coordinates_from_dynamic_mri.csv"),

@@ -506,6 +506,60 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     eprintln!("{}", serde_json::to_string_pretty(&sim.sanity).unwrap());
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
+    passive_flexion_tracks_the_measured_passive_trial(&out);
+}
+
+/// The simulated path against this knee's own dynamic-MRI passive trial (9–46° of flexion),
+/// both in the run's frames: `kneeprep kinematics`, then `kneeprep compare`. Measured
+/// 2026-12-14: RMS 3.3° varus, 2.4° internal, 3.0 / 1.1 / 0.6 mm medial / anterior /
+/// proximal; per 10° of flexion varus +2.0° measured vs +2.5° simulated, internal −1.5° vs
+/// −1.2° (in these frames the measured knee rotates externally too), anterior +2.0 vs +2.4 mm.
+fn passive_flexion_tracks_the_measured_passive_trial(run: &std::path::Path) {
+    let knee = common::shared_data().unwrap().join("knees/lenhart2015");
+    let bodies = common::lenhart_bodies(&knee, run);
+    let measured = run.join("passive_trial.csv");
+    let (code, stderr) = common::lenhart_trial_kinematics(
+        &knee.join("experimental/dynamic_mri/passive_body_transformations.sto"),
+        &run.join("frames.json"),
+        &bodies,
+        &measured,
+    );
+    assert_eq!(code, 0, "{stderr}");
+    let (code, stdout, stderr) = common::kneeprep(&[
+        "compare",
+        measured.to_str().unwrap(),
+        run.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    eprintln!("measured passive trial (A) vs simulated (B):\n{stdout}");
+    // compare.csv: two `#` lines, the header, then coordinate,unit,rms,samples,trend_a,trend_b
+    let table = std::fs::read_to_string(run.join("compare.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = table
+        .lines()
+        .skip(3)
+        .map(|l| l.split(',').skip(2).map(|v| v.parse().unwrap()).collect())
+        .collect();
+    // (coordinate, largest RMS, largest trend difference per 10°; None: trend not compared)
+    let bounds = [
+        ("varus", 4.5, Some(1.0)),
+        ("internal", 3.5, Some(1.0)),
+        ("medial", 4.0, None),
+        ("anterior", 2.0, Some(1.0)),
+        ("proximal", 1.5, None),
+    ];
+    for ((name, rms_max, trend_max), row) in bounds.iter().zip(&rows) {
+        let (rms, trend_measured, trend_simulated) = (row[0], row[2], row[3]);
+        assert!(rms <= *rms_max, "{name}: RMS {rms} > {rms_max}");
+        if let Some(trend_max) = trend_max {
+            assert!(
+                trend_measured * trend_simulated > 0.0
+                    && (trend_measured - trend_simulated).abs() <= *trend_max,
+                "{name}: per 10° measured {trend_measured}, simulated {trend_simulated}"
+            );
+        }
+    }
 }
 
 fn dynamic_to(

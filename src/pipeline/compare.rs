@@ -1,10 +1,11 @@
 //! `kneeprep compare A B --out DIR`: two kinematics tables — each a run directory (its
 //! `kinematics.csv`) or a CSV with the kinematics command's columns — overlaid in one plot,
-//! with the RMS difference of each coordinate over the flexion range they share.
+//! with the RMS difference of each coordinate over the flexion range they share and each
+//! table's trend (least-squares slope against flexion) over that range.
 //!
 //! B is linearly interpolated at A's flexion angles (Grood–Suntay flexion, the first column);
 //! rows of A outside B's range are left out of the RMS. Writes `compare.png`, `compare.svg`
-//! and `compare.csv` (`coordinate,unit,rms,samples`).
+//! and `compare.csv` (`coordinate,unit,rms,samples,trend_a_per_10deg,trend_b_per_10deg`).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -101,30 +102,70 @@ fn interpolate(rows: &[[f64; 6]], x: f64, k: usize) -> Option<f64> {
     Some(a[k] + t * (b[k] - a[k]))
 }
 
-/// RMS difference of coordinates 1–5 of `b` against `a`, and the number of shared samples.
-pub fn rms(a: &[[f64; 6]], b: &[[f64; 6]]) -> Vec<(f64, usize)> {
+/// How B differs from A in one coordinate over the flexion range they share.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Difference {
+    /// Root-mean-square of A − B (deg or mm), B interpolated at A's flexion angles.
+    pub rms: f64,
+    /// A's rows inside B's flexion range.
+    pub samples: usize,
+    /// Least-squares slope of A against flexion over those rows, per 10° of flexion.
+    pub trend_a_per_10deg: f64,
+    /// The same for B, interpolated at the same angles: the coupled motions compared.
+    pub trend_b_per_10deg: f64,
+}
+
+/// Least-squares slope of `y` against `x` (NaN for fewer than two distinct x).
+fn slope(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    if sxx > 0.0 {
+        sxy / sxx
+    } else {
+        f64::NAN
+    }
+}
+
+/// The difference of `b` from `a` in coordinates 1–5.
+pub fn differences(a: &[[f64; 6]], b: &[[f64; 6]]) -> Vec<Difference> {
     (1..6)
         .map(|k| {
-            let d: Vec<f64> = a
+            let shared: Vec<(f64, f64, f64)> = a
                 .iter()
-                .filter_map(|r| interpolate(b, r[0], k).map(|v| r[k] - v))
+                .filter_map(|r| interpolate(b, r[0], k).map(|v| (r[0], r[k], v)))
                 .collect();
-            let n = d.len();
-            let value = if n > 0 {
-                (d.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt()
+            let n = shared.len();
+            let rms = if n > 0 {
+                (shared
+                    .iter()
+                    .map(|(_, p, q)| (p - q) * (p - q))
+                    .sum::<f64>()
+                    / n as f64)
+                    .sqrt()
             } else {
                 f64::NAN
             };
-            (value, n)
+            let x: Vec<f64> = shared.iter().map(|s| s.0).collect();
+            let along = |pick: fn(&(f64, f64, f64)) -> f64| {
+                10.0 * slope(&x, &shared.iter().map(pick).collect::<Vec<_>>())
+            };
+            Difference {
+                rms,
+                samples: n,
+                trend_a_per_10deg: along(|s| s.1),
+                trend_b_per_10deg: along(|s| s.2),
+            }
         })
         .collect()
 }
 
 /// Compare `a` and `b`; write the plot and the table into `out_dir`.
-pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<(f64, usize)>, Error> {
+pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error> {
     let (file_a, rows_a) = read_table(a)?;
     let (file_b, rows_b) = read_table(b)?;
-    let differences = rms(&rows_a, &rows_b);
+    let differences = differences(&rows_a, &rows_b);
     let name = |p: &Path| p.display().to_string();
     let panels: Vec<Plot> = (1..6)
         .map(|k| {
@@ -138,7 +179,7 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<(f64, usize)>, Erro
                 title: format!(
                     "{} (RMS {:.2} {unit})",
                     column.trim_end_matches(&format!("_{unit}")),
-                    differences[k - 1].0
+                    differences[k - 1].rms
                 ),
                 x_label: "flexion (deg)".into(),
                 y_label: column.to_string(),
@@ -152,13 +193,17 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<(f64, usize)>, Erro
     let svg = out_dir.join("compare.svg");
     io::atomic::write_bytes(&svg, picture.svg.as_bytes()).map_err(output(&svg))?;
     let mut csv = format!(
-        "# A = {}\n# B = {}\ncoordinate,unit,rms,samples\n",
+        "# A = {}\n# B = {}\ncoordinate,unit,rms,samples,trend_a_per_10deg,trend_b_per_10deg\n",
         name(&file_a),
         name(&file_b)
     );
-    for (k, (value, n)) in differences.iter().enumerate() {
+    for (k, d) in differences.iter().enumerate() {
         let (column, unit) = COLUMNS[k + 1];
-        let _ = writeln!(csv, "{column},{unit},{value:.6},{n}");
+        let _ = writeln!(
+            csv,
+            "{column},{unit},{:.6},{},{:.6},{:.6}",
+            d.rms, d.samples, d.trend_a_per_10deg, d.trend_b_per_10deg
+        );
     }
     let path = out_dir.join("compare.csv");
     io::atomic::write_bytes(&path, csv.as_bytes()).map_err(output(&path))?;
@@ -170,7 +215,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rms_of_a_shifted_table_is_the_shift() {
+    fn a_shifted_table_differs_by_the_shift_with_the_same_trend() {
         let a: Vec<[f64; 6]> = (0..=10)
             .map(|i| {
                 let x = f64::from(i) * 10.0;
@@ -184,9 +229,13 @@ mod tests {
                 [x, x / 10.0 - 0.5, 0.0, 1.0, 2.0, 3.0]
             })
             .collect();
-        let r = rms(&a, &b);
-        assert!((r[0].0 - 0.5).abs() < 1e-12);
-        assert_eq!(r[0].1, 11);
-        assert!(r[1..].iter().all(|(v, _)| v.abs() < 1e-12));
+        let r = differences(&a, &b);
+        assert!((r[0].rms - 0.5).abs() < 1e-12);
+        assert_eq!(r[0].samples, 11);
+        assert!(r[1..].iter().all(|d| d.rms.abs() < 1e-12));
+        // Both rise 1° per 10° of flexion; the others are constant.
+        assert!((r[0].trend_a_per_10deg - 1.0).abs() < 1e-12);
+        assert!((r[0].trend_b_per_10deg - 1.0).abs() < 1e-12);
+        assert!(r[1..].iter().all(|d| d.trend_a_per_10deg.abs() < 1e-12));
     }
 }

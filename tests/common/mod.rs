@@ -77,3 +77,42 @@ pub fn demo_phantom(name: &str) -> (PathBuf, PathBuf, kneeprep::config::Pipeline
     let pipeline = kneeprep::config::Pipeline::load(&path).unwrap();
     (dir, path, pipeline)
 }
+
+/// `bodies.json` for `kneeprep kinematics` on the lenhart2015 dynamic-MRI poses, written into
+/// `dir`: each body's pose in the scan is the `mesh_to_world_mm` of its bone mesh
+/// (`labels.json` beside the label map).
+pub fn lenhart_bodies(knee: &Path, dir: &Path) -> PathBuf {
+    let labels: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(knee.join("labels.json")).unwrap()).unwrap();
+    let m = &labels["mesh_to_world_mm"];
+    let bodies = serde_json::json!({"femur_distal_r": m["lenhart2015-R-femur-bone.stl"], "tibia_proximal_r": m["lenhart2015-R-tibia-bone.stl"]});
+    let path = dir.join("bodies.json");
+    std::fs::write(&path, bodies.to_string()).unwrap();
+    path
+}
+
+/// `kneeprep kinematics` on one lenhart2015 dynamic-MRI trial (`passive`, `elastic`,
+/// `inertia`) in the frames of a run (`frames.json`), written to `csv`: (exit code, stderr).
+pub fn lenhart_trial_kinematics(
+    poses: &Path,
+    frames: &Path,
+    bodies: &Path,
+    csv: &Path,
+) -> (i32, String) {
+    let (code, _, stderr) = kneeprep(&[
+        "--quiet",
+        "kinematics",
+        poses.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--bodies",
+        bodies.to_str().unwrap(),
+        "--femur-body",
+        "femur_distal_r",
+        "--tibia-body",
+        "tibia_proximal_r",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    (code, stderr)
+}
