@@ -251,3 +251,39 @@ fn linearised_contact_follows_small_motions_to_first_order() {
         }
     }
 }
+
+/// The candidate cache is an optimisation only: along a path with re-sweeps (a rotation about
+/// an axis 40 mm away, as the femur turns about the TEA), one warm cache gives bit for bit the
+/// forces and depths a cold cache gives at every pose. Fails if the cache outlives its margin.
+#[test]
+fn a_warm_cache_gives_the_cold_answer_along_a_path() {
+    let a = ContactSurface::new(icosphere(Point3::origin(), 10.0, 4)).unwrap();
+    // B's frame origin at A's start, its sphere 40 mm away: the pair overlaps by 0.5 mm all
+    // along A's arc about B's centre.
+    let b = ContactSurface::new(icosphere(Point3::new(0.0, 0.0, 40.0), 30.5, 4)).unwrap();
+    let params = ContactParams::protocol(250.0);
+    let pivot = Translation3::new(0.0, 0.0, 40.0);
+    let mut warm = ContactCache::default();
+    let mut swept_forces = 0;
+    for step in 0..100 {
+        let turn =
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.004 * step as f64);
+        let wobble = Translation3::new(0.0, 0.02 * (step as f64 * 0.7).sin(), 0.0);
+        let pose = wobble * pivot * turn * pivot.inverse();
+        let state_a = BodyState::at_rest(pose);
+        let state_b = at(0.0, 0.0, 0.0);
+        let cold = evaluate(
+            &a,
+            &state_a,
+            &b,
+            &state_b,
+            &params,
+            &mut ContactCache::default(),
+        );
+        let cached = evaluate(&a, &state_a, &b, &state_b, &params, &mut warm);
+        assert_eq!(cached.force_on_a, cold.force_on_a, "step {step}");
+        assert_eq!(cached.depths, cold.depths, "step {step}");
+        swept_forces += usize::from(cold.force_on_a != [0.0; 3]);
+    }
+    assert_eq!(swept_forces, 100, "in contact at every pose");
+}

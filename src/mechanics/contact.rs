@@ -19,14 +19,21 @@
 //! with zero depth and zero weight, so the force does not jump as a body moves. k (N/mm^e), e,
 //! c_max (N·s/mm) and d (mm) are the protocol's IMPACT parameters.
 //!
-//! Speed: vertices outside the other mesh's bounding box (grown by the search depth) are never
-//! projected, and [`ContactCache`] remembers which vertices were within reach at the last full
-//! sweep and how far outside each was, so that after a small relative motion (a solver's next
-//! step) only the vertices that could have got inside are examined.
+//! Speed, none of it changing an answer: a sweep visits only the vertices inside the other
+//! mesh's bounding sphere (a kiddo k-d tree of each mesh's vertices), and of those projects only
+//! the ones inside its bounding box; [`ContactCache`] remembers which vertices were within
+//! reach at the last sweep and how far outside each was, so that after a small relative motion
+//! (a solver's next step) only the vertices that could have got inside are examined — the
+//! cache is kept while a bound on every vertex's motion stays under its margin; and each
+//! projection starts from the triangle that answered for that vertex last time, whose distance
+//! bounds the hierarchy search (a point inside has every enclosing box at distance zero, so
+//! without a bound the search wanders). Tested: warm and cold caches agree bit for bit along a
+//! path, hinted and unhinted projections agree.
 
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::math::Vector;
-use parry3d_f64::query::PointQuery;
+use parry3d_f64::query::{PointProjection, PointQuery};
 use parry3d_f64::shape::{TriMesh as ParryMesh, TriMeshFlags};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -72,6 +79,11 @@ pub struct ContactSurface {
     normals: Vec<Vector3<f64>>,
     lo: Point3<f64>,
     hi: Point3<f64>,
+    /// A sphere holding every vertex (body frame): its centre and radius (mm).
+    centre: Point3<f64>,
+    radius: f64,
+    /// The vertices (body frame), for finding those near another surface without visiting all.
+    vertex_tree: ImmutableKdTree<f64, 3>,
 }
 
 impl ContactSurface {
@@ -87,6 +99,14 @@ impl ContactSurface {
         let [lo, hi] = measure::bounds(&mesh)?;
         let adjacency = Adjacency::new(&mesh);
         let normals = crate::mesh::adjacency::vertex_normals(&mesh);
+        let centre = nalgebra::center(&lo, &hi);
+        let radius = mesh
+            .vertices
+            .iter()
+            .map(|p| (p - centre).norm())
+            .fold(0.0, f64::max);
+        let points: Vec<[f64; 3]> = mesh.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let vertex_tree = ImmutableKdTree::new_from_slice(&points).ok()?;
         Some(Self {
             mesh,
             parry,
@@ -94,45 +114,78 @@ impl ContactSurface {
             normals,
             lo,
             hi,
+            centre,
+            radius,
+            vertex_tree,
         })
+    }
+
+    /// The nearest surface point of `p` within `max_dist` (parry's projection, not solid) and
+    /// its triangle. `hint` is a triangle likely to be the nearest (the last answer for this
+    /// vertex): its distance bounds the search from the start, which prunes most of the
+    /// hierarchy for a point inside, where every enclosing box is at distance zero. The answer
+    /// is the same with or without the hint: the nearest triangle is never farther than it.
+    fn project(&self, p: &Point3<f64>, max_dist: f64, hint: u32) -> Option<(PointProjection, u32)> {
+        let q = Vector::new(p.x, p.y, p.z);
+        let bound = if (hint as usize) < self.mesh.triangles.len() {
+            let to_hint = self.parry.triangle(hint).distance_to_local_point(q, false);
+            // Relative slack: the triangle's own projection may round differently in the search.
+            max_dist.min(to_hint * (1.0 + 1e-9) + 1e-9)
+        } else {
+            max_dist
+        };
+        let projection = self
+            .parry
+            .project_local_point_with_max_dist(q, false, bound)?;
+        Some((projection, projection.subshape))
     }
 
     /// Depth (mm) of a point inside, searched to `search`: its distance to the nearest
-    /// surface point, and the unit direction from the point to that surface point.
-    fn penetration(&self, p: &Point3<f64>, search: f64) -> Option<(f64, Vector3<f64>)> {
+    /// surface point and the unit direction from the point to that surface point; with the
+    /// triangle that answered (see [`Self::project`]), inside or not.
+    fn penetration(
+        &self,
+        p: &Point3<f64>,
+        search: f64,
+        hint: u32,
+    ) -> (Option<(f64, Vector3<f64>)>, u32) {
         let grow = Vector3::repeat(search);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
-            return None;
+            return (None, hint);
         }
-        let q = Vector::new(p.x, p.y, p.z);
-        let proj = self
-            .parry
-            .project_local_point_with_max_dist(q, false, search)?;
+        let Some((proj, triangle)) = self.project(p, search, hint) else {
+            return (None, hint);
+        };
         if !proj.is_inside {
-            return None;
+            return (None, triangle);
         }
-        let to_surface = proj.point - q;
+        let to_surface = proj.point - Vector::new(p.x, p.y, p.z);
         let depth = to_surface.length();
-        (depth > 0.0).then(|| {
+        let inside = (depth > 0.0).then(|| {
             let u = to_surface / depth;
             (depth, Vector3::new(u.x, u.y, u.z))
-        })
+        });
+        (inside, triangle)
     }
 
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
-    /// than `search + margin`, or outside by no more than `margin` — and if so its clearance:
-    /// how far outside it is (0 inside).
-    fn within_reach(&self, p: &Point3<f64>, search: f64, margin: f64) -> Option<f64> {
+    /// than `search + margin`, or outside by no more than `margin` — and if so its clearance
+    /// (how far outside it is, 0 inside) and the triangle that answered.
+    fn within_reach(
+        &self,
+        p: &Point3<f64>,
+        search: f64,
+        margin: f64,
+        hint: &mut u32,
+    ) -> Option<f64> {
         let reach = search + margin;
         let grow = Vector3::repeat(margin);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
             return None;
         }
-        let q = Vector::new(p.x, p.y, p.z);
-        let proj = self
-            .parry
-            .project_local_point_with_max_dist(q, false, reach)?;
-        let distance = (proj.point - q).length();
+        let (proj, triangle) = self.project(p, reach, *hint)?;
+        *hint = triangle;
+        let distance = (proj.point - Vector::new(p.x, p.y, p.z)).length();
         match proj.is_inside {
             true => Some(0.0),
             false if distance <= margin => Some(distance),
@@ -217,11 +270,20 @@ impl Contact {
 #[derive(Debug, Clone, Default)]
 pub struct ContactCache {
     b_from_a: Option<Isometry3<f64>>,
-    /// Candidate vertices and their clearance (mm) outside the other surface at the sweep.
-    candidates_a: Vec<(u32, f64)>,
-    candidates_b: Vec<(u32, f64)>,
-    /// Largest distance of a candidate from the other body's origin (mm).
-    radius: f64,
+    candidates_a: Vec<Candidate>,
+    candidates_b: Vec<Candidate>,
+    /// Per vertex of A (of B), the other surface's triangle nearest to it when it was last
+    /// projected, `u32::MAX` if never: a search hint only (see [`ContactSurface::project`]).
+    hints_a: Vec<u32>,
+    hints_b: Vec<u32>,
+}
+
+/// A vertex within reach of the other surface at the sweep.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    vertex: u32,
+    /// How far outside the other surface it was at the sweep (mm; 0 inside).
+    clearance: f64,
 }
 
 /// Relative motion (mm) that a candidate sweep covers: vertices outside the other surface by
@@ -229,15 +291,35 @@ pub struct ContactCache {
 const CACHE_MARGIN_MM: f64 = 0.5;
 
 impl ContactCache {
-    /// How far any candidate can have moved relative to the other body since the sweep (mm).
-    fn motion(&self, b_from_a: &Isometry3<f64>) -> Option<f64> {
+    /// A bound (mm) on how far any vertex that could now be within reach has moved relative to
+    /// the other body since the sweep. For a rigid change (R, t) a point x moves by
+    /// |(R − I)(x − o) + change(o) − o| ≤ θ |x − o| + |change(o) − o| for any centre o; every
+    /// vertex of a mesh lies within its bounding sphere, and a vertex within reach of the other
+    /// mesh now lies within that mesh's sphere grown by the margin, so each side takes the
+    /// tighter of the two spheres.
+    fn motion(
+        &self,
+        a: &ContactSurface,
+        b: &ContactSurface,
+        b_from_a: &Isometry3<f64>,
+    ) -> Option<f64> {
         let then = self.b_from_a?;
+        // The change in B's frame: A's points there at the sweep → A's points there now.
         let change = b_from_a * then.inverse();
-        Some(change.translation.vector.norm() + change.rotation.angle() * self.radius)
+        let angle = change.rotation.angle();
+        let centre_a = then * a.centre;
+        let moved_a = (change * centre_a - centre_a).norm();
+        let moved_b = (change.inverse() * b.centre - b.centre).norm();
+        let vertices_of_a =
+            (moved_a + angle * a.radius).min(moved_b + angle * (b.radius + CACHE_MARGIN_MM));
+        let vertices_of_b =
+            (moved_b + angle * b.radius).min(moved_a + angle * (a.radius + CACHE_MARGIN_MM));
+        Some(vertices_of_a.max(vertices_of_b))
     }
 
-    fn valid_for(&self, b_from_a: &Isometry3<f64>) -> bool {
-        self.motion(b_from_a).is_some_and(|m| m < CACHE_MARGIN_MM)
+    fn valid_for(&self, a: &ContactSurface, b: &ContactSurface, b_from_a: &Isometry3<f64>) -> bool {
+        self.motion(a, b, b_from_a)
+            .is_some_and(|m| m < CACHE_MARGIN_MM)
     }
 
     fn sweep(
@@ -248,43 +330,55 @@ impl ContactCache {
         search: f64,
     ) {
         let a_from_b = b_from_a.inverse();
-        let (candidates_a, ra) = reachable(a, b, b_from_a, search);
-        let (candidates_b, rb) = reachable(b, a, &a_from_b, search);
-        (self.candidates_a, self.candidates_b) = (candidates_a, candidates_b);
-        self.radius = ra.max(rb);
+        self.candidates_a = reachable(a, b, b_from_a, search, &mut self.hints_a);
+        self.candidates_b = reachable(b, a, &a_from_b, search, &mut self.hints_b);
         self.b_from_a = Some(*b_from_a);
     }
 }
 
 /// The vertices of `from` that are candidates against `into` (see
-/// [`ContactSurface::within_reach`]), with their clearance, and the largest distance of one from
-/// `into`'s origin.
+/// [`ContactSurface::within_reach`]).
 fn reachable(
     from: &ContactSurface,
     into: &ContactSurface,
     into_from_from: &Isometry3<f64>,
     search: f64,
-) -> (Vec<(u32, f64)>, f64) {
-    let candidates: Vec<(u32, f64)> = (0..from.mesh.vertices.len() as u32)
-        .into_par_iter()
-        .filter_map(|v| {
-            into.within_reach(
-                &(into_from_from * from.mesh.vertices[v as usize]),
-                search,
-                CACHE_MARGIN_MM,
-            )
-            .map(|c| (v, c))
+    hints: &mut Vec<u32>,
+) -> Vec<Candidate> {
+    hints.resize(from.mesh.vertices.len(), u32::MAX);
+    // A point within reach is inside `into` or within the margin of it, so within `into`'s
+    // bounding sphere grown by the margin; in vertex order, as a full scan would list them.
+    let centre = into_from_from.inverse() * into.centre;
+    let reach = into.radius + CACHE_MARGIN_MM;
+    let mut near: Vec<u32> = from
+        .vertex_tree
+        .query(&[centre.x, centre.y, centre.z])
+        .within::<SquaredEuclidean<f64>>(reach * reach)
+        .unsorted()
+        .execute()
+        .into_iter()
+        .map(|n| n.item)
+        .collect();
+    near.sort_unstable();
+    let found: Vec<(Option<f64>, u32)> = near
+        .par_iter()
+        .map(|&v| {
+            let mut hint = hints[v as usize];
+            let p = into_from_from * from.mesh.vertices[v as usize];
+            let clearance = into.within_reach(&p, search, CACHE_MARGIN_MM, &mut hint);
+            (clearance, hint)
         })
         .collect();
-    let radius = candidates
-        .iter()
-        .map(|&(v, _)| {
-            (into_from_from * from.mesh.vertices[v as usize])
-                .coords
-                .norm()
+    near.iter()
+        .zip(found)
+        .filter_map(|(&v, (clearance, hint))| {
+            hints[v as usize] = hint;
+            clearance.map(|clearance| Candidate {
+                vertex: v,
+                clearance,
+            })
         })
-        .fold(0.0, f64::max);
-    (candidates, radius)
+        .collect()
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -335,7 +429,7 @@ pub fn evaluate_linearisable(
     cache: &mut ContactCache,
 ) -> (Contact, Linearisation) {
     let b_from_a = state_b.world_from_body.inverse() * state_a.world_from_body;
-    if !cache.valid_for(&b_from_a) {
+    if !cache.valid_for(a, b, &b_from_a) {
         cache.sweep(a, b, &b_from_a, params.search_mm);
     }
     let search = params.search_mm;
@@ -344,8 +438,26 @@ pub fn evaluate_linearisable(
         near(&cache.candidates_a, a, &then, &b_from_a),
         near(&cache.candidates_b, b, &then.inverse(), &b_from_a.inverse()),
     );
-    let mut hits = side_hits(a, state_a, b, state_b, &near_a, search, true);
-    hits.extend(side_hits(b, state_b, a, state_a, &near_b, search, false));
+    let mut hits = side_hits(
+        a,
+        state_a,
+        b,
+        state_b,
+        &near_a,
+        &mut cache.hints_a,
+        search,
+        true,
+    );
+    hits.extend(side_hits(
+        b,
+        state_b,
+        a,
+        state_a,
+        &near_b,
+        &mut cache.hints_b,
+        search,
+        false,
+    ));
     let groups = patches(a, b, &hits);
     let contact = forces(&hits, &groups, state_a, state_b, params);
     (contact, Linearisation { hits, groups })
@@ -393,20 +505,20 @@ pub fn evaluate_linearised(
 /// The candidates that may be inside now: inside at the sweep, or nearer the other surface
 /// than they have since moved relative to it (`then`, `now`: the other body from this one).
 fn near(
-    candidates: &[(u32, f64)],
+    candidates: &[Candidate],
     from: &ContactSurface,
     then: &Isometry3<f64>,
     now: &Isometry3<f64>,
 ) -> Vec<u32> {
     candidates
         .iter()
-        .filter(|&&(v, clearance)| {
-            clearance == 0.0 || {
-                let p = from.mesh.vertices[v as usize];
-                clearance <= (now * p - then * p).norm() + 1e-9
+        .filter(|c| {
+            c.clearance == 0.0 || {
+                let p = from.mesh.vertices[c.vertex as usize];
+                c.clearance <= (now * p - then * p).norm() + 1e-9
             }
         })
-        .map(|&(v, _)| v)
+        .map(|c| c.vertex)
         .collect()
 }
 
@@ -499,25 +611,39 @@ fn hit(
     }
 }
 
-/// The `candidates` of `from` that lie inside `into`. `on_a` says whether `from` is A; normals
-/// are turned to give the direction of the force on A.
+/// The `candidates` of `from` that lie inside `into`; each one's triangle hint is updated to
+/// its new answer. `on_a` says whether `from` is A; normals are turned to give the direction
+/// of the force on A.
+#[allow(clippy::too_many_arguments)]
 fn side_hits(
     from: &ContactSurface,
     state_from: &BodyState,
     into: &ContactSurface,
     state_into: &BodyState,
     candidates: &[u32],
+    hints: &mut [u32],
     search: f64,
     on_a: bool,
 ) -> Vec<Hit> {
     let into_from_from = state_into.world_from_body.inverse() * state_from.world_from_body;
-    candidates
+    let found: Vec<(Option<Hit>, u32)> = candidates
         .par_iter()
-        .filter_map(|&v| {
+        .map(|&v| {
             let p = from.mesh.vertices[v as usize];
             let q = into_from_from * p;
-            let (depth, toward_surface) = into.penetration(&q, search)?;
-            Some(hit(from, state_from, v, p, depth, on_a, q, toward_surface))
+            let (inside, triangle) = into.penetration(&q, search, hints[v as usize]);
+            let hit = inside.map(|(depth, toward_surface)| {
+                hit(from, state_from, v, p, depth, on_a, q, toward_surface)
+            });
+            (hit, triangle)
+        })
+        .collect();
+    candidates
+        .iter()
+        .zip(found)
+        .filter_map(|(&v, (hit, triangle))| {
+            hints[v as usize] = triangle;
+            hit
         })
         .collect()
 }
@@ -591,4 +717,39 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Vec<usiz
         by_root.entry(root).or_default().push(h);
     }
     by_root.into_values().collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes::icosphere;
+
+    /// A hint only narrows the search: whatever triangle it names, near or far, the answer is
+    /// the one without it, for points inside, outside and beyond the search radius.
+    #[test]
+    fn a_hinted_projection_is_the_unhinted_one() {
+        let surface = ContactSurface::new(icosphere(Point3::origin(), 10.0, 4)).unwrap();
+        let triangles = surface.mesh.triangles.len() as u32;
+        for k in 0..500u32 {
+            // A golden-angle spiral of directions, radii 7–13 mm (search 3 mm).
+            let t = f64::from(k) / 500.0;
+            let (z, phi) = (1.0 - 2.0 * t, 2.399_963 * f64::from(k));
+            let r = 7.0 + 6.0 * ((f64::from(k) * 0.618_034) % 1.0);
+            let s = (1.0 - z * z).sqrt();
+            let p = Point3::new(r * s * phi.cos(), r * s * phi.sin(), r * z);
+            let plain = surface.project(&p, 3.0, u32::MAX);
+            for hint in [
+                k % triangles,
+                (k * 7919) % triangles,
+                plain.map_or(0, |x| x.1),
+            ] {
+                let hinted = surface.project(&p, 3.0, hint);
+                assert_eq!(
+                    hinted.map(|(q, t)| (q.point, q.is_inside, t)),
+                    plain.map(|(q, t)| (q.point, q.is_inside, t)),
+                    "point {p:?}, hint {hint}"
+                );
+            }
+        }
+    }
 }
