@@ -204,8 +204,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 started.elapsed().as_secs_f64(),
             )];
             if then_simulate {
-                let started = Instant::now();
-                pipeline::simulate::run(
+                let run = pipeline::simulate::run(
                     &pipeline,
                     &stage.model,
                     &stage.geometry,
@@ -213,10 +212,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                     allow_uncalibrated,
                     &ui,
                 )?;
-                timings.push((
-                    "assessment, calibration, passive flexion".into(),
-                    started.elapsed().as_secs_f64(),
-                ));
+                timings.extend(run.timings_s);
             }
             pipeline::report::write(&out_dir, &timings)?;
         }
@@ -333,19 +329,20 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let pipeline = Pipeline::load(&path)?;
             let started = Instant::now();
             let stage = pipeline::model::run(&pipeline, &path, &out, &ui)?;
-            let model_s = started.elapsed().as_secs_f64();
-            let started = Instant::now();
-            pipeline::simulate::run(&pipeline, &stage.model, &stage.geometry, &out, false, &ui)?;
-            pipeline::report::write(
+            let mut timings = vec![(
+                "meshes, frames, cutting, model".to_string(),
+                started.elapsed().as_secs_f64(),
+            )];
+            let run = pipeline::simulate::run(
+                &pipeline,
+                &stage.model,
+                &stage.geometry,
                 &out,
-                &[
-                    ("meshes, frames, cutting, model".into(), model_s),
-                    (
-                        "assessment, calibration, passive flexion".into(),
-                        started.elapsed().as_secs_f64(),
-                    ),
-                ],
+                false,
+                &ui,
             )?;
+            timings.extend(run.timings_s);
+            pipeline::report::write(&out, &timings)?;
             ui.note(&format!(
                 "demo specimen in {}; results in {}",
                 specimen.display(),

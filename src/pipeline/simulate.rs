@@ -13,8 +13,9 @@
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
 //! - `convergence.csv`: per row the residuals, Newton iterations, smallest increment, the last
-//!   Newton update's Euclidean norm (mm and rad together) and whether the solution was limited
-//!   by the contact force's granularity;
+//!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
+//!   was accepted at the contact force's granularity (or, dynamic method, a step of the
+//!   smallest allowed size exceeded the error tolerance on the way to it);
 //! - `sanity.json`: the physiological checks of the run, measured.
 //!
 //! A calibration that misses a target stops the run (after `calibration.json` is written)
@@ -62,6 +63,8 @@ pub struct SimulationRun {
     pub rows: Vec<FlexionRow>,
     pub system: System,
     pub sanity: Sanity,
+    /// Wall-clock seconds of each phase: assessment, calibration, passive flexion.
+    pub timings_s: Vec<(String, f64)>,
 }
 
 /// Run the simulation of `model` and write its outputs into `out_dir`.
@@ -77,6 +80,12 @@ pub fn run(
     let mut system =
         System::new(model, geometry).map_err(|m| Error::Simulation(SimulationError::Model(m)))?;
 
+    let mut timings_s = vec![];
+    let mut clock = std::time::Instant::now();
+    let mut lap = |name: &str, timings_s: &mut Vec<(String, f64)>| {
+        timings_s.push((name.to_string(), clock.elapsed().as_secs_f64()));
+        clock = std::time::Instant::now();
+    };
     let bar = ui.bar(3, "setting up");
     bar.set_message("contact assessment");
     let assessment = assessment::assess(
@@ -95,6 +104,7 @@ pub fn run(
     for action in &assessment.actions {
         ui.detail(&format!("assessment: {action}"));
     }
+    lap("contact assessment", &mut timings_s);
     bar.inc(1);
     bar.set_message("slack-length calibration");
     let settled = assessment.settled.clone().expect("assessment settles");
@@ -143,6 +153,7 @@ pub fn run(
         &out_dir.join(format!("slack_lengths{suffix}.csv")),
         &slack_lengths_csv(&system, &extension, &calibration.slack_lengths_mm),
     )?;
+    lap("slack-length calibration", &mut timings_s);
     bar.inc(1);
     bar.finish_and_clear();
 
@@ -170,6 +181,10 @@ pub fn run(
     }
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
+    lap("passive flexion", &mut timings_s);
+    for (name, seconds) in &timings_s {
+        ui.detail(&format!("{name}: {seconds:.1} s"));
+    }
     for r in rows.iter().filter(|r| (r.flexion_deg % 10.0).abs() < 1e-9) {
         ui.detail(&format!(
             "flexion {:>5.1}°: {} iterations, residual {:.3} N / {:.3} N·mm, smallest increment {}°",
@@ -197,6 +212,7 @@ pub fn run(
         rows,
         system,
         sanity,
+        timings_s,
     })
 }
 

@@ -25,8 +25,11 @@
 //! are limited to `initial_step_s`). A step is accepted when
 //! max_i |LTE_i| ≤ `error_tolerance` (mm and rad, as ADAMS' ERROR); the next h is
 //! 0.9 h (tolerance / error)^(1/3), within [0.2 h, 2 h], and never past the next output angle,
-//! so that every output row is an integration point. A step whose Newton solve fails is
-//! halved, up to 2^`max_halvings` × smaller than the output interval.
+//! so that every output row is an integration point: a remainder up to 1.2 h before it is
+//! taken in one step, one under 2 h in two equal ones (no slivers). A step whose Newton solve
+//! fails is halved, up to 2^`max_halvings` × smaller than the output interval; a step of that
+//! smallest size is accepted even when its error estimate exceeds the tolerance, and the row
+//! is then marked `noise_limited` in `convergence.csv`.
 
 use nalgebra::DVector;
 
@@ -87,12 +90,24 @@ pub fn sweep(
     let mut hint = None;
     let mut h = options.initial_step_s.min(output_interval);
     let smallest_allowed = output_interval / f64::from(1u32 << sweep.max_halvings);
-    let (mut iterations, mut smallest) = (0, f64::INFINITY);
+    let (mut iterations, mut smallest, mut floor_accepted) = (0, f64::INFINITY, false);
+    let mut retrying = false;
     let mut next_output = 1;
     while history.last().expect("history").t < end - 1e-9 {
         let last = history.last().expect("history");
         let output_t = (next_output as f64 * output_interval).min(end);
-        let h_step = h.min(output_t - last.t);
+        // Land on the output angle without a sliver: stretch the step by up to 20 % over a
+        // short remainder (not right after a rejection, which must shrink the step), split a
+        // remainder under two steps in halves.
+        let remaining = output_t - last.t;
+        let stretch = if retrying { 1.0 } else { 1.2 };
+        let h_step = if remaining <= stretch * h {
+            remaining
+        } else if remaining < 2.0 * h {
+            remaining / 2.0
+        } else {
+            h
+        };
         let t = last.t + h_step;
         let (alpha, previous) = match history.len() {
             1 => ([1.0, -1.0, 0.0], None),
@@ -146,6 +161,7 @@ pub fn sweep(
                     ));
                 }
                 h = h_step / 2.0;
+                retrying = true;
                 continue;
             }
         };
@@ -159,10 +175,16 @@ pub fn sweep(
             Some(e) if e > 0.0 => (0.9 * (tolerance / e).cbrt()).clamp(0.2, 2.0),
             _ => 2.0,
         };
-        if error.is_some_and(|e| e > tolerance) && h_step > smallest_allowed {
+        let over_tolerance = error.is_some_and(|e| e > tolerance);
+        if over_tolerance && h_step > smallest_allowed {
             h = (h_step * factor).max(smallest_allowed);
+            retrying = true;
             continue;
         }
+        retrying = false;
+        // A step at the smallest allowed size is taken even over the tolerance, and its row
+        // says so.
+        floor_accepted |= over_tolerance;
         hint = eq.jacobian.take();
         iterations += eq.iterations;
         smallest = smallest.min(h_step);
@@ -179,6 +201,7 @@ pub fn sweep(
         };
         if (t - output_t).abs() < 1e-9 {
             let deg = (next_output as f64 * sweep.output_step_deg).min(sweep.flexion_max_deg);
+            eq.noise_limited |= floor_accepted;
             rows.push(FlexionRow::new(
                 system,
                 eq,
@@ -187,7 +210,7 @@ pub fn sweep(
                 sweep.rate_deg_per_s * smallest,
             ));
             progress(deg);
-            (iterations, smallest) = (0, f64::INFINITY);
+            (iterations, smallest, floor_accepted) = (0, f64::INFINITY, false);
             next_output += 1;
         }
     }

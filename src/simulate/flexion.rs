@@ -24,7 +24,8 @@ pub struct FlexionRow {
     pub coordinates: JointCoordinates,
     pub evaluation: Evaluation,
     pub configuration: Configuration,
-    /// Newton iterations spent reaching this angle from the previous one.
+    /// Newton iterations spent reaching this angle from the previous one, failed attempts at a
+    /// larger increment included.
     pub iterations: usize,
     pub force_residual_n: f64,
     pub moment_residual_n_mm: f64,
@@ -181,6 +182,7 @@ pub fn sweep(
                     last = Some(eq);
                 }
                 Err(e) => {
+                    iterations += e.iterations;
                     if increment <= output_step_deg / f64::from(1u32 << max_halvings) {
                         return Err(FlexionError::new(next, increment, e));
                     }

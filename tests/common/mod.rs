@@ -4,11 +4,40 @@
 use std::path::{Path, PathBuf};
 
 /// A fresh, empty directory under the system temp dir, unique to `name` and this process.
+/// The directories of earlier test processes that have ended are removed first (where
+/// `/proc` tells which have), so that repeated runs do not fill the disk; a run's own
+/// directories stay for inspection until the next run.
 pub fn temp_dir(name: &str) -> PathBuf {
+    remove_ended_runs();
     let dir = std::env::temp_dir().join(format!("kneeprep-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+fn remove_ended_runs() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if !Path::new("/proc/self").exists() {
+            return;
+        }
+        let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let Some(pid) = name
+                .strip_prefix("kneeprep-test-")
+                .and_then(|rest| rest.split('-').next())
+                .and_then(|pid| pid.parse::<u32>().ok())
+            else {
+                continue;
+            };
+            if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+    });
 }
 
 /// `../shared/data` beside the checkout, when it is there. Tests that need it call this and
