@@ -14,6 +14,7 @@
 //! first whose area is at least 95 % of the section 3 mm further in.
 
 use nalgebra::Point3;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{Frame, LongAxis};
@@ -87,14 +88,15 @@ pub(crate) fn shaft_line(
     let mut used = 0;
     for _ in 0..passes {
         let (proximal, length) = extent(bone, origin, &axis);
-        let mut found = Vec::new();
-        let mut s = proximal + inset_mm;
-        while s < proximal + fraction * length {
-            if let Some(c) = section_centre(bone, &Plane::new(origin + axis * s, axis)) {
-                found.push(c);
-            }
-            s += 1.0;
-        }
+        // Sections every 1 mm from `inset_mm` in, independent of each other: in parallel, in
+        // order.
+        let count = ((fraction * length - inset_mm).max(0.0)).ceil() as usize;
+        let found: Vec<(Point3<f64>, f64)> = (0..count)
+            .into_par_iter()
+            .map(|k| proximal + inset_mm + k as f64)
+            .filter(|&s| s < proximal + fraction * length)
+            .filter_map(|s| section_centre(bone, &Plane::new(origin + axis * s, axis)))
+            .collect();
         let mut areas: Vec<f64> = found.iter().map(|c| c.1).collect();
         areas.sort_by(f64::total_cmp);
         let median = areas.get(areas.len() / 2).copied().unwrap_or(0.0);

@@ -10,6 +10,7 @@
 //! a scan's cut face can be taken for the plateau.
 
 use nalgebra::{Point3, Vector2, Vector3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{Frame, LongAxis};
@@ -108,35 +109,34 @@ pub fn tibia_frame(
     let proximal = t.iter().copied().fold(f64::INFINITY, f64::min);
     let distal = t.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let last = (proximal + options.search_depth_mm).min(distal - options.cut_margin_mm);
-    let mut fits: Vec<(Plane, Ellipse, SliceFit, Vec<[f64; 2]>)> = Vec::new();
-    let mut k = 1;
-    loop {
-        let depth = k as f64 * options.slice_step_mm;
-        if proximal + depth > last {
-            break;
-        }
-        k += 1;
-        let plane = Plane::new(pca.centroid + x * (proximal + depth), x);
-        let loops = section(tibia, &plane);
-        let Some(outer) = loops.first() else { continue };
-        let Some(e) = fit(&outer.points) else {
-            continue;
-        };
-        let centre = plane.lift(&nalgebra::Point2::from(Vector2::from(e.centre)));
-        fits.push((
-            plane,
-            e,
-            SliceFit {
-                depth_mm: depth,
-                centre_mm: centre.coords.into(),
-                semi_major_mm: e.semi_major,
-                semi_minor_mm: e.semi_minor,
-                rms_residual_mm: e.rms_residual,
-                contour_points: outer.points.len(),
-            },
-            outer.points.iter().map(|p| [p.x, p.y]).collect(),
-        ));
-    }
+    // The slices are independent: fitted in parallel, kept in depth order.
+    let depths: Vec<f64> = (1..)
+        .map(|k| k as f64 * options.slice_step_mm)
+        .take_while(|depth| proximal + depth <= last)
+        .collect();
+    let fits: Vec<(Plane, Ellipse, SliceFit, Vec<[f64; 2]>)> = depths
+        .into_par_iter()
+        .filter_map(|depth| {
+            let plane = Plane::new(pca.centroid + x * (proximal + depth), x);
+            let loops = section(tibia, &plane);
+            let outer = loops.first()?;
+            let e = fit(&outer.points)?;
+            let centre = plane.lift(&nalgebra::Point2::from(Vector2::from(e.centre)));
+            Some((
+                plane,
+                e,
+                SliceFit {
+                    depth_mm: depth,
+                    centre_mm: centre.coords.into(),
+                    semi_major_mm: e.semi_major,
+                    semi_minor_mm: e.semi_minor,
+                    rms_residual_mm: e.rms_residual,
+                    contour_points: outer.points.len(),
+                },
+                outer.points.iter().map(|p| [p.x, p.y]).collect(),
+            ))
+        })
+        .collect();
     let chosen = (0..fits.len())
         .max_by(|&a, &b| {
             (fits[a].1.semi_major + fits[a].1.semi_minor)
