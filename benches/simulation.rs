@@ -45,6 +45,7 @@ fn bench(c: &mut Criterion) {
         &flexion::Sweep {
             flexion_max_deg: 40.0,
             output_step_deg: 1.0,
+            increment_deg: 0.5,
             max_halvings: 6,
             rate_deg_per_s: 1.35,
             wedge_damping: Some(3.0),

@@ -340,6 +340,7 @@ fn sweep_to(
         &flexion::Sweep {
             flexion_max_deg: to_deg,
             output_step_deg: step_deg,
+            increment_deg: step_deg,
             max_halvings: 6,
             rate_deg_per_s: 1.35,
             wedge_damping: Some(3.0),
@@ -413,6 +414,7 @@ fn a_step_that_cannot_converge_is_an_error_naming_the_angle() {
         &flexion::Sweep {
             flexion_max_deg: 10.0,
             output_step_deg: 1.0,
+            increment_deg: 1.0,
             max_halvings: 1,
             rate_deg_per_s: 1.35,
             wedge_damping: Some(1.0),
@@ -574,6 +576,7 @@ fn dynamic_to(
         &flexion::Sweep {
             flexion_max_deg: to_deg,
             output_step_deg: 1.0,
+            increment_deg: 1.0,
             max_halvings: 6,
             rate_deg_per_s: 1.35,
             wedge_damping: Some(3.0),

@@ -168,6 +168,7 @@ pub fn run(
     let sweep = flexion::Sweep {
         flexion_max_deg: options.flexion_max_deg,
         output_step_deg: options.output_step_deg,
+        increment_deg: options.increment_deg,
         max_halvings: options.max_halvings,
         rate_deg_per_s: options.rate_deg_per_s,
         wedge_damping: (options.wedge_damping_n_s_per_mm > 0.0)

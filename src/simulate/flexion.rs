@@ -1,7 +1,8 @@
 //! Passive flexion (SPEC section 7), quasi-static: the femur turned about the flexion axis from
 //! full extension to `flexion_max_deg`, and at every `output_step_deg` the equilibrium of the
 //! tibia (5 DOF), the wedges and the spheres solved from the previous angle's solution, linearly
-//! extrapolated. A step that does not converge is retried as two half steps, down to
+//! extrapolated, in equal increments of at most `increment_deg` between output angles. A step
+//! that does not converge is retried as two half steps, down to
 //! `output_step_deg / 2^max_halvings`; if it still fails the sweep stops with the angle, the
 //! residual and the largest forces. Rows are only written for converged angles.
 //!
@@ -98,6 +99,9 @@ pub fn joint_coordinates(system: &System, c: &Configuration) -> JointCoordinates
 pub struct Sweep<'a> {
     pub flexion_max_deg: f64,
     pub output_step_deg: f64,
+    /// Largest solution increment (deg; quasi-static only): each output interval is walked in
+    /// equal increments no larger than this.
+    pub increment_deg: f64,
     pub max_halvings: u32,
     pub rate_deg_per_s: f64,
     /// c (N·s/mm) of the wedges' damping; `None` for none.
@@ -115,6 +119,7 @@ pub fn sweep(
     let Sweep {
         flexion_max_deg,
         output_step_deg,
+        increment_deg,
         max_halvings,
         rate_deg_per_s,
         wedge_damping,
@@ -139,7 +144,8 @@ pub fn sweep(
         let target = (k as f64 * output_step_deg).min(flexion_max_deg);
         // Walk to `target` from the current angle, halving on failure.
         let mut angle = target - output_step_deg;
-        let mut increment = output_step_deg;
+        let mut increment =
+            output_step_deg / (output_step_deg / increment_deg - 1e-9).ceil().max(1.0);
         let mut smallest = increment;
         let mut iterations = 0;
         let mut last = None;
@@ -183,7 +189,8 @@ pub fn sweep(
                 }
                 Err(e) => {
                     iterations += e.iterations;
-                    if increment <= output_step_deg / f64::from(1u32 << max_halvings) {
+                    if increment <= output_step_deg / f64::from(1u32 << max_halvings) * (1.0 + 1e-9)
+                    {
                         return Err(FlexionError::new(next, increment, e));
                     }
                     increment /= 2.0;

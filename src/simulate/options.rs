@@ -26,8 +26,14 @@ pub struct SimulateOptions {
     pub flexion_max_deg: f64,
     /// Flexion rate (deg/s). Default 1.35: it sets the time step of the wedges' damping.
     pub rate_deg_per_s: f64,
-    /// Output (and solution) increment (deg). Default 1.
+    /// Output increment (deg). Default 1.
     pub output_step_deg: f64,
+    /// Largest solution increment of the quasi-static method (deg): each output interval is
+    /// walked in equal increments no larger than this. Default 0.5: on lenhart2015 it took
+    /// fewer evaluations over 0–130° than increments of 1° (the extrapolated start is closer
+    /// and the contact candidate caches last), and moved the kinematics by under
+    /// 0.07° / 0.12 mm.
+    pub increment_deg: f64,
     /// A failed increment is halved up to this many times. Default 6 (1/64 of the step).
     pub max_halvings: u32,
     /// Damping of the massless wedges' motion (N·s/mm; see `simulate::flexion`). Default 3,
@@ -49,6 +55,7 @@ impl Default for SimulateOptions {
             flexion_max_deg: 130.0,
             rate_deg_per_s: 1.35,
             output_step_deg: 1.0,
+            increment_deg: 0.5,
             max_halvings: 6,
             wedge_damping_n_s_per_mm: 3.0,
             assessment_force_limit_n: 10.0,
@@ -72,6 +79,12 @@ impl SimulateOptions {
             return Err(format!(
                 "[simulate] output_step_deg is {}, expected 0.05 to 10",
                 self.output_step_deg
+            ));
+        }
+        if !(self.increment_deg >= 0.01 && self.increment_deg <= self.output_step_deg) {
+            return Err(format!(
+                "[simulate] increment_deg is {}, expected 0.01 to output_step_deg ({})",
+                self.increment_deg, self.output_step_deg
             ));
         }
         if !(self.rate_deg_per_s > 0.0 && self.rate_deg_per_s.is_finite()) {
