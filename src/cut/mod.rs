@@ -18,6 +18,7 @@
 pub mod plane_cut;
 
 use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::section::{section, Plane};
@@ -119,9 +120,15 @@ pub fn split_medial_lateral(
                     .sum::<f64>()
             };
             let steps = ((b - a) / 0.5).ceil() as usize;
-            let y = (0..=steps)
+            // Each section once, in parallel; the first smallest wins, as before.
+            let areas: Vec<(f64, f64)> = (0..=steps)
+                .into_par_iter()
                 .map(|i| a + (b - a) * i as f64 / steps.max(1) as f64)
-                .min_by(|p, q| area(*p).total_cmp(&area(*q)))
+                .map(|y| (y, area(y)))
+                .collect();
+            let (y, _) = areas
+                .into_iter()
+                .min_by(|p, q| p.1.total_cmp(&q.1))
                 .ok_or_else(empty)?;
             (y, "notch")
         }
