@@ -29,7 +29,8 @@ pub struct SimulateOptions {
     /// Output increment (deg). Default 1.
     pub output_step_deg: f64,
     /// Largest solution increment of the quasi-static method (deg): each output interval is
-    /// walked in equal increments no larger than this. Default 0.5: on lenhart2015 it took
+    /// walked in equal increments no larger than this (one increment per interval when it is
+    /// the larger). Default 0.5: on lenhart2015 it took
     /// fewer evaluations over 0–130° than increments of 1° (the extrapolated start is closer
     /// and the contact candidate caches last), and moved the kinematics by under
     /// 0.07° / 0.12 mm.
@@ -81,10 +82,10 @@ impl SimulateOptions {
                 self.output_step_deg
             ));
         }
-        if !(self.increment_deg >= 0.01 && self.increment_deg <= self.output_step_deg) {
+        if !(self.increment_deg >= 0.01 && self.increment_deg <= 10.0) {
             return Err(format!(
-                "[simulate] increment_deg is {}, expected 0.01 to output_step_deg ({})",
-                self.increment_deg, self.output_step_deg
+                "[simulate] increment_deg is {}, expected 0.01 to 10",
+                self.increment_deg
             ));
         }
         if !(self.rate_deg_per_s > 0.0 && self.rate_deg_per_s.is_finite()) {
@@ -126,5 +127,37 @@ impl SimulateOptions {
             );
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_keys_are_named() {
+        assert_eq!(SimulateOptions::default().validate(), Ok(()));
+        // A finer output than the default increment is fine: one increment per interval.
+        let fine = SimulateOptions {
+            output_step_deg: 0.2,
+            ..Default::default()
+        };
+        assert_eq!(fine.validate(), Ok(()));
+        let zero_increment = SimulateOptions {
+            increment_deg: 0.0,
+            ..Default::default()
+        };
+        assert!(zero_increment
+            .validate()
+            .unwrap_err()
+            .contains("[simulate] increment_deg is 0"));
+        let no_output = SimulateOptions {
+            output_step_deg: 0.0,
+            ..Default::default()
+        };
+        assert!(no_output
+            .validate()
+            .unwrap_err()
+            .contains("output_step_deg"));
     }
 }
