@@ -513,9 +513,10 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
 
 /// The simulated path against this knee's own dynamic-MRI passive trial (9–46° of flexion),
 /// both in the run's frames: `kneeprep kinematics`, then `kneeprep compare`. Measured
-/// 2026-12-14: RMS 3.3° varus, 2.4° internal, 3.0 / 1.1 / 0.6 mm medial / anterior /
-/// proximal; per 10° of flexion varus +2.0° measured vs +2.5° simulated, internal −1.5° vs
-/// −1.2° (in these frames the measured knee rotates externally too), anterior +2.0 vs +2.4 mm.
+/// 2026-12-14 (0.5° increments): RMS 3.4° varus, 3.3° internal, 3.1 / 1.2 / 0.6 mm medial /
+/// anterior / proximal; per 10° of flexion varus +2.0° measured vs +2.5° simulated, internal
+/// −1.5° vs −0.7° (in these frames the measured knee rotates externally too), anterior +2.0
+/// vs +2.5 mm. The internal rotation here moves by up to 1.4° with solver details (README).
 fn passive_flexion_tracks_the_measured_passive_trial(run: &std::path::Path) {
     let knee = common::shared_data().unwrap().join("knees/lenhart2015");
     let bodies = common::lenhart_bodies(&knee, run);
