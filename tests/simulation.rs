@@ -285,6 +285,10 @@ fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
     for p in &r.simulation.assessment.pairs {
         assert!(!p.over_limit, "{} {:.2} N", p.pair, p.force_after_n);
     }
+    assert!(
+        !r.simulation.assessment.noise_limited,
+        "the extension settle converged within the tolerances"
+    );
 }
 
 #[test]
@@ -489,6 +493,11 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
         started.elapsed().as_secs_f64()
     );
     assert!(sim.calibration.converged);
+    // A settle stalled at the noise floor moved the medial meniscus 0.7 mm once (see README).
+    assert!(
+        !sim.assessment.noise_limited,
+        "the extension settle converged"
+    );
     for g in &sim.calibration.groups {
         eprintln!(
             "calibration {}: {:.3} N at x = {:.2} %",
@@ -513,10 +522,10 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
 
 /// The simulated path against this knee's own dynamic-MRI passive trial (9–46° of flexion),
 /// both in the run's frames: `kneeprep kinematics`, then `kneeprep compare`. Measured
-/// 2026-12-14 (0.5° increments): RMS 3.4° varus, 3.3° internal, 3.1 / 1.2 / 0.6 mm medial /
+/// 2026-12-14 (0.5° increments): RMS 3.3° varus, 2.4° internal, 3.0 / 1.1 / 0.6 mm medial /
 /// anterior / proximal; per 10° of flexion varus +2.0° measured vs +2.5° simulated, internal
-/// −1.5° vs −0.7° (in these frames the measured knee rotates externally too), anterior +2.0
-/// vs +2.5 mm. The internal rotation here moves by up to 1.4° with solver details (README).
+/// −1.5° vs −1.1° (in these frames the measured knee rotates externally too), anterior +2.0
+/// vs +2.4 mm.
 fn passive_flexion_tracks_the_measured_passive_trial(run: &std::path::Path) {
     let knee = common::shared_data().unwrap().join("knees/lenhart2015");
     let bodies = common::lenhart_bodies(&knee, run);

@@ -47,6 +47,9 @@ pub struct Assessment {
     pub pairs: Vec<PairAssessment>,
     pub meniscal_attachments: Vec<Remeasured>,
     pub iterations: usize,
+    /// The settled state was accepted at the contact force's noise floor (within
+    /// `noise_floor_factor` × the tolerances, see `statics`), not within the tolerances.
+    pub noise_limited: bool,
     #[serde(skip)]
     pub settled: Option<Configuration>,
 }
@@ -126,6 +129,7 @@ pub fn assess(
         remeasured.len()
     ));
     let settled = eq.configuration.clone();
+    let noise_limited = eq.noise_limited;
     let after = system.evaluate(&settled);
     let pairs = system
         .model
@@ -150,6 +154,7 @@ pub fn assess(
         pairs,
         meniscal_attachments: remeasured,
         iterations,
+        noise_limited,
         settled: Some(settled),
     })
 }

@@ -10,8 +10,7 @@
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
 //! μ starts at `mu_start`, shrinks ×0.3 after an accepted full step and grows ×10 when the line
-//! search fails; the line search tries the full step and half of it (down to 1/32 at the last
-//! μ, the full step only with a kept Jacobian). A full step that does not increase the residual is accepted: across a gap,
+//! search fails; the line search halves the step down to 1/32. A full step that does not increase the residual is accepted: across a gap,
 //! where nothing touches yet, the residual is flat and the proximal step is what closes it. Steps are capped at `max_step_mm` (translations) and `max_step_mm / 10 mm`
 //! (rotations). Converged when every force residual is below `force_tolerance_n` and every
 //! moment residual below `moment_tolerance_n_mm` — or, when no step reduces the residual any
@@ -376,7 +375,7 @@ pub fn solve_with_step(
         let current = merit(&r);
         let mut accepted = false;
         let mut merit_after = current;
-        for attempt in 0..8 {
+        for _attempt in 0..8 {
             let a = &j
                 - DMatrix::from_diagonal(&DVector::from_iterator(
                     weights.len(),
@@ -400,16 +399,11 @@ pub fn solve_with_step(
                 .fold(0.0, f64::max);
             let cap = (options.max_step_mm / largest.max(1e-300)).min(1.0);
             let delta = delta * cap;
-            // Backtrack far only at the last μ: a step that half of it does not rescue is better
-            // re-aimed by a larger μ, and a kept Jacobian's by a fresh one (measured on
-            // lenhart2015: 9 % fewer evaluations than halving to 1/32 at every μ).
-            let shortest = match (stale, attempt) {
-                (true, _) => 1.0,
-                (false, 7) => 1.0 / 32.0,
-                (false, _) => 0.5,
-            };
+            // Halving down to 1/32 at every μ: a rule that gave up after one halving (9 % fewer
+            // evaluations on lenhart2015) left the extension settle stalled at the iteration
+            // limit, its medial meniscus 0.7 mm from the converged state.
             let mut alpha = 1.0;
-            while alpha >= shortest {
+            while alpha > 1.0 / 64.0 {
                 let trial_x = &x + &delta * alpha;
                 let mut trial = c.clone();
                 system.unpack(&trial_x, &mut trial, freedom);
