@@ -264,7 +264,7 @@ fn a_warm_cache_gives_the_cold_answer_along_a_path() {
     let params = ContactParams::protocol(250.0);
     let pivot = Translation3::new(0.0, 0.0, 40.0);
     let mut warm = ContactCache::default();
-    let mut swept_forces = 0;
+    let mut poses_in_contact = 0;
     for step in 0..100 {
         let turn =
             nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.004 * step as f64);
@@ -283,7 +283,7 @@ fn a_warm_cache_gives_the_cold_answer_along_a_path() {
         let cached = evaluate(&a, &state_a, &b, &state_b, &params, &mut warm);
         assert_eq!(cached.force_on_a, cold.force_on_a, "step {step}");
         assert_eq!(cached.depths, cold.depths, "step {step}");
-        swept_forces += usize::from(cold.force_on_a != [0.0; 3]);
+        poses_in_contact += usize::from(cold.force_on_a != [0.0; 3]);
     }
-    assert_eq!(swept_forces, 100, "in contact at every pose");
+    assert_eq!(poses_in_contact, 100, "in contact at every pose");
 }

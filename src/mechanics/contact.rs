@@ -120,15 +120,16 @@ impl ContactSurface {
         })
     }
 
-    /// The nearest surface point of `p` within `max_dist` (parry's projection, not solid) and
-    /// its triangle. `hint` is a triangle likely to be the nearest (the last answer for this
-    /// vertex): its distance bounds the search from the start, which prunes most of the
-    /// hierarchy for a point inside, where every enclosing box is at distance zero. The answer
-    /// is the same with or without the hint: the nearest triangle is never farther than it.
-    fn project(&self, p: &Point3<f64>, max_dist: f64, hint: u32) -> Option<(PointProjection, u32)> {
+    /// The nearest surface point of `p` within `max_dist` (parry's projection, not solid; its
+    /// `subshape` is the triangle). `hint` is a triangle likely to be the nearest (the last
+    /// answer for this vertex): its distance bounds the search from the start, which prunes
+    /// most of the hierarchy for a point inside, where every enclosing box is at distance zero.
+    /// The answer is the same with or without the hint: the nearest triangle is never farther
+    /// than it. The hint becomes the answer's triangle.
+    fn project(&self, p: &Point3<f64>, max_dist: f64, hint: &mut u32) -> Option<PointProjection> {
         let q = Vector::new(p.x, p.y, p.z);
-        let bound = if (hint as usize) < self.mesh.triangles.len() {
-            let to_hint = self.parry.triangle(hint).distance_to_local_point(q, false);
+        let bound = if (*hint as usize) < self.mesh.triangles.len() {
+            let to_hint = self.parry.triangle(*hint).distance_to_local_point(q, false);
             // Relative slack: the triangle's own projection may round differently in the search.
             max_dist.min(to_hint * (1.0 + 1e-9) + 1e-9)
         } else {
@@ -137,40 +138,38 @@ impl ContactSurface {
         let projection = self
             .parry
             .project_local_point_with_max_dist(q, false, bound)?;
-        Some((projection, projection.subshape))
+        *hint = projection.subshape;
+        Some(projection)
     }
 
     /// Depth (mm) of a point inside, searched to `search`: its distance to the nearest
-    /// surface point and the unit direction from the point to that surface point; with the
-    /// triangle that answered (see [`Self::project`]), inside or not.
+    /// surface point and the unit direction from the point to that surface point (`hint`: see
+    /// [`Self::project`]).
     fn penetration(
         &self,
         p: &Point3<f64>,
         search: f64,
-        hint: u32,
-    ) -> (Option<(f64, Vector3<f64>)>, u32) {
+        hint: &mut u32,
+    ) -> Option<(f64, Vector3<f64>)> {
         let grow = Vector3::repeat(search);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
-            return (None, hint);
+            return None;
         }
-        let Some((proj, triangle)) = self.project(p, search, hint) else {
-            return (None, hint);
-        };
+        let proj = self.project(p, search, hint)?;
         if !proj.is_inside {
-            return (None, triangle);
+            return None;
         }
         let to_surface = proj.point - Vector::new(p.x, p.y, p.z);
         let depth = to_surface.length();
-        let inside = (depth > 0.0).then(|| {
+        (depth > 0.0).then(|| {
             let u = to_surface / depth;
             (depth, Vector3::new(u.x, u.y, u.z))
-        });
-        (inside, triangle)
+        })
     }
 
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
     /// than `search + margin`, or outside by no more than `margin` — and if so its clearance
-    /// (how far outside it is, 0 inside) and the triangle that answered.
+    /// (how far outside it is, 0 inside; `hint`: see [`Self::project`]).
     fn within_reach(
         &self,
         p: &Point3<f64>,
@@ -183,8 +182,7 @@ impl ContactSurface {
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
             return None;
         }
-        let (proj, triangle) = self.project(p, reach, *hint)?;
-        *hint = triangle;
+        let proj = self.project(p, reach, hint)?;
         let distance = (proj.point - Vector::new(p.x, p.y, p.z)).length();
         match proj.is_inside {
             true => Some(0.0),
@@ -631,11 +629,13 @@ fn side_hits(
         .map(|&v| {
             let p = from.mesh.vertices[v as usize];
             let q = into_from_from * p;
-            let (inside, triangle) = into.penetration(&q, search, hints[v as usize]);
-            let hit = inside.map(|(depth, toward_surface)| {
-                hit(from, state_from, v, p, depth, on_a, q, toward_surface)
-            });
-            (hit, triangle)
+            let mut hint = hints[v as usize];
+            let hit = into
+                .penetration(&q, search, &mut hint)
+                .map(|(depth, toward_surface)| {
+                    hit(from, state_from, v, p, depth, on_a, q, toward_surface)
+                });
+            (hit, hint)
         })
         .collect();
     candidates
@@ -737,17 +737,19 @@ mod tests {
             let r = 7.0 + 6.0 * ((f64::from(k) * 0.618_034) % 1.0);
             let s = (1.0 - z * z).sqrt();
             let p = Point3::new(r * s * phi.cos(), r * s * phi.sin(), r * z);
-            let plain = surface.project(&p, 3.0, u32::MAX);
-            for hint in [
+            let mut no_hint = u32::MAX;
+            let plain = surface.project(&p, 3.0, &mut no_hint);
+            for start in [
                 k % triangles,
                 (k * 7919) % triangles,
-                plain.map_or(0, |x| x.1),
+                plain.map_or(0, |q| q.subshape),
             ] {
-                let hinted = surface.project(&p, 3.0, hint);
+                let mut hint = start;
+                let hinted = surface.project(&p, 3.0, &mut hint);
                 assert_eq!(
-                    hinted.map(|(q, t)| (q.point, q.is_inside, t)),
-                    plain.map(|(q, t)| (q.point, q.is_inside, t)),
-                    "point {p:?}, hint {hint}"
+                    hinted.map(|q| (q.point, q.is_inside, q.subshape)),
+                    plain.map(|q| (q.point, q.is_inside, q.subshape)),
+                    "point {p:?}, hint {start}"
                 );
             }
         }

@@ -80,11 +80,13 @@ pub fn run(
     let mut system =
         System::new(model, geometry).map_err(|m| Error::Simulation(SimulationError::Model(m)))?;
 
-    let mut timings_s = vec![];
+    let mut timings_s: Vec<(String, f64)> = vec![];
     let mut clock = std::time::Instant::now();
-    let mut lap = |name: &str, timings_s: &mut Vec<(String, f64)>| {
-        timings_s.push((name.to_string(), clock.elapsed().as_secs_f64()));
+    // The seconds since the last lap, under `name`.
+    let mut lap = |name: &str| {
+        let lap = (name.to_string(), clock.elapsed().as_secs_f64());
         clock = std::time::Instant::now();
+        lap
     };
     let bar = ui.bar(3, "setting up");
     bar.set_message("contact assessment");
@@ -104,7 +106,7 @@ pub fn run(
     for action in &assessment.actions {
         ui.detail(&format!("assessment: {action}"));
     }
-    lap("contact assessment", &mut timings_s);
+    timings_s.push(lap("contact assessment"));
     bar.inc(1);
     bar.set_message("slack-length calibration");
     let settled = assessment.settled.clone().expect("assessment settles");
@@ -153,7 +155,7 @@ pub fn run(
         &out_dir.join(format!("slack_lengths{suffix}.csv")),
         &slack_lengths_csv(&system, &extension, &calibration.slack_lengths_mm),
     )?;
-    lap("slack-length calibration", &mut timings_s);
+    timings_s.push(lap("slack-length calibration"));
     bar.inc(1);
     bar.finish_and_clear();
 
@@ -182,7 +184,7 @@ pub fn run(
     }
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
-    lap("passive flexion", &mut timings_s);
+    timings_s.push(lap("passive flexion"));
     for (name, seconds) in &timings_s {
         ui.detail(&format!("{name}: {seconds:.1} s"));
     }

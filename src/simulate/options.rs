@@ -30,9 +30,9 @@ pub struct SimulateOptions {
     pub output_step_deg: f64,
     /// Largest solution increment of the quasi-static method (deg): each output interval is
     /// walked in equal increments no larger than this (one increment per interval when it is
-    /// the larger). Default 0.5: lenhart2015's run took 0.87× the
-    /// time of 1° increments, back to back (the extrapolated start is closer and the contact
-    /// candidate caches last), and its kinematics moved by under 0.06° / 0.03 mm.
+    /// the larger). Default 0.5. On lenhart2015 (back to back, 2026-12-14)
+    /// it is no faster than 1° with the current line search (61.9 s vs 61.8 s in all; 889 vs
+    /// 715 Newton iterations) and moves the kinematics by under 0.06° / 0.03 mm.
     pub increment_deg: f64,
     /// A failed increment is halved up to this many times. Default 6 (1/64 of the step).
     pub max_halvings: u32,
