@@ -191,6 +191,29 @@ fn epicondyle_bumps(d: &Dimensions) -> [Vector3<f64>; 2] {
     ]
 }
 
+/// The distal femoral metaphysis: an ellipsoid above the condyles, set anterior enough that
+/// the posterior condyles stand proud of it behind, as on a real femur — the tibial plateau
+/// has to pass there in deep flexion (at 130° its rim is some 20 mm above the condyles'
+/// centres), and a metaphysis flush with the condyles blocked the phantom from about 100°.
+const METAPHYSIS_CENTRE: Vector3<f64> = Vector3::new(0.0, 2.0, 14.0);
+const METAPHYSIS_SEMI_AXES: Vector3<f64> = Vector3::new(38.0, 18.0, 22.0);
+
+/// The intercondylar fossa, open behind between the condyles (mm): half its width about the
+/// notch, its front (y) and roof (z). The tibial spines and the cruciates lie in it in deep
+/// flexion.
+const FOSSA_HALF_WIDTH: f64 = 9.0;
+const FOSSA_FRONT_Y: f64 = -2.0;
+const FOSSA_ROOF_Z: f64 = 24.0;
+
+/// The femoral shaft's axis lies this far anterior of the condyles' centres (mm), as on a real
+/// femur, whose posterior condyles stand out behind the shaft.
+const FEMORAL_SHAFT_Y: f64 = 4.0;
+
+/// How high up the back of each condyle its cartilage reaches, above the condyle's centre, as
+/// a fraction of its radius: 0.8 is an arc of some 145° from the distal end, so that the tibia
+/// still runs on cartilage at 130° of flexion (the distal cap alone ends near 98°).
+const POSTERIOR_CARTILAGE_HEIGHT: f64 = 0.8;
+
 /// Top of the femoral shaft and bottom of the tibial shaft (z, mm): inside any grid, so the
 /// proximal femoral section is a full circle on the shaft axis.
 pub const FEMORAL_SHAFT_TOP: f64 = 55.0;
@@ -198,7 +221,8 @@ const TIBIAL_SHAFT_BOTTOM: f64 = -110.0;
 
 /// The label (standard numbering) at a point of the anatomical frame of a right knee.
 /// Sizes are adult (plateau 76 × 50 mm, condyles 42 and 39 mm across, cartilage 2–2.5 mm);
-/// the medial condyle is the larger, a notch separates the condyles, the menisci are C-shaped
+/// the medial condyle is the larger, a notch separates the condyles and opens behind into the
+/// intercondylar fossa, their cartilage reaches up their backs, the menisci are C-shaped
 /// wedges 13–17 mm from each plateau centre (the lateral one more closed), the patella lies
 /// anterior with its cartilage behind, the fibular head posterolateral. A trochlear groove
 /// with its cartilage, a concave medial and a flat lateral plateau, and two tibial spines.
@@ -206,22 +230,22 @@ pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
     let labels = standard_labels();
     let l = |t: Tissue| labels[&t] as u8;
     let condyles = d.condyles();
+    let [(cm, rm), (cl, rl)] = condyles;
+    let notch_x = (cm.x + rm + cl.x - rl) / 2.0;
+    let in_fossa =
+        (p.x - notch_x).abs() < FOSSA_HALF_WIDTH && p.y < FOSSA_FRONT_Y && p.z < FOSSA_ROOF_Z;
     let femur_raw = condyles.iter().any(|(c, r)| (p - c).norm() <= *r)
         || epicondyle_bumps(d)
             .iter()
             .any(|b| (p - b).norm() <= EPICONDYLE_BUMP_RADIUS)
-        || in_ellipsoid(
-            p,
-            Vector3::new(0.0, -2.0, 14.0),
-            Vector3::new(38.0, 20.0, 22.0),
-        )
-        || (p.z >= 10.0
-            && p.z <= FEMORAL_SHAFT_TOP
-            && Vector3::new(p.x, p.y, 0.0).norm() <= d.femoral_shaft_radius);
+        || (!in_fossa
+            && (in_ellipsoid(p, METAPHYSIS_CENTRE, METAPHYSIS_SEMI_AXES)
+                || (p.z >= 10.0
+                    && p.z <= FEMORAL_SHAFT_TOP
+                    && Vector3::new(p.x, p.y - FEMORAL_SHAFT_Y, 0.0).norm()
+                        <= d.femoral_shaft_radius)));
     // The trochlear groove: a cylinder along z, 12 mm in radius, 27 mm anterior of the notch,
     // carved into the front of the femur; its outer 2.5 mm is trochlear cartilage.
-    let [(cm, rm), (cl, rl)] = condyles;
-    let notch_x = (cm.x + rm + cl.x - rl) / 2.0;
     let groove = Vector3::new(p.x - notch_x, p.y - 27.0, 0.0).norm();
     let in_groove = p.y > 10.0 && (-12.0..=30.0).contains(&p.z) && groove < 12.0;
     if femur_raw && !in_groove {
@@ -270,10 +294,10 @@ pub fn knee_label(p: &Vector3<f64>, d: &Dimensions) -> u8 {
     if p.y < patella_c.y && in_ellipsoid(p, patella_c, Vector3::new(21.0, 10.0, 19.0)) {
         return l(Tissue::PatellarCartilage);
     }
-    if condyles
-        .iter()
-        .any(|(c, r)| (p - c).norm() <= r + d.femoral_cartilage && p.z <= 4.0)
-    {
+    if condyles.iter().any(|(c, r)| {
+        (p - c).norm() <= r + d.femoral_cartilage
+            && (p.z <= 4.0 || (p.y < c.y && p.z - c.z <= POSTERIOR_CARTILAGE_HEIGHT * r))
+    }) {
         return l(Tissue::FemoralCartilage);
     }
     let top = d.plateau_top_z;
@@ -409,7 +433,7 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
     let lateral_epicondyle = cl + Vector3::x() * (rl + EPICONDYLE_BUMP_RADIUS - 1.0);
     let sulcus_dir = (medial_epicondyle + Vector3::new(0.0, -4.8, 3.2) - cm).normalize();
     let medial_sulcus = cm + sulcus_dir * rm;
-    let shaft_top = Vector3::new(0.0, 0.0, FEMORAL_SHAFT_TOP - 1.0);
+    let shaft_top = Vector3::new(0.0, FEMORAL_SHAFT_Y, FEMORAL_SHAFT_TOP - 1.0);
     let landmarks: BTreeMap<String, Point3<f64>> = [
         ("medial_sulcus", medial_sulcus),
         ("medial_epicondyle", medial_epicondyle),

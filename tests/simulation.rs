@@ -89,9 +89,15 @@ fn outputs_cover_0_to_130_degrees_every_degree() {
         assert_eq!(row[6], k as f64);
         assert!(row.iter().all(|v| v.is_finite()));
     }
-    // Grood–Suntay flexion follows the femur's rotation (the tibia's own rotations are small).
-    let last = rows.last().unwrap();
-    assert!((last[0] - last[6]).abs() < 5.0, "{last:?}");
+    // Grood–Suntay flexion follows the femur's rotation (the tibia's own rotations are small);
+    // at extension it is the angle between the frames' long axes (−6.6° on the phantom, whose
+    // femoral shaft lies anterior of the epicondylar axis, as on a real femur).
+    let (first, last) = (&rows[0], rows.last().unwrap());
+    assert!(first[0].abs() < 10.0, "{first:?}");
+    assert!(
+        (last[0] - first[0] - last[6]).abs() < 5.0,
+        "{first:?} {last:?}"
+    );
     let (header, rows) = csv(&r.out.join("ligament_forces.csv"));
     for s in [
         "ACL_N", "PCL_N", "LCL_N", "sMCL_N", "POL_N", "ALL_N", "OPL_N",
@@ -638,10 +644,11 @@ fn differences(
 }
 
 /// The dynamic method (BDF, protocol damping, the tibia's mass) against the quasi-static
-/// run of the same calibrated demo model. Measured: over 0–120° within 0.056° and 0.029 mm,
-/// every structure within max(5 %, 1 N) — the bounds; over 120–130° the two part
-/// (0.46°, 0.56 mm; the PCL 15.0 vs 20.4 N at 128°), where the phantom's knee is near its
-/// flexion limit and the path is sensitive — asserted as the measured envelope.
+/// run of the same calibrated demo model, over the whole range, with the bounds:
+/// kinematics within 0.5° and 0.2 mm, every structure within max(5 %, 1 N). Measured: 0.047°,
+/// 0.032 mm; the largest force difference 0.53 N under its bound (MM coronary, 5.56 vs
+/// 6.04 N at 3°). (Before the phantom's tibia could run on cartilage at the back of the
+/// condyles, its femur jammed on the tibial bone from about 100° and the two parted there.)
 #[test]
 fn the_dynamic_method_agrees_with_the_quasi_static_one() {
     let r = run();
@@ -649,12 +656,9 @@ fn the_dynamic_method_agrees_with_the_quasi_static_one() {
     let quasi_static = &r.simulation.rows;
     let dynamic = dynamic_to(system, &quasi_static[0].configuration, 130.0, 1e-3);
     assert_eq!(dynamic.len(), quasi_static.len());
-    let (deg, mm, force) = differences(system, quasi_static, &dynamic, 0.0..=120.0);
-    eprintln!("dynamic vs quasi-static 0–120°: {deg:.3}°, {mm:.3} mm, worst force {force:?}");
-    assert!(deg < 0.5 && mm < 0.2 && force.0 <= 0.0);
     let (deg, mm, force) = differences(system, quasi_static, &dynamic, 0.0..=130.0);
     eprintln!("dynamic vs quasi-static 0–130°: {deg:.3}°, {mm:.3} mm, worst force {force:?}");
-    assert!(deg < 0.6 && mm < 0.7 && force.0 < 6.0);
+    assert!(deg < 0.5 && mm < 0.2 && force.0 <= 0.0);
 }
 
 #[test]
