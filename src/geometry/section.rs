@@ -105,18 +105,23 @@ pub fn section(mesh: &TriMesh, plane: &Plane) -> Vec<Loop> {
     let mut links: HashMap<(u32, u32), Vec<(u32, u32)>> = HashMap::new();
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
     for tri in &mesh.triangles {
-        let mut ends = Vec::with_capacity(2);
+        if above(tri[0]) == above(tri[1]) && above(tri[1]) == above(tri[2]) {
+            continue;
+        }
+        // A straddling triangle has exactly two edges across the plane.
+        let mut ends = [(0, 0); 2];
+        let mut found = 0;
         for e in 0..3 {
             let (a, b) = (tri[e], tri[(e + 1) % 3]);
             if above(a) != above(b) {
-                ends.push(key(a, b));
+                ends[found] = key(a, b);
+                found += 1;
                 points.entry(key(a, b)).or_insert_with(|| crossing(a, b));
             }
         }
-        if let [p, q] = ends[..] {
-            links.entry(p).or_default().push(q);
-            links.entry(q).or_default().push(p);
-        }
+        let [p, q] = ends;
+        links.entry(p).or_default().push(q);
+        links.entry(q).or_default().push(p);
     }
     let mut keys: Vec<(u32, u32)> = points.keys().copied().collect();
     keys.sort_unstable();
