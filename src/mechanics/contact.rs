@@ -22,9 +22,11 @@
 //! Speed, none of it changing an answer: a sweep visits only the vertices inside the other
 //! mesh's bounding sphere (a kiddo k-d tree of each mesh's vertices), and of those projects only
 //! the ones inside its bounding box; [`ContactCache`] remembers which vertices were within
-//! reach at the last sweep and how far outside each was, so that after a small relative motion
-//! (a solver's next step) only the vertices that could have got inside are examined — the
-//! cache is kept while a bound on every vertex's motion stays under its margin; and each
+//! reach at the last sweep and, for each, how far outside it was at its last projection and
+//! where, so that after a small relative motion (a solver's next step) only the vertices that
+//! could have got inside since are projected — the distance to a surface changes no faster
+//! than the point moves — and the cache is kept while a bound on every vertex's motion since
+//! the sweep stays under its margin; and each
 //! projection starts from the triangle that answered for that vertex last time, whose distance
 //! bounds the hierarchy search (a point inside has every enclosing box at distance zero, so
 //! without a bound the search wanders). Tested: warm and cold caches agree bit for bit along a
@@ -142,29 +144,30 @@ impl ContactSurface {
         Some(projection)
     }
 
-    /// Depth (mm) of a point inside, searched to `search`: its distance to the nearest
-    /// surface point and the unit direction from the point to that surface point (`hint`: see
-    /// [`Self::project`]).
-    fn penetration(
-        &self,
-        p: &Point3<f64>,
-        search: f64,
-        hint: &mut u32,
-    ) -> Option<(f64, Vector3<f64>)> {
+    /// Where a point is, searched to `search` (`hint`: see [`Self::project`]): inside, with its
+    /// depth (the distance to the nearest surface point) and the unit direction to that point;
+    /// or outside, by at least a clearance.
+    fn penetration(&self, p: &Point3<f64>, search: f64, hint: &mut u32) -> Depth {
+        let beyond_search = Depth::Outside { clearance: search };
         let grow = Vector3::repeat(search);
         if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
-            return None;
+            return beyond_search;
         }
-        let proj = self.project(p, search, hint)?;
-        if !proj.is_inside {
-            return None;
-        }
+        let Some(proj) = self.project(p, search, hint) else {
+            return beyond_search;
+        };
         let to_surface = proj.point - Vector::new(p.x, p.y, p.z);
-        let depth = to_surface.length();
-        (depth > 0.0).then(|| {
-            let u = to_surface / depth;
-            (depth, Vector3::new(u.x, u.y, u.z))
-        })
+        let distance = to_surface.length();
+        if !proj.is_inside || distance == 0.0 {
+            return Depth::Outside {
+                clearance: distance,
+            };
+        }
+        let u = to_surface / distance;
+        Depth::Inside {
+            depth: distance,
+            toward_surface: Vector3::new(u.x, u.y, u.z),
+        }
     }
 
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
@@ -190,6 +193,16 @@ impl ContactSurface {
             false => None,
         }
     }
+}
+
+/// What [`ContactSurface::penetration`] found.
+enum Depth {
+    Inside {
+        depth: f64,
+        toward_surface: Vector3<f64>,
+    },
+    /// No nearer to the surface than `clearance` (mm); 0 on it.
+    Outside { clearance: f64 },
 }
 
 /// A body's pose and velocity in the world frame.
@@ -280,13 +293,19 @@ pub struct ContactCache {
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
     vertex: u32,
-    /// How far outside the other surface it was at the sweep (mm; 0 inside).
+    /// How far outside the other surface it was when last projected (mm; 0 inside), and where
+    /// it was then (the other surface's frame): the distance to a surface changes no faster
+    /// than the point moves, so it cannot be inside while it has moved less than that.
     clearance: f64,
+    at: Point3<f64>,
 }
 
 /// Relative motion (mm) that a candidate sweep covers: vertices outside the other surface by
-/// up to this much, or inside it up to the search depth plus this much, are candidates.
-const CACHE_MARGIN_MM: f64 = 0.5;
+/// up to this much, or inside it up to the search depth plus this much, are candidates. Since
+/// each candidate is re-projected only once it has moved as far as it was from the surface, a
+/// wide margin costs little between sweeps and saves sweeps: on lenhart2015 1 mm cut the
+/// passive flexion from 48.2 to 41.9 s against 0.5 mm (2 mm: 42.6 s), outputs byte-identical.
+const CACHE_MARGIN_MM: f64 = 1.0;
 
 impl ContactCache {
     /// A bound (mm) on how far any vertex that could now be within reach has moved relative to
@@ -358,22 +377,23 @@ fn reachable(
         .map(|n| n.item)
         .collect();
     near.sort_unstable();
-    let found: Vec<(Option<f64>, u32)> = near
+    let found: Vec<(Option<f64>, u32, Point3<f64>)> = near
         .par_iter()
         .map(|&v| {
             let mut hint = hints[v as usize];
             let p = into_from_from * from.mesh.vertices[v as usize];
             let clearance = into.within_reach(&p, search, CACHE_MARGIN_MM, &mut hint);
-            (clearance, hint)
+            (clearance, hint, p)
         })
         .collect();
     near.iter()
         .zip(found)
-        .filter_map(|(&v, (clearance, hint))| {
+        .filter_map(|(&v, (clearance, hint, at))| {
             hints[v as usize] = hint;
             clearance.map(|clearance| Candidate {
                 vertex: v,
                 clearance,
+                at,
             })
         })
         .collect()
@@ -431,27 +451,18 @@ pub fn evaluate_linearisable(
         cache.sweep(a, b, &b_from_a, params.search_mm);
     }
     let search = params.search_mm;
-    let then = cache.b_from_a.unwrap_or(b_from_a);
-    let (near_a, near_b) = (
-        near(&cache.candidates_a, a, &then, &b_from_a),
-        near(&cache.candidates_b, b, &then.inverse(), &b_from_a.inverse()),
-    );
     let mut hits = side_hits(
-        a,
-        state_a,
-        b,
-        state_b,
-        &near_a,
+        (a, state_a),
+        (b, state_b),
+        &mut cache.candidates_a,
         &mut cache.hints_a,
         search,
         true,
     );
     hits.extend(side_hits(
-        b,
-        state_b,
-        a,
-        state_a,
-        &near_b,
+        (b, state_b),
+        (a, state_a),
+        &mut cache.candidates_b,
         &mut cache.hints_b,
         search,
         false,
@@ -500,23 +511,20 @@ pub fn evaluate_linearised(
     forces(&hits, &frozen.groups, state_a, state_b, params)
 }
 
-/// The candidates that may be inside now: inside at the sweep, or nearer the other surface
-/// than they have since moved relative to it (`then`, `now`: the other body from this one).
-fn near(
-    candidates: &[Candidate],
-    from: &ContactSurface,
-    then: &Isometry3<f64>,
-    now: &Isometry3<f64>,
-) -> Vec<u32> {
+/// The candidates that may be inside now (indices): inside when last projected, or nearer the
+/// other surface then than they have since moved relative to it (`now`: the other body's frame
+/// from this one's).
+fn near(candidates: &[Candidate], from: &ContactSurface, now: &Isometry3<f64>) -> Vec<usize> {
     candidates
         .iter()
-        .filter(|c| {
+        .enumerate()
+        .filter(|(_, c)| {
             c.clearance == 0.0 || {
-                let p = from.mesh.vertices[c.vertex as usize];
-                c.clearance <= (now * p - then * p).norm() + 1e-9
+                let p = now * from.mesh.vertices[c.vertex as usize];
+                c.clearance <= (p - c.at).norm() + 1e-9
             }
         })
-        .map(|c| c.vertex)
+        .map(|(i, _)| i)
         .collect()
 }
 
@@ -609,40 +617,47 @@ fn hit(
     }
 }
 
-/// The `candidates` of `from` that lie inside `into`; each one's triangle hint is updated to
-/// its new answer. `on_a` says whether `from` is A; normals are turned to give the direction
-/// of the force on A.
-#[allow(clippy::too_many_arguments)]
+/// The hits of the `candidates` of `from` that may be inside `into` (see [`near`]); each one
+/// projected gets its clearance and triangle hint updated. `on_a` says whether `from` is A;
+/// normals are turned to give the direction of the force on A.
 fn side_hits(
-    from: &ContactSurface,
-    state_from: &BodyState,
-    into: &ContactSurface,
-    state_into: &BodyState,
-    candidates: &[u32],
+    (from, state_from): (&ContactSurface, &BodyState),
+    (into, state_into): (&ContactSurface, &BodyState),
+    candidates: &mut [Candidate],
     hints: &mut [u32],
     search: f64,
     on_a: bool,
 ) -> Vec<Hit> {
     let into_from_from = state_into.world_from_body.inverse() * state_from.world_from_body;
-    let found: Vec<(Option<Hit>, u32)> = candidates
+    let which = near(candidates, from, &into_from_from);
+    let found: Vec<(Option<Hit>, u32, f64, Point3<f64>)> = which
         .par_iter()
-        .map(|&v| {
+        .map(|&i| {
+            let v = candidates[i].vertex;
             let p = from.mesh.vertices[v as usize];
             let q = into_from_from * p;
             let mut hint = hints[v as usize];
-            let hit = into
-                .penetration(&q, search, &mut hint)
-                .map(|(depth, toward_surface)| {
-                    hit(from, state_from, v, p, depth, on_a, q, toward_surface)
-                });
-            (hit, hint)
+            let (hit, clearance) = match into.penetration(&q, search, &mut hint) {
+                Depth::Inside {
+                    depth,
+                    toward_surface,
+                } => (
+                    Some(hit(from, state_from, v, p, depth, on_a, q, toward_surface)),
+                    0.0,
+                ),
+                Depth::Outside { clearance } => (None, clearance),
+            };
+            (hit, hint, clearance, q)
         })
         .collect();
-    candidates
+    which
         .iter()
         .zip(found)
-        .filter_map(|(&v, (hit, triangle))| {
-            hints[v as usize] = triangle;
+        .filter_map(|(&i, (hit, hint, clearance, at))| {
+            let c = &mut candidates[i];
+            hints[c.vertex as usize] = hint;
+            c.clearance = clearance;
+            c.at = at;
             hit
         })
         .collect()
