@@ -115,6 +115,7 @@ fn outputs_cover_0_to_130_degrees_every_degree() {
         "assessment.json",
         "calibration.json",
         "slack_lengths.csv",
+        "poses.csv",
         "sanity.json",
     ] {
         assert!(r.out.join(f).is_file(), "{f}");
@@ -194,6 +195,55 @@ fn the_report_links_every_picture_and_needs_no_network() {
         assert!(html.contains(section), "{section}");
     }
     assert!(!html.contains("<script") && !html.contains("http://") && !html.contains("https://"));
+}
+
+/// `poses.csv` holds every body's pose at every output angle. Read back by `kneeprep
+/// kinematics` — each bone's body frame being FemCS at extension, so scanner ← body is
+/// scanner ← FemCS — it gives the run's own `kinematics.csv` to the tables' precision (that
+/// command writes 4 decimals).
+#[test]
+fn the_pose_table_gives_back_the_kinematics() {
+    let r = run();
+    let dir = common::temp_dir("poses");
+    let frames = r.out.join("frames.json");
+    let (_, femcs, _) = kneeprep::pipeline::kinematics::read_frames(&frames).unwrap();
+    let m = femcs.scanner_from_frame().to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|i| (0..4).map(|j| m[(i, j)]).collect())
+        .collect();
+    let bodies = serde_json::json!({ "femur": rows, "tibia": rows });
+    std::fs::write(dir.join("bodies.json"), bodies.to_string()).unwrap();
+    let (header, poses) = csv(&r.out.join("poses.csv"));
+    assert_eq!(header[0], "time");
+    let body_count = r.stage.model.bodies.len();
+    assert_eq!(header.len(), 1 + 16 * body_count);
+    assert_eq!(poses.len(), 131);
+    let (code, _, stderr) = common::kneeprep(&[
+        "kinematics",
+        r.out.join("poses.csv").to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--bodies",
+        dir.join("bodies.json").to_str().unwrap(),
+        "--femur-body",
+        "femur",
+        "--tibia-body",
+        "tibia",
+        "--pose-unit",
+        "mm",
+        "--out",
+        dir.join("kinematics.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let (_, back) = csv(&dir.join("kinematics.csv"));
+    let (_, run_rows) = csv(&r.out.join("kinematics.csv"));
+    assert_eq!(back.len(), run_rows.len());
+    for (a, b) in back.iter().zip(&run_rows) {
+        for k in 0..6 {
+            // `kneeprep kinematics` writes 4 decimals, the run 6.
+            assert!((a[k] - b[k]).abs() <= 6e-5, "column {k}: {a:?} vs {b:?}");
+        }
+    }
 }
 
 #[test]

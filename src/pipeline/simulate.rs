@@ -201,6 +201,10 @@ pub fn run(
     write_text(&file("fiber_forces"), &fibre_csv(&system, &rows))?;
     write_text(&file("contact_forces"), &contact_csv(&system, &rows))?;
     write_text(&file("convergence"), &convergence_csv(&rows))?;
+    write_text(
+        &file("poses"),
+        &poses_csv(&system, &rows, options.rate_deg_per_s),
+    )?;
     write_plots(&system, &rows, &calibration, out_dir, suffix)?;
     let sanity = sanity(&system, &rows);
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
@@ -367,6 +371,33 @@ fn slack_lengths_csv(system: &System, extension: &[f64], slack: &[f64]) -> Strin
             slack[i],
             100.0 * slack[i] / extension[i]
         );
+    }
+    s
+}
+
+/// `poses.csv`: per output angle the time (s, flexing at `rate_deg_per_s`) and every body's
+/// pose, world ← body as a 4×4 row by row (mm; both frames FemCS at extension, in which the
+/// meshes of `model/` are given) — the table `kneeprep kinematics` reads, and with those
+/// meshes enough to animate the run.
+fn poses_csv(system: &System, rows: &[FlexionRow], rate_deg_per_s: f64) -> String {
+    let mut s = String::from("time");
+    for body in &system.model.bodies {
+        for (i, j) in (1..=4).flat_map(|i| (1..=4).map(move |j| (i, j))) {
+            let _ = write!(s, ",{}_T{i}{j}", body.name);
+        }
+    }
+    s.push('\n');
+    for r in rows {
+        let _ = write!(s, "{:.6}", r.flexion_deg / rate_deg_per_s);
+        for pose in system.poses(&r.configuration) {
+            let m = pose.to_homogeneous();
+            for i in 0..4 {
+                for j in 0..4 {
+                    let _ = write!(s, ",{:.9}", m[(i, j)]);
+                }
+            }
+        }
+        s.push('\n');
     }
     s
 }
