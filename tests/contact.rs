@@ -252,6 +252,31 @@ fn linearised_contact_follows_small_motions_to_first_order() {
     }
 }
 
+/// Evaluates A at `state_a` against B at rest with the `warm` cache and with a cold one,
+/// requires bit-for-bit equal forces and depths, and says whether they touch.
+fn warm_is_cold(
+    a: &ContactSurface,
+    state_a: &BodyState,
+    b: &ContactSurface,
+    warm: &mut ContactCache,
+    step: usize,
+) -> bool {
+    let params = ContactParams::protocol(250.0);
+    let state_b = at(0.0, 0.0, 0.0);
+    let cold = evaluate(
+        a,
+        state_a,
+        b,
+        &state_b,
+        &params,
+        &mut ContactCache::default(),
+    );
+    let cached = evaluate(a, state_a, b, &state_b, &params, warm);
+    assert_eq!(cached.force_on_a, cold.force_on_a, "step {step}");
+    assert_eq!(cached.depths, cold.depths, "step {step}");
+    cold.force_on_a != [0.0; 3]
+}
+
 /// The candidate cache is an optimisation only: along a path with re-sweeps (a rotation about
 /// an axis 40 mm away, as the femur turns about the TEA), one warm cache gives bit for bit the
 /// forces and depths a cold cache gives at every pose. Fails if the cache outlives its margin.
@@ -261,7 +286,6 @@ fn a_warm_cache_gives_the_cold_answer_along_a_path() {
     // B's frame origin at A's start, its sphere 40 mm away: the pair overlaps by 0.5 mm all
     // along A's arc about B's centre.
     let b = ContactSurface::new(icosphere(Point3::new(0.0, 0.0, 40.0), 30.5, 4)).unwrap();
-    let params = ContactParams::protocol(250.0);
     let pivot = Translation3::new(0.0, 0.0, 40.0);
     let mut warm = ContactCache::default();
     let mut poses_in_contact = 0;
@@ -271,19 +295,42 @@ fn a_warm_cache_gives_the_cold_answer_along_a_path() {
         let wobble = Translation3::new(0.0, 0.02 * (step as f64 * 0.7).sin(), 0.0);
         let pose = wobble * pivot * turn * pivot.inverse();
         let state_a = BodyState::at_rest(pose);
-        let state_b = at(0.0, 0.0, 0.0);
-        let cold = evaluate(
-            &a,
-            &state_a,
-            &b,
-            &state_b,
-            &params,
-            &mut ContactCache::default(),
-        );
-        let cached = evaluate(&a, &state_a, &b, &state_b, &params, &mut warm);
-        assert_eq!(cached.force_on_a, cold.force_on_a, "step {step}");
-        assert_eq!(cached.depths, cold.depths, "step {step}");
-        poses_in_contact += usize::from(cold.force_on_a != [0.0; 3]);
+        poses_in_contact += usize::from(warm_is_cold(&a, &state_a, &b, &mut warm, step));
     }
     assert_eq!(poses_in_contact, 100, "in contact at every pose");
+}
+
+/// A sphere closing in on a plate from 5 mm below it to 1.9 mm into it, 0.15 mm and 0.1° a
+/// pose: many sweeps, and most of the sphere's vertices inside the plate's bounding sphere
+/// yet far from the plate, so each sweep passes by the ones an earlier one found far out of
+/// reach. The warm cache must give the cold answer at every pose (it fails if a vertex is
+/// passed by once it could have come within reach: tried by loosening that rule by 2 mm).
+#[test]
+fn a_warm_cache_gives_the_cold_answer_as_two_bodies_close_in() {
+    let a = ContactSurface::new(icosphere(Point3::origin(), 10.0, 4)).unwrap();
+    let b = ContactSurface::new(cuboid(
+        Point3::new(-20.0, -20.0, 15.0),
+        Point3::new(20.0, 20.0, 19.0),
+    ))
+    .unwrap();
+    let mut warm = ContactCache::default();
+    let (mut apart, mut touching) = (0, 0);
+    for step in 0..46 {
+        let turn = nalgebra::UnitQuaternion::from_axis_angle(
+            &Vector3::x_axis(),
+            0.1f64.to_radians() * step as f64,
+        );
+        let pose =
+            nalgebra::Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.15 * step as f64), turn);
+        let state_a = BodyState::at_rest(pose);
+        if warm_is_cold(&a, &state_a, &b, &mut warm, step) {
+            touching += 1;
+        } else {
+            apart += 1;
+        }
+    }
+    assert!(
+        apart > 20 && touching > 10,
+        "{apart} apart, {touching} touching"
+    );
 }

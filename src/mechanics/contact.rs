@@ -26,7 +26,9 @@
 //! where, so that after a small relative motion (a solver's next step) only the vertices that
 //! could have got inside since are projected — the distance to a surface changes no faster
 //! than the point moves — and the cache is kept while a bound on every vertex's motion since
-//! the sweep stays under its margin; and each
+//! the sweep stays under its margin; a sweep passes by, on the same argument, the vertices an
+//! earlier sweep found far out of reach (looking 3 mm beyond the reach to know how far); and
+//! each
 //! projection starts from the triangle that answered for that vertex last time, whose distance
 //! bounds the hierarchy search (a point inside has every enclosing box at distance zero, so
 //! without a bound the search wanders). Tested: warm and cold caches agree bit for bit along a
@@ -172,28 +174,86 @@ impl ContactSurface {
 
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
     /// than `search + margin`, or outside by no more than `margin` — and if so its clearance
-    /// (how far outside it is, 0 inside; `hint`: see [`Self::project`]).
+    /// (how far outside it is, 0 inside); if not, what is known of its distance, for a later
+    /// sweep to pass it by (`hint`: see [`Self::project`]).
     fn within_reach(
         &self,
         p: &Point3<f64>,
         search: f64,
         margin: f64,
         hint: &mut u32,
-    ) -> Option<f64> {
+    ) -> Result<f64, Far> {
         let reach = search + margin;
-        let grow = Vector3::repeat(margin);
-        if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
-            return None;
+        let outside_box = (0..3)
+            .map(|a| (self.lo[a] - p[a]).max(p[a] - self.hi[a]).max(0.0))
+            .fold(0.0, |s: f64, d| s + d * d)
+            .sqrt();
+        if outside_box > margin {
+            return Err(Far {
+                at: *p,
+                distance: outside_box,
+                inside: Some(false),
+            });
         }
-        let proj = self.project(p, reach, hint)?;
+        let look = reach + FAR_LOOK_MM;
+        let Some(proj) = self.project(p, look, hint) else {
+            return Err(Far {
+                at: *p,
+                distance: look,
+                inside: None,
+            });
+        };
         let distance = (proj.point - Vector::new(p.x, p.y, p.z)).length();
         match proj.is_inside {
-            true => Some(0.0),
-            false if distance <= margin => Some(distance),
-            false => None,
+            true if distance <= reach => Ok(0.0),
+            false if distance <= margin => Ok(distance),
+            inside => Err(Far {
+                at: *p,
+                distance,
+                inside: Some(inside),
+            }),
         }
     }
 }
+
+/// What a sweep learnt of a vertex that was not within reach: its position then (the other
+/// surface's frame), a lower bound on its distance to that surface and, when known, on which
+/// side it was. The distance to a surface changes no faster than the point moves, so a later
+/// sweep can pass the vertex by while it has moved less than that distance minus the reach
+/// of its side ([`Far::still_out_of_reach`]).
+#[derive(Debug, Clone, Copy)]
+struct Far {
+    at: Point3<f64>,
+    distance: f64,
+    inside: Option<bool>,
+}
+
+impl Default for Far {
+    /// Knows nothing: never passed by.
+    fn default() -> Self {
+        Self {
+            at: Point3::origin(),
+            distance: 0.0,
+            inside: None,
+        }
+    }
+}
+
+impl Far {
+    /// Whether a point now at `p` is still out of reach: outside by more than `margin`, or
+    /// (when its side is not known, or inside) more than `search + margin` from the surface.
+    fn still_out_of_reach(&self, p: &Point3<f64>, search: f64, margin: f64) -> bool {
+        let reach = match self.inside {
+            Some(false) => margin,
+            _ => search + margin,
+        };
+        self.distance - (p - self.at).norm() > reach
+    }
+}
+
+/// How much farther than the reach a sweep looks for the surface, so that a vertex out of
+/// reach is known to be out by that much and passed by at the next sweeps (mm).
+const FAR_LOOK_MM: f64 = 3.0;
 
 /// What [`ContactSurface::penetration`] found.
 enum Depth {
@@ -287,6 +347,9 @@ pub struct ContactCache {
     /// projected, `u32::MAX` if never: a search hint only (see [`ContactSurface::project`]).
     hints_a: Vec<u32>,
     hints_b: Vec<u32>,
+    /// Per vertex of A (of B), what the last sweep that found it out of reach learnt.
+    far_a: Vec<Far>,
+    far_b: Vec<Far>,
 }
 
 /// A vertex within reach of the other surface at the sweep.
@@ -347,8 +410,8 @@ impl ContactCache {
         search: f64,
     ) {
         let a_from_b = b_from_a.inverse();
-        self.candidates_a = reachable(a, b, b_from_a, search, &mut self.hints_a);
-        self.candidates_b = reachable(b, a, &a_from_b, search, &mut self.hints_b);
+        self.candidates_a = reachable(a, b, b_from_a, search, &mut self.hints_a, &mut self.far_a);
+        self.candidates_b = reachable(b, a, &a_from_b, search, &mut self.hints_b, &mut self.far_b);
         self.b_from_a = Some(*b_from_a);
     }
 }
@@ -361,8 +424,10 @@ fn reachable(
     into_from_from: &Isometry3<f64>,
     search: f64,
     hints: &mut Vec<u32>,
+    far: &mut Vec<Far>,
 ) -> Vec<Candidate> {
     hints.resize(from.mesh.vertices.len(), u32::MAX);
+    far.resize(from.mesh.vertices.len(), Far::default());
     // A point within reach is inside `into` or within the margin of it, so within `into`'s
     // bounding sphere grown by the margin; in vertex order, as a full scan would list them.
     let centre = into_from_from.inverse() * into.centre;
@@ -377,12 +442,17 @@ fn reachable(
         .map(|n| n.item)
         .collect();
     near.sort_unstable();
-    let found: Vec<(Option<f64>, u32, Point3<f64>)> = near
+    let found: Vec<(Result<f64, Far>, u32, Point3<f64>)> = near
         .par_iter()
         .map(|&v| {
             let mut hint = hints[v as usize];
             let p = into_from_from * from.mesh.vertices[v as usize];
-            let clearance = into.within_reach(&p, search, CACHE_MARGIN_MM, &mut hint);
+            let known = far[v as usize];
+            let clearance = if known.still_out_of_reach(&p, search, CACHE_MARGIN_MM) {
+                Err(known)
+            } else {
+                into.within_reach(&p, search, CACHE_MARGIN_MM, &mut hint)
+            };
             (clearance, hint, p)
         })
         .collect();
@@ -390,11 +460,20 @@ fn reachable(
         .zip(found)
         .filter_map(|(&v, (clearance, hint, at))| {
             hints[v as usize] = hint;
-            clearance.map(|clearance| Candidate {
-                vertex: v,
-                clearance,
-                at,
-            })
+            match clearance {
+                Ok(clearance) => {
+                    far[v as usize] = Far::default();
+                    Some(Candidate {
+                        vertex: v,
+                        clearance,
+                        at,
+                    })
+                }
+                Err(known) => {
+                    far[v as usize] = known;
+                    None
+                }
+            }
         })
         .collect()
 }
