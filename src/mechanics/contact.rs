@@ -21,18 +21,17 @@
 //!
 //! Speed, none of it changing an answer: a sweep visits only the vertices inside the other
 //! mesh's bounding sphere (a kiddo k-d tree of each mesh's vertices), and of those projects only
-//! the ones inside its bounding box; [`ContactCache`] remembers which vertices were within
+//! the ones within the margin of its bounding box; [`ContactCache`] remembers which vertices were within
 //! reach at the last sweep and, for each, how far outside it was at its last projection and
 //! where, so that after a small relative motion (a solver's next step) only the vertices that
 //! could have got inside since are projected — the distance to a surface changes no faster
 //! than the point moves — and the cache is kept while a bound on every vertex's motion since
 //! the sweep stays under its margin; a sweep passes by, on the same argument, the vertices an
 //! earlier sweep found far out of reach (looking 3 mm beyond the reach to know how far); and
-//! each
-//! projection starts from the triangle that answered for that vertex last time, whose distance
-//! bounds the hierarchy search (a point inside has every enclosing box at distance zero, so
-//! without a bound the search wanders). Tested: warm and cold caches agree bit for bit along a
-//! path, hinted and unhinted projections agree.
+//! each projection starts from the triangle that answered for that vertex last time, whose
+//! distance bounds the hierarchy search (a point inside has every enclosing box at distance
+//! zero, so without a bound the search wanders). Tested: warm and cold caches agree bit for bit
+//! along a path and as two bodies close in; hinted and unhinted projections agree.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Vector3};
