@@ -16,6 +16,7 @@
 //!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
 //!   smallest allowed size exceeded the error tolerance on the way to it);
+//! - `poses.csv`: `time` (s) and every body's pose as `<body>_T11 … <body>_T44` (mm);
 //! - `sanity.json`: the physiological checks of the run, measured.
 //!
 //! A calibration that misses a target stops the run (after `calibration.json` is written)
