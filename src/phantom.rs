@@ -192,9 +192,10 @@ fn epicondyle_bumps(d: &Dimensions) -> [Vector3<f64>; 2] {
 }
 
 /// The distal femoral metaphysis: an ellipsoid above the condyles, set anterior enough that
-/// the posterior condyles stand proud of it behind, as on a real femur — the tibial plateau
-/// has to pass there in deep flexion (at 130° its rim is some 20 mm above the condyles'
-/// centres), and a metaphysis flush with the condyles blocked the phantom from about 100°.
+/// the posterior condyles stand proud of it behind, as on a real femur — the tibial plateau's
+/// rim passes there in deep flexion (at 130° some 20 mm above the condyles' centres). With
+/// the metaphysis flush with the condyles and cartilage on their distal caps only, the
+/// phantom's femur met the tibial bone from about 100° of flexion.
 const METAPHYSIS_CENTRE: Vector3<f64> = Vector3::new(0.0, 2.0, 14.0);
 const METAPHYSIS_SEMI_AXES: Vector3<f64> = Vector3::new(38.0, 18.0, 22.0);
 
