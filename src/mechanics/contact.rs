@@ -149,13 +149,14 @@ impl ContactSurface {
     /// depth (the distance to the nearest surface point) and the unit direction to that point;
     /// or outside, by at least a clearance.
     fn penetration(&self, p: &Point3<f64>, search: f64, hint: &mut u32) -> Depth {
-        let beyond_search = Depth::Outside { clearance: search };
-        let grow = Vector3::repeat(search);
-        if (0..3).any(|a| p[a] < self.lo[a] - grow[a] || p[a] > self.hi[a] + grow[a]) {
-            return beyond_search;
+        let outside_box = self.distance_to_bounds(p);
+        if outside_box > search {
+            return Depth::Outside {
+                clearance: outside_box,
+            };
         }
         let Some(proj) = self.project(p, search, hint) else {
-            return beyond_search;
+            return Depth::Outside { clearance: search };
         };
         let to_surface = proj.point - Vector::new(p.x, p.y, p.z);
         let distance = to_surface.length();
@@ -171,6 +172,15 @@ impl ContactSurface {
         }
     }
 
+    /// The distance (mm) from `p` to the mesh's bounding box, 0 inside it: a lower bound on its
+    /// distance to the surface.
+    fn distance_to_bounds(&self, p: &Point3<f64>) -> f64 {
+        (0..3)
+            .map(|a| (self.lo[a] - p[a]).max(p[a] - self.hi[a]).max(0.0))
+            .fold(0.0, |s: f64, d| s + d * d)
+            .sqrt()
+    }
+
     /// Whether a point could be inside after a motion of up to `margin` — inside and no deeper
     /// than `search + margin`, or outside by no more than `margin` — and if so its clearance
     /// (how far outside it is, 0 inside); if not, what is known of its distance, for a later
@@ -183,10 +193,7 @@ impl ContactSurface {
         hint: &mut u32,
     ) -> Result<f64, Far> {
         let reach = search + margin;
-        let outside_box = (0..3)
-            .map(|a| (self.lo[a] - p[a]).max(p[a] - self.hi[a]).max(0.0))
-            .fold(0.0, |s: f64, d| s + d * d)
-            .sqrt();
+        let outside_box = self.distance_to_bounds(p);
         if outside_box > margin {
             return Err(Far {
                 at: *p,
@@ -246,8 +253,15 @@ impl Far {
             Some(false) => margin,
             _ => search + margin,
         };
-        self.distance - (p - self.at).norm() > reach
+        still_farther(&self.at, self.distance, p, reach)
     }
+}
+
+/// Whether a point once at `at`, then at least `distance` from a surface, is now at `p` still
+/// farther than `reach` from it: the distance to a surface changes no faster than the point
+/// moves.
+fn still_farther(at: &Point3<f64>, distance: f64, p: &Point3<f64>, reach: f64) -> bool {
+    distance - (p - at).norm() > reach
 }
 
 /// How much farther than the reach a sweep looks for the surface, so that a vertex out of
@@ -597,10 +611,9 @@ fn near(candidates: &[Candidate], from: &ContactSurface, now: &Isometry3<f64>) -
         .iter()
         .enumerate()
         .filter(|(_, c)| {
-            c.clearance == 0.0 || {
-                let p = now * from.mesh.vertices[c.vertex as usize];
-                c.clearance <= (p - c.at).norm() + 1e-9
-            }
+            // 1e-9 mm: the same point transformed twice may round differently.
+            let p = now * from.mesh.vertices[c.vertex as usize];
+            !still_farther(&c.at, c.clearance, &p, 1e-9)
         })
         .map(|(i, _)| i)
         .collect()
