@@ -370,6 +370,61 @@ fn physiological_checks() {
     );
 }
 
+/// Where the femur bears on the tibia (`contact_points.csv`, TibCS): at every angle each
+/// plateau's centre of pressure lies on that plateau's cartilage disc — 13 mm in radius, its
+/// centre 20 mm medial or lateral of the TibCS origin on the phantom — within 1 mm, as the
+/// frames are found from the images; both plateaus bear it up to 120° at least; and
+/// `sanity.json`'s rollback figures are the table's, of the opposite sign to the tibia's
+/// Grood–Suntay anterior translation over 0–90° (the femur rolls back as the tibia moves
+/// forward under it). Measured: at most 12.4 mm (medial) and 11.6 mm (lateral) from the disc
+/// centres; by 90° the medial point has moved 12.6 mm
+/// posteriorly, the lateral one 9.5 mm; at 130° the femur has lifted off the medial plateau
+/// (the bone guard carries 620 N there).
+#[test]
+fn each_plateau_bears_the_femur_on_its_cartilage() {
+    let r = run();
+    let text = std::fs::read_to_string(r.out.join("contact_points.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "flexion_deg,medial_anterior_mm,medial_lateral_mm,lateral_anterior_mm,lateral_lateral_mm"
+    );
+    let rows: Vec<Vec<Option<f64>>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().ok()).collect())
+        .collect();
+    assert_eq!(rows.len(), 131);
+    for row in &rows {
+        for (side, disc_centre) in [(1, -20.0), (3, 20.0)] {
+            let (Some(anterior), Some(lateral)) = (row[side], row[side + 1]) else {
+                assert!(
+                    row[0] > Some(120.0),
+                    "a plateau carries no force at {row:?}"
+                );
+                continue;
+            };
+            let off = (anterior * anterior + (lateral - disc_centre).powi(2)).sqrt();
+            assert!(off <= 14.0, "{off} mm off the disc centre at {:?}", row);
+        }
+    }
+    let s = &r.simulation.sanity;
+    for (change, side) in [
+        (s.medial_contact_anterior_change_0_90_mm, 1),
+        (s.lateral_contact_anterior_change_0_90_mm, 3),
+    ] {
+        let expected = rows[90][side].unwrap() - rows[0][side].unwrap();
+        assert!(
+            (change.unwrap() - expected).abs() < 1e-5,
+            "{change:?} vs {expected}"
+        );
+        let tibia_forward = r.simulation.rows[90].coordinates.anterior_mm
+            - r.simulation.rows[0].coordinates.anterior_mm;
+        assert!(
+            tibia_forward > 5.0 && expected < -5.0,
+            "tibia {tibia_forward} mm forward, contact {expected} mm"
+        );
+    }
+}
+
 /// Rebuild the calibrated system of the run for the solver-level tests.
 fn calibrated_system() -> (System, kneeprep::simulate::system::Configuration) {
     let r = run();

@@ -16,6 +16,9 @@
 //!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
 //!   smallest allowed size exceeded the error tolerance on the way to it);
+//! - `contact_points.csv`: where the femur bears on each plateau, the medial and lateral
+//!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
+//!   anterior positive on either side; empty while a plateau carries no force);
 //! - `poses.csv`: `time` (s) and every body's pose as `<body>_T11 … <body>_T44` (mm);
 //! - `sanity.json`: the physiological checks of the run, measured.
 //!
@@ -202,6 +205,7 @@ pub fn run(
     write_text(&file("fiber_forces"), &fibre_csv(&system, &rows))?;
     write_text(&file("contact_forces"), &contact_csv(&system, &rows))?;
     write_text(&file("convergence"), &convergence_csv(&rows))?;
+    write_text(&file("contact_points"), &contact_points_csv(&system, &rows))?;
     write_text(
         &file("poses"),
         &poses_csv(&system, &rows, options.rate_deg_per_s),
@@ -481,6 +485,25 @@ fn contact_csv(system: &System, rows: &[FlexionRow]) -> String {
     s
 }
 
+fn contact_points_csv(system: &System, rows: &[FlexionRow]) -> String {
+    let mut s = String::from(
+        "flexion_deg,medial_anterior_mm,medial_lateral_mm,lateral_anterior_mm,lateral_lateral_mm\n",
+    );
+    for r in rows {
+        let _ = write!(s, "{}", r.flexion_deg);
+        for point in flexion::tibiofemoral_contact_points(system, r) {
+            match point {
+                Some([ap, ml]) => {
+                    let _ = write!(s, ",{ap:.6},{ml:.6}");
+                }
+                None => s.push_str(",,"),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
 fn convergence_csv(rows: &[FlexionRow]) -> String {
     let mut s = String::from(
         "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,increment_deg,last_newton_step,noise_limited\n",
@@ -520,6 +543,12 @@ pub struct Sanity {
     pub pcl_end_n: f64,
     /// Largest MPC or LPC fibre force above 31° (N).
     pub capsule_above_31_n: f64,
+    /// How far the medial and the lateral tibiofemoral centre of pressure moved anteriorly on
+    /// the tibia from extension to 90° (mm, TibCS; negative: the femur rolled back); `None`
+    /// when that plateau carries no force at either angle. Internal rotation with flexion
+    /// needs the lateral one to roll back farther.
+    pub medial_contact_anterior_change_0_90_mm: Option<f64>,
+    pub lateral_contact_anterior_change_0_90_mm: Option<f64>,
 }
 
 /// Measure the sanity checks on `rows`.
@@ -585,6 +614,9 @@ pub fn sanity(system: &System, rows: &[FlexionRow]) -> Sanity {
         .flat_map(|r| capsule.iter().map(|&i| r.evaluation.fibre_tension_n[i]))
         .fold(0.0, f64::max);
     let last = rows.last().expect("rows");
+    let [start, at_90] =
+        [&rows[0], near(90.0)].map(|r| flexion::tibiofemoral_contact_points(system, r));
+    let anterior_change = |side: usize| Some(at_90[side]?[0] - start[side]?[0]);
     Sanity {
         max_cartilage_penetration_mm: deepest,
         max_cartilage_penetration_at_deg: deepest_at,
@@ -597,5 +629,7 @@ pub fn sanity(system: &System, rows: &[FlexionRow]) -> Sanity {
         pcl_at_30_n: structure(near(30.0), "PCL"),
         pcl_end_n: structure(last, "PCL"),
         capsule_above_31_n: capsule_above,
+        medial_contact_anterior_change_0_90_mm: anterior_change(0),
+        lateral_contact_anterior_change_0_90_mm: anterior_change(1),
     }
 }

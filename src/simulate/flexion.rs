@@ -228,6 +228,39 @@ pub fn structure_forces(system: &System, evaluation: &Evaluation) -> Vec<(String
         .collect()
 }
 
+/// Where the femur bears on each tibial plateau at `row`: the centre of pressure of the medial
+/// and of the lateral tibiofemoral contacts (their pairs' centres weighted by force), in TibCS
+/// as (anterior, lateral) mm — anterior positive on either side, lateral along TibCS Y. A
+/// contact point moving posteriorly with flexion is the femur rolling back on that plateau;
+/// the lateral one rolling back farther than the medial is what turns the tibia internally.
+/// `None` for a plateau carrying no force.
+pub fn tibiofemoral_contact_points(system: &System, row: &FlexionRow) -> [Option<[f64; 2]>; 2] {
+    use crate::model::ContactKind;
+    let world_from_tibcs =
+        System::tibia_pose(&row.configuration.tibia) * system.model.joints.femcs_from_tibcs();
+    let anterior_sign = match system.model.side {
+        crate::config::Side::Left => 1.0,
+        crate::config::Side::Right => -1.0,
+    };
+    ["medial", "lateral"].map(|side| {
+        let (mut weight, mut sum) = (0.0, nalgebra::Vector3::zeros());
+        for (i, c) in system.model.contacts.iter().enumerate() {
+            if c.kind != ContactKind::Tibiofemoral || c.side.as_deref() != Some(side) {
+                continue;
+            }
+            if let Some(p) = row.evaluation.contact_point_mm[i] {
+                let f = row.evaluation.contact_force_n[i];
+                weight += f;
+                sum += p.coords * f;
+            }
+        }
+        (weight > 0.0).then(|| {
+            let p = world_from_tibcs.inverse() * nalgebra::Point3::from(sum / weight);
+            [anterior_sign * p.z, p.y]
+        })
+    })
+}
+
 /// Contact force totals by group: medial and lateral tibiofemoral, each meniscus (its wedges'
 /// pairs with the femoral cartilage), the bone guard.
 pub fn contact_groups(system: &System, evaluation: &Evaluation) -> Vec<(&'static str, f64)> {

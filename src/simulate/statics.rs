@@ -451,7 +451,9 @@ pub fn solve_with_step(
             mu *= 10.0;
         }
         if !accepted && stale {
-            // The reused Jacobian could not make progress: a fresh one next.
+            // The reused Jacobian could not make progress: a fresh one next, from the
+            // evaluation already made at this point.
+            at_c = Some((r_undamped, evaluation, linearisation));
             continue;
         }
         if !accepted && used == ContactDerivative::Frozen {

@@ -186,8 +186,23 @@ pub struct Evaluation {
     /// Magnitude of each contact pair's force (N) and its deepest patch (mm).
     pub contact_force_n: Vec<f64>,
     pub contact_depth_mm: Vec<f64>,
+    /// Each contact pair's centre of pressure (world frame, mm): its patches' points weighted
+    /// by their forces; `None` while it carries no force.
+    pub contact_point_mm: Vec<Option<Point3<f64>>>,
     /// Net wrench on each body.
     pub body_wrench: Vec<Wrench>,
+}
+
+/// The force-weighted mean of the patches' points; `None` when they carry no force.
+fn centre_of_pressure(patches: &[contact::Patch]) -> Option<Point3<f64>> {
+    let total: f64 = patches.iter().map(|p| p.force_n).sum();
+    (total > 0.0).then(|| {
+        Point3::from(
+            patches.iter().fold(Vector3::zeros(), |a, p| {
+                a + Vector3::from(p.point_mm) * p.force_n
+            }) / total,
+        )
+    })
 }
 
 /// A configuration: the prescribed flexion and the free coordinates.
@@ -517,6 +532,7 @@ impl System {
                     .iter()
                     .map(|p| p.depth_mm)
                     .fold(0.0, f64::max);
+                out.contact_point_mm[*index] = centre_of_pressure(&result.patches);
                 (vec![(*a, on_a), (*b, on_a.negate())], linearisation)
             }
             Element::Load => {
@@ -546,6 +562,7 @@ impl System {
             fibre_length_mm: vec![0.0; self.model.fibres.len()],
             contact_force_n: vec![0.0; self.model.contacts.len()],
             contact_depth_mm: vec![0.0; self.model.contacts.len()],
+            contact_point_mm: vec![None; self.model.contacts.len()],
             body_wrench: vec![Wrench::default(); self.model.bodies.len()],
         }
     }
@@ -580,6 +597,7 @@ impl System {
                 Element::Contact { index, .. } => {
                     evaluation.contact_force_n[*index] = out.contact_force_n[*index];
                     evaluation.contact_depth_mm[*index] = out.contact_depth_mm[*index];
+                    evaluation.contact_point_mm[*index] = out.contact_point_mm[*index];
                     if let Some(l) = linearisation {
                         contacts[*index] = l;
                     }
@@ -1013,4 +1031,30 @@ fn line_force(
         length,
         -on_a,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn patch(force_n: f64, point_mm: [f64; 3]) -> contact::Patch {
+        contact::Patch {
+            depth_mm: 0.1,
+            depth_rate_mm_per_s: 0.0,
+            force_n,
+            stiffness_n_per_mm: 1.0,
+            point_mm,
+            normal_on_a: [0.0, 0.0, 1.0],
+            vertices: 3,
+        }
+    }
+
+    #[test]
+    fn the_centre_of_pressure_weights_the_patches_by_force() {
+        let p = centre_of_pressure(&[patch(3.0, [0.0, 0.0, 0.0]), patch(1.0, [4.0, 8.0, -4.0])])
+            .unwrap();
+        assert!((p - Point3::new(1.0, 2.0, -1.0)).norm() < 1e-12, "{p}");
+        assert_eq!(centre_of_pressure(&[patch(0.0, [1.0, 1.0, 1.0])]), None);
+        assert_eq!(centre_of_pressure(&[]), None);
+    }
 }
