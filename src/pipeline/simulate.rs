@@ -228,7 +228,8 @@ pub fn run(
     })
 }
 
-/// `plots/{kinematics,ligament_forces,contact_forces,calibration}{suffix}.{png,svg}`.
+/// `plots/{kinematics,ligament_forces,contact_forces,calibration}{suffix}.{png,svg}`; the
+/// kinematics picture's sixth panel is `contact_points.csv`'s anterior positions.
 fn write_plots(
     system: &System,
     rows: &[FlexionRow],
@@ -259,6 +260,26 @@ fn write_plots(
             coordinate("medial", "medial (mm)", &|r| r.coordinates.medial_mm),
             coordinate("anterior", "anterior (mm)", &|r| r.coordinates.anterior_mm),
             coordinate("proximal", "proximal (mm)", &|r| r.coordinates.proximal_mm),
+            Plot {
+                title: "where the femur bears on each plateau".into(),
+                x_label: "femur rotation (deg)".into(),
+                y_label: "centre of pressure, anterior (mm, TibCS)".into(),
+                series: ["medial", "lateral"]
+                    .into_iter()
+                    .enumerate()
+                    .map(|(side, name)| Series {
+                        name: name.into(),
+                        points: rows
+                            .iter()
+                            .filter_map(|r| {
+                                flexion::tibiofemoral_contact_points(system, r)[side]
+                                    .map(|p| (x(r), p[0]))
+                            })
+                            .collect(),
+                        highlight: true,
+                    })
+                    .collect(),
+            },
         ],
         3,
         (520, 380),
