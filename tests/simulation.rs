@@ -338,6 +338,28 @@ fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
     }
     let limited = r.simulation.rows.iter().filter(|r| r.noise_limited).count();
     eprintln!("{limited} of 131 rows noise-limited");
+    // Every Newton iteration evaluates at least one trial point, and every solve its start:
+    // a row reached by n increments and i iterations took at least i + n evaluations (one
+    // increment at 0°, two of 0.5° to each later angle). The table carries the same counts.
+    let (header, table) = csv(&r.out.join("convergence.csv"));
+    assert_eq!(header[3..5], ["iterations", "evaluations"]);
+    let mut total = 0;
+    for (row, line) in r.simulation.rows.iter().zip(&table) {
+        let increments = if row.flexion_deg == 0.0 { 1 } else { 2 };
+        assert!(
+            row.evaluations >= row.iterations + increments,
+            "{}°: {} evaluations, {} iterations",
+            row.flexion_deg,
+            row.evaluations,
+            row.iterations
+        );
+        assert_eq!(
+            (line[3], line[4]),
+            (row.iterations as f64, row.evaluations as f64)
+        );
+        total += row.evaluations;
+    }
+    eprintln!("{total} evaluations of the system over the sweep");
     for p in &r.simulation.assessment.pairs {
         assert!(!p.over_limit, "{} {:.2} N", p.pair, p.force_after_n);
     }

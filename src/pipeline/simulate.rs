@@ -12,7 +12,8 @@
 //!   part's; `fiber_forces.csv`: every fibre's tension;
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
-//! - `convergence.csv`: per row the residuals, Newton iterations, smallest increment, the last
+//! - `convergence.csv`: per row the residuals, Newton iterations and full evaluations of the
+//!   system spent reaching it (failed attempts included), smallest increment, the last
 //!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
 //!   smallest allowed size exceeded the error tolerance on the way to it);
@@ -527,16 +528,17 @@ fn contact_points_csv(system: &System, rows: &[FlexionRow]) -> String {
 
 fn convergence_csv(rows: &[FlexionRow]) -> String {
     let mut s = String::from(
-        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,increment_deg,last_newton_step,noise_limited\n",
+        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,evaluations,increment_deg,last_newton_step,noise_limited\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{:.6},{:.6},{},{},{:.3e},{}",
+            "{},{:.6},{:.6},{},{},{},{:.3e},{}",
             r.flexion_deg,
             r.force_residual_n,
             r.moment_residual_n_mm,
             r.iterations,
+            r.evaluations,
             r.increment_deg,
             r.last_step,
             r.noise_limited

@@ -86,11 +86,12 @@ pub fn sweep(
         v: DVector::zeros(5),
     }];
     let mut current = first.configuration.clone();
-    let mut rows = vec![FlexionRow::new(system, first, 0.0, 0, 0.0)];
+    let mut rows = vec![FlexionRow::new(system, first, 0.0, 0, 0, 0.0)];
     let mut hint = None;
     let mut h = options.initial_step_s.min(output_interval);
     let smallest_allowed = output_interval / f64::from(1u32 << sweep.max_halvings);
-    let (mut iterations, mut smallest, mut floor_accepted) = (0, f64::INFINITY, false);
+    let (mut iterations, mut evaluations) = (0, 0);
+    let (mut smallest, mut floor_accepted) = (f64::INFINITY, false);
     let mut retrying = false;
     let mut next_output = 1;
     while history.last().expect("history").t < end - 1e-9 {
@@ -153,6 +154,8 @@ pub fn sweep(
         let mut eq = match solved {
             Ok(eq) => eq,
             Err(e) => {
+                iterations += e.iterations;
+                evaluations += e.evaluations;
                 if h_step <= smallest_allowed * (1.0 + 1e-9) {
                     return Err(FlexionError::new(
                         sweep.rate_deg_per_s * t,
@@ -176,6 +179,8 @@ pub fn sweep(
             _ => 2.0,
         };
         let over_tolerance = error.is_some_and(|e| e > tolerance);
+        iterations += eq.iterations;
+        evaluations += eq.evaluations;
         if over_tolerance && h_step > smallest_allowed {
             h = (h_step * factor).max(smallest_allowed);
             retrying = true;
@@ -186,7 +191,6 @@ pub fn sweep(
         // says so.
         floor_accepted |= over_tolerance;
         hint = eq.jacobian.take();
-        iterations += eq.iterations;
         smallest = smallest.min(h_step);
         current = eq.configuration.clone();
         history.push(Point { t, x, v });
@@ -207,10 +211,12 @@ pub fn sweep(
                 eq,
                 deg,
                 iterations,
+                evaluations,
                 sweep.rate_deg_per_s * smallest,
             ));
             progress(deg);
-            (iterations, smallest, floor_accepted) = (0, f64::INFINITY, false);
+            (iterations, evaluations) = (0, 0);
+            (smallest, floor_accepted) = (f64::INFINITY, false);
             next_output += 1;
         }
     }

@@ -28,6 +28,8 @@ pub struct FlexionRow {
     /// Newton iterations spent reaching this angle from the previous one, failed attempts at a
     /// larger increment included.
     pub iterations: usize,
+    /// Full evaluations of the system spent the same way ([`statics::Equilibrium::evaluations`]).
+    pub evaluations: usize,
     pub force_residual_n: f64,
     pub moment_residual_n_mm: f64,
     /// The smallest increment used on the way here (deg).
@@ -56,12 +58,14 @@ impl FlexionRow {
         eq: statics::Equilibrium,
         flexion_deg: f64,
         iterations: usize,
+        evaluations: usize,
         increment_deg: f64,
     ) -> Self {
         FlexionRow {
             flexion_deg,
             coordinates: joint_coordinates(system, &eq.configuration),
             iterations,
+            evaluations,
             force_residual_n: eq.force_residual_n,
             moment_residual_n_mm: eq.moment_residual_n_mm,
             increment_deg,
@@ -133,6 +137,7 @@ pub fn sweep(
         first.clone(),
         0.0,
         first.iterations,
+        first.evaluations,
         output_step_deg,
     )];
     let mut previous: Option<Configuration> = None;
@@ -147,7 +152,7 @@ pub fn sweep(
         let mut increment =
             output_step_deg / (output_step_deg / increment_deg - 1e-9).ceil().max(1.0);
         let mut smallest = increment;
-        let mut iterations = 0;
+        let (mut iterations, mut evaluations) = (0, 0);
         let mut last = None;
         while angle < target - 1e-9 {
             let next = (angle + increment).min(target);
@@ -182,6 +187,7 @@ pub fn sweep(
                 Ok(mut eq) => {
                     hint = eq.jacobian.take();
                     iterations += eq.iterations;
+                    evaluations += eq.evaluations;
                     previous = Some(current.clone());
                     current = eq.configuration.clone();
                     angle = next;
@@ -189,6 +195,7 @@ pub fn sweep(
                 }
                 Err(e) => {
                     iterations += e.iterations;
+                    evaluations += e.evaluations;
                     if increment <= output_step_deg / f64::from(1u32 << max_halvings) * (1.0 + 1e-9)
                     {
                         return Err(FlexionError::new(next, increment, e));
@@ -199,7 +206,14 @@ pub fn sweep(
             }
         }
         let eq = last.expect("at least one step to each output angle");
-        rows.push(FlexionRow::new(system, eq, target, iterations, smallest));
+        rows.push(FlexionRow::new(
+            system,
+            eq,
+            target,
+            iterations,
+            evaluations,
+            smallest,
+        ));
         progress(target);
     }
     Ok(rows)

@@ -70,6 +70,10 @@ pub struct Equilibrium {
     pub configuration: Configuration,
     pub evaluation: Evaluation,
     pub iterations: usize,
+    /// Full evaluations of the system (its residual at a point: the starting one and every
+    /// line-search trial; the Jacobian's columns, which re-evaluate only the elements a
+    /// coordinate moves, are not counted).
+    pub evaluations: usize,
     /// Largest force and moment residuals (N, N·mm).
     pub force_residual_n: f64,
     pub moment_residual_n_mm: f64,
@@ -87,6 +91,8 @@ pub struct Equilibrium {
 #[derive(Debug, Clone)]
 pub struct NotConverged {
     pub iterations: usize,
+    /// As [`Equilibrium::evaluations`].
+    pub evaluations: usize,
     /// The coordinate with the largest residual.
     pub worst: String,
     pub force_residual_n: f64,
@@ -252,7 +258,9 @@ pub fn solve_with_step(
         Some(s) => s.residual(r, &system.pack(c, freedom)),
         None => r,
     };
+    let evaluations = std::cell::Cell::new(0usize);
     let linearise = |c: &Configuration| {
+        evaluations.set(evaluations.get() + 1);
         let rates = step.and_then(|s| s.rates(system, &system.pack(c, freedom), freedom));
         system.linearise(c, freedom, rates.as_ref())
     };
@@ -299,6 +307,7 @@ pub fn solve_with_step(
             configuration,
             evaluation,
             iterations,
+            evaluations: evaluations.get(),
             force_residual_n,
             moment_residual_n_mm,
             last_step,
@@ -311,6 +320,7 @@ pub fn solve_with_step(
         NotConverged {
             worst: worst(system, r, &rot, freedom),
             iterations,
+            evaluations: evaluations.get(),
             force_residual_n,
             moment_residual_n_mm,
             dominant: system.dominant_elements(evaluation, 4),
