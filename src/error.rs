@@ -51,7 +51,8 @@ impl Error {
             | Error::PoseTable(_)
             | Error::Kinematics(_)
             | Error::Model(_) => 2,
-            Error::Surface(SurfaceError::EmptyAfterWrap { .. }) => 2,
+            Error::Surface(SurfaceError::EmptyAfterWrap { .. })
+            | Error::Surface(SurfaceError::PiecesDropped { .. }) => 2,
             Error::Cutting(crate::cut::CuttingError::Empty { .. }) => 2,
             Error::Cutting(_) => 1,
             Error::Simulation(crate::pipeline::simulate::SimulationError::Model(_)) => 2,

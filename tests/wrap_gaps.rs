@@ -91,3 +91,59 @@ fn a_0p3mm_speck_is_dropped_and_reported() {
         hi.x
     );
 }
+
+/// Two separate balls of one tissue: keeping only the larger would drop 39 % of it, so
+/// the stage refuses and says which option keeps both; with the tissue listed in
+/// `multi_component_tissues` both pieces come out.
+#[test]
+fn a_tissue_in_two_large_pieces_is_an_error_unless_it_may_have_several() {
+    use kneeprep::surface::{extract_surfaces, wrap::WrapOptions, Segmentation, SurfaceOptions};
+    let affine = kneeprep::volume::affine(&Matrix3::from_diagonal_element(0.25), &Vector3::zeros());
+    let labels = phantom::voxelize([80, 40, 40], affine, |p| {
+        let larger = (p - Point3::new(5.0, 5.0, 5.0)).norm() <= 2.2;
+        let smaller = (p - Point3::new(14.0, 5.0, 5.0)).norm() <= 1.9;
+        u8::from(larger || smaller)
+    });
+    let segmentation = Segmentation::from_labels(
+        &labels,
+        &std::collections::BTreeMap::from([(Tissue::FemoralCartilage, 1)]),
+    )
+    .unwrap();
+    let run = |options: &SurfaceOptions| {
+        extract_surfaces(&segmentation, &WrapOptions::default(), options, &|_| {})
+    };
+    let error = run(&SurfaceOptions::default()).unwrap_err();
+    let message = error.to_string();
+    for needed in [
+        "femoral_cartilage",
+        "1 other piece",
+        "multi_component_tissues",
+    ] {
+        assert!(message.contains(needed), "{needed:?} in {message}");
+    }
+    // The smaller ball's share: 1.9³ / (1.9³ + 2.2³) = 39.2 %, within 1 % on the 0.25 mm grid.
+    let kneeprep::surface::SurfaceError::PiecesDropped {
+        dropped_percent, ..
+    } = error
+    else {
+        panic!("{message}");
+    };
+    let share = 100.0 * 1.9f64.powi(3) / (1.9f64.powi(3) + 2.2f64.powi(3));
+    assert!(
+        (dropped_percent - share).abs() < 1.0,
+        "{dropped_percent} vs {share}"
+    );
+    let kept = run(&SurfaceOptions {
+        multi_component_tissues: vec![Tissue::FemoralCartilage],
+        ..Default::default()
+    })
+    .unwrap()
+    .remove(0);
+    let [lo, hi] = measure::bounds(&kept.mesh).unwrap();
+    assert!(
+        lo.x < 3.0 && hi.x > 15.5,
+        "both balls: x from {} to {}",
+        lo.x,
+        hi.x
+    );
+}

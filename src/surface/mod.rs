@@ -146,12 +146,24 @@ pub struct SurfaceReport {
 pub enum SurfaceError {
     #[error("tissue {tissue}: the mask is empty after wrapping (it had {voxels} voxels); check [wrap] smallest_detail_mm")]
     EmptyAfterWrap { tissue: Tissue, voxels: usize },
+    #[error("tissue {tissue}: it falls into separate pieces, and keeping only the largest would drop {pieces} other piece(s) holding {dropped_percent:.1} % of its voxels (at most {MAX_DROPPED_PERCENT} % may go); list it in [mesh] multi_component_tissues to keep every piece, or check the segmentation")]
+    PiecesDropped {
+        tissue: Tissue,
+        pieces: usize,
+        dropped_percent: f64,
+    },
     #[error("tissue {tissue}: the extracted surface is not a closed manifold ({check:?}); this is a bug, please report it")]
     NotClosed {
         tissue: Tissue,
         check: topology::MeshCheck,
     },
 }
+
+/// A tissue expected in one piece may lose at most this share of its voxels (%) to the pieces
+/// other than its largest: a segmentation's stray blobs (lenhart2015: at most 0.4 %, femoral
+/// and tibial cartilage) go; half a femoral cartilage whose condyles were segmented apart is
+/// an error, not a silently missing compartment.
+pub const MAX_DROPPED_PERCENT: f64 = 5.0;
 
 /// Extract one closed surface per tissue, in parallel over tissues; output order is
 /// `segmentation.tissues`. `on_done` is called as each tissue finishes (for progress).
@@ -251,6 +263,15 @@ fn extract_one(
     );
     if wrap_report.voxels_after == 0 {
         return Err(SurfaceError::EmptyAfterWrap { tissue, voxels });
+    }
+    let dropped_percent = 100.0 * wrap_report.component_voxels_removed as f64
+        / (wrap_report.voxels_after + wrap_report.component_voxels_removed) as f64;
+    if dropped_percent > MAX_DROPPED_PERCENT {
+        return Err(SurfaceError::PiecesDropped {
+            tissue,
+            pieces: wrap_report.components_removed,
+            dropped_percent,
+        });
     }
     drop((mask, others));
 

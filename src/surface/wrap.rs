@@ -10,7 +10,9 @@
 //!    A voxel that the segmentation gives to another tissue is never claimed.
 //! 3. **Cavities**: background not connected to the box border is filled.
 //! 4. **Components**: only the largest face-connected component is kept, unless the tissue
-//!    may have several (e.g. a tibial cartilage label holding both plates).
+//!    may have several (e.g. a tibial cartilage label holding both plates); the surface stage
+//!    refuses a tissue whose other pieces hold more than
+//!    [`super::MAX_DROPPED_PERCENT`] of it.
 //!
 //! Shrink-wrapping a mesh would do the same for gaps but can leave self-touching surfaces;
 //! working in voxels keeps the later isosurface manifold by construction.
