@@ -86,7 +86,15 @@ pub fn sweep(
         v: DVector::zeros(5),
     }];
     let mut current = first.configuration.clone();
-    let mut rows = vec![FlexionRow::new(system, first, 0.0, 0, 0, 0.0)];
+    let (iterations_0, evaluations_0) = (first.iterations, first.evaluations);
+    let mut rows = vec![FlexionRow::new(
+        system,
+        first,
+        0.0,
+        iterations_0,
+        evaluations_0,
+        0.0,
+    )];
     let mut hint = None;
     let mut h = options.initial_step_s.min(output_interval);
     let smallest_allowed = output_interval / f64::from(1u32 << sweep.max_halvings);
