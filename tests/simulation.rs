@@ -399,9 +399,8 @@ fn physiological_checks() {
 /// `sanity.json`'s rollback figures are the table's, of the opposite sign to the tibia's
 /// Grood–Suntay anterior translation over 0–90° (the femur rolls back as the tibia moves
 /// forward under it). Measured: at most 12.4 mm (medial) and 11.6 mm (lateral) from the disc
-/// centres; by 90° the medial point has moved 12.6 mm
-/// posteriorly, the lateral one 9.5 mm; at 130° the femur has lifted off the medial plateau
-/// (the bone guard carries 620 N there).
+/// centres; by 90° the medial point has moved 12.6 mm posteriorly, the lateral one 9.5 mm; at
+/// 130° the femur has lifted off the medial plateau (the bone guard carries 620 N there).
 #[test]
 fn each_plateau_bears_the_femur_on_its_cartilage() {
     let r = run();

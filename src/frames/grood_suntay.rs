@@ -36,7 +36,9 @@ pub struct JointCoordinates {
     pub proximal_mm: f64,
 }
 
-fn side_sign(side: Side) -> f64 {
+/// s of the module table: +1 for a left knee, −1 for a right one — the sign that turns the
+/// frames' Z (posterior on a right knee, anterior on a left) into anterior.
+pub(crate) fn side_sign(side: Side) -> f64 {
     match side {
         Side::Left => 1.0,
         Side::Right => -1.0,

@@ -252,10 +252,7 @@ pub fn tibiofemoral_contact_points(system: &System, row: &FlexionRow) -> [Option
     use crate::model::ContactKind;
     let world_from_tibcs =
         System::tibia_pose(&row.configuration.tibia) * system.model.joints.femcs_from_tibcs();
-    let anterior_sign = match system.model.side {
-        crate::config::Side::Left => 1.0,
-        crate::config::Side::Right => -1.0,
-    };
+    let anterior_sign = crate::frames::grood_suntay::side_sign(system.model.side);
     ["medial", "lateral"].map(|side| {
         let (mut weight, mut sum) = (0.0, nalgebra::Vector3::zeros());
         for (i, c) in system.model.contacts.iter().enumerate() {
