@@ -11,7 +11,9 @@
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
 //! μ starts at `mu_start`, shrinks ×0.3 after an accepted full step and grows ×10 when the line
 //! search fails; the line search halves the step down to 1/32. A full step that does not increase the residual is accepted: across a gap,
-//! where nothing touches yet, the residual is flat and the proximal step is what closes it. Steps are capped at `max_step_mm` (translations) and `max_step_mm / 10 mm`
+//! where nothing touches yet, the residual is flat and the proximal step is what closes it —
+//! unless it is shorter than `bracket_step_mm`, which is no progress (nor is a larger μ, which
+//! only shortens it). Steps are capped at `max_step_mm` (translations) and `max_step_mm / 10 mm`
 //! (rotations). Converged when every force residual is below `force_tolerance_n` and every
 //! moment residual below `moment_tolerance_n_mm` — or, when no step reduces the residual any
 //! more or the iterations run out, within `noise_floor_factor` of them (marked
@@ -409,6 +411,10 @@ pub fn solve_with_step(
                 .fold(0.0, f64::max);
             let cap = (options.max_step_mm / largest.max(1e-300)).min(1.0);
             let delta = delta * cap;
+            // A step this short that does not reduce the residual is no progress, and a larger
+            // μ would only shorten it: μ had grown past 1e15 N/mm on lenhart2015, with 30
+            // "accepted" steps of 1e-15 mm before the iteration limit.
+            let negligible = largest * cap <= options.bracket_step_mm;
             // Halving down to 1/32 at every μ: a rule that gave up after one halving (9 % fewer
             // evaluations on lenhart2015) left the extension settle stalled at the iteration
             // limit, its medial meniscus 0.7 mm from the converged state.
@@ -436,7 +442,9 @@ pub fn solve_with_step(
                 // Non-increasing is enough: across a gap (nothing touching yet) the residual is
                 // flat and the proximal step is what closes it.
                 let m = merit(&trial_r);
-                if m < current * (1.0 - 1e-4 * alpha) || (alpha == 1.0 && m <= current) {
+                if m < current * (1.0 - 1e-4 * alpha)
+                    || (alpha == 1.0 && m <= current && !negligible)
+                {
                     merit_after = m;
                     c = trial;
                     at_c = Some((trial_undamped, trial_evaluation, trial_linearisation));
@@ -455,7 +463,7 @@ pub fn solve_with_step(
                 }
                 break;
             }
-            if stale {
+            if stale || negligible {
                 break;
             }
             mu *= 10.0;
