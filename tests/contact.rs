@@ -334,3 +334,73 @@ fn a_warm_cache_gives_the_cold_answer_as_two_bodies_close_in() {
         "{apart} apart, {touching} touching"
     );
 }
+
+/// A sphere whose underside has two lowest points 4.6 mm apart with a saddle 0.12 mm higher
+/// between them (r = 10 mm, raised by 0.8 exp(−x²/8) mm below its equator).
+fn two_bumps() -> ContactSurface {
+    let mut mesh = icosphere(Point3::origin(), 10.0, 5);
+    for p in &mut mesh.vertices {
+        if p.z < 0.0 {
+            p.z += 0.8 * (-p.x * p.x / 8.0).exp();
+        }
+    }
+    ContactSurface::new(mesh).unwrap()
+}
+
+/// Pressed onto a plane, the two bumps make two patches that join into one as the saddle
+/// sinks in; the force grows without a jump through the join (it would drop by k δ^e of the
+/// smaller patch, about 2 N of 5, if the joined patch counted only its deepest point at once),
+/// and once the join is 0.05 mm deep it is the one patch's k δ^e.
+#[test]
+fn two_patches_join_without_a_jump_in_the_force() {
+    let (bumps, plane) = (two_bumps(), slab(-5.0, 0.0));
+    let lowest = bumps
+        .mesh
+        .vertices
+        .iter()
+        .map(|p| p.z)
+        .fold(f64::INFINITY, f64::min);
+    let params = ContactParams::protocol(250.0);
+    let mut cache = ContactCache::default();
+    let (mut previous, mut largest_step, mut patch_counts) = (None, 0.0f64, vec![]);
+    let mut steps = vec![];
+    for step in 0..=150 {
+        let depth = 0.02 + step as f64 * 2e-3;
+        let c = evaluate(
+            &bumps,
+            &at(0.0, 0.0, -lowest - depth),
+            &plane,
+            &at(0.0, 0.0, 0.0),
+            &params,
+            &mut cache,
+        );
+        patch_counts.push(c.patches.len());
+        let f = c.force_on_a[2];
+        if let Some(p) = previous {
+            let change: f64 = f - p;
+            steps.push(change.abs());
+            largest_step = largest_step.max(change.abs());
+        }
+        previous = Some(f);
+        if depth > 0.12 + 0.05 + 0.01 {
+            assert_eq!(c.patches.len(), 1);
+            let p = &c.patches[0];
+            assert!(
+                (p.force_n - impact_force(p.depth_mm)).abs() < 1e-9 * p.force_n,
+                "depth {depth}: {} N at {} mm",
+                p.force_n,
+                p.depth_mm
+            );
+        }
+    }
+    assert!(
+        patch_counts.contains(&2) && patch_counts.contains(&1),
+        "{patch_counts:?}"
+    );
+    steps.sort_by(f64::total_cmp);
+    let median = steps[steps.len() / 2];
+    assert!(
+        largest_step < 4.0 * median,
+        "largest step {largest_step} N, median {median} N"
+    );
+}

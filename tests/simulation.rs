@@ -640,7 +640,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert_eq!(sim.rows.len(), 131);
     // 2293 while a solve stuck on a jump of a meniscus wedge's contact force (118–120°) kept
     // "accepting" steps of 1e-15 mm at μ ≈ 1e15 N/mm to the iteration limit; 1690 since such a
-    // step counts as no progress.
+    // step counts as no progress, 1694 with joining patches' forces continuous.
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
     eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
     assert!(evaluations < 2000, "{evaluations} evaluations");
@@ -656,6 +656,62 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
     passive_flexion_tracks_the_measured_passive_trial(&out);
+    halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
+        &pipeline, &stage, &sim,
+    );
+}
+
+/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.031° and 0.021 mm
+/// at most (2026-12-15), where the snap of the medial meniscus at 119° had moved the path by
+/// 0.056 mm while joining contact patches made the force jump.
+fn halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
+    pipeline: &Pipeline,
+    stage: &ModelStage,
+    sim: &SimulationRun,
+) {
+    let mut half = pipeline.clone();
+    half.simulate.increment_deg = pipeline.simulate.increment_deg / 2.0;
+    let out = common::temp_dir("simulation-lenhart-half");
+    let ui = Ui {
+        quiet: true,
+        verbose: false,
+    };
+    let halved =
+        kneeprep::pipeline::simulate::run(&half, &stage.model, &stage.geometry, &out, false, &ui)
+            .unwrap();
+    let (mut worst_deg, mut worst_mm) = ((0.0f64, 0.0), (0.0f64, 0.0));
+    for (a, b) in sim.rows.iter().zip(&halved.rows) {
+        assert_eq!(a.flexion_deg, b.flexion_deg);
+        let (ka, kb) = (a.coordinates, b.coordinates);
+        for d in [
+            (ka.varus_rad - kb.varus_rad).to_degrees(),
+            (ka.internal_rad - kb.internal_rad).to_degrees(),
+        ] {
+            if d.abs() > worst_deg.0 {
+                worst_deg = (d.abs(), a.flexion_deg);
+            }
+        }
+        for d in [
+            ka.medial_mm - kb.medial_mm,
+            ka.anterior_mm - kb.anterior_mm,
+            ka.proximal_mm - kb.proximal_mm,
+        ] {
+            if d.abs() > worst_mm.0 {
+                worst_mm = (d.abs(), a.flexion_deg);
+            }
+        }
+    }
+    eprintln!(
+        "lenhart2015, {}° vs {}° increments: {:.4}° at {}°, {:.4} mm at {}°",
+        pipeline.simulate.increment_deg,
+        half.simulate.increment_deg,
+        worst_deg.0,
+        worst_deg.1,
+        worst_mm.0,
+        worst_mm.1
+    );
+    assert_eq!(halved.rows.len(), sim.rows.len());
+    assert!(worst_deg.0 < 0.1 && worst_mm.0 < 0.05);
 }
 
 /// The simulated path against this knee's own dynamic-MRI passive trial (9–46° of flexion),

@@ -8,7 +8,8 @@
 //! point of the other surface would jump wherever that point moves from one face to another —
 //! on a cartilage sheet's rim, from the top face to the side wall — and with it the moment.
 //! Penetrating vertices of both meshes are grouped into connected patches (mesh adjacency on
-//! each side; an A-side and a B-side group whose extents overlap are one patch), and each
+//! each side; across the sides, a vertex and the penetrating corners of its nearest triangle of
+//! the other mesh), and each
 //! patch — one connected intersection, as ADAMS takes it — carries one force
 //!
 //! F = k δ^e + STEP(δ, 0, 0, d, c_max) · δ̇    (never negative; [`impact`] with x = −δ),
@@ -16,8 +17,10 @@
 //! δ the patch's largest vertex depth (mm), δ̇ its growth rate from the bodies' velocities
 //! (mm/s), along the patch normal n (the depth²-weighted mean of its vertices' normals) at the
 //! depth²-weighted mean point. Both choices are continuous in the poses: a vertex enters a patch
-//! with zero depth and zero weight, so the force does not jump as a body moves. k (N/mm^e), e,
-//! c_max (N·s/mm) and d (mm) are the protocol's IMPACT parameters.
+//! with zero depth and zero weight, so the force does not jump as a body moves. So is the join
+//! of two patches: for the first 0.05 mm of depth of the vertices that join them, the shallower
+//! one's k δ^e is still counted, fading out (`Group::force_depth`). k (N/mm^e), e, c_max
+//! (N·s/mm) and d (mm) are the protocol's IMPACT parameters.
 //!
 //! Speed, none of it changing an answer: a sweep visits only the vertices inside the other
 //! mesh's bounding sphere (a kiddo k-d tree of each mesh's vertices), and of those projects only
@@ -504,6 +507,8 @@ struct Hit {
     /// point of the other surface there: ∂depth/∂(vertex position) = −`toward_surface`.
     into_point: Point3<f64>,
     toward_surface: Vector3<f64>,
+    /// The other surface's triangle nearest to the vertex.
+    triangle: u32,
 }
 
 /// One evaluation's penetrating vertices and patches, frozen: [`evaluate_linearised`] moves
@@ -514,7 +519,7 @@ struct Hit {
 #[derive(Debug, Clone, Default)]
 pub struct Linearisation {
     hits: Vec<Hit>,
-    groups: Vec<Vec<usize>>,
+    groups: Vec<Group>,
 }
 
 /// Evaluate the contact between `a` and `b`. Pass the same `cache` between calls for a pair.
@@ -588,16 +593,19 @@ pub fn evaluate_linearised(
             let p = from.mesh.vertices[h.vertex as usize];
             let q = into_from_from * p;
             let depth = (h.depth - h.toward_surface.dot(&(q - h.into_point))).max(0.0);
-            hit(
-                from,
-                state_from,
-                h.vertex,
-                p,
-                depth,
-                h.on_a,
-                q,
-                h.toward_surface,
-            )
+            Hit {
+                triangle: h.triangle,
+                ..hit(
+                    from,
+                    state_from,
+                    h.vertex,
+                    p,
+                    depth,
+                    h.on_a,
+                    q,
+                    h.toward_surface,
+                )
+            }
         })
         .collect();
     forces(&hits, &frozen.groups, state_a, state_b, params)
@@ -622,7 +630,7 @@ fn near(candidates: &[Candidate], from: &ContactSurface, now: &Isometry3<f64>) -
 /// Patch forces from the penetrating vertices grouped into `groups`.
 fn forces(
     hits: &[Hit],
-    groups: &[Vec<usize>],
+    groups: &[Group],
     state_a: &BodyState,
     state_b: &BodyState,
     params: &ContactParams,
@@ -632,7 +640,8 @@ fn forces(
     let mut total_moment = Vector3::zeros();
     let patches: Vec<Patch> = groups
         .iter()
-        .filter_map(|members| {
+        .filter_map(|group| {
+            let members = &group.members;
             let depth = members.iter().map(|&h| hits[h].depth).fold(0.0, f64::max);
             let (mut wsum, mut n, mut x) = (0.0, Vector3::zeros(), Vector3::zeros());
             for &h in members {
@@ -645,7 +654,7 @@ fn forces(
             let point = Point3::from(x / wsum);
             let rate = -(state_a.velocity_at(&point) - state_b.velocity_at(&point)).dot(&normal);
             let (force, dforce_dx, _) = impact(
-                -depth,
+                -group.force_depth(hits, params.exponent),
                 -rate,
                 0.0,
                 params.stiffness,
@@ -705,6 +714,7 @@ fn hit(
         normal_on_a: if on_a { out } else { -out },
         into_point,
         toward_surface,
+        triangle: u32::MAX,
     }
 }
 
@@ -733,7 +743,10 @@ fn side_hits(
                     depth,
                     toward_surface,
                 } => (
-                    Some(hit(from, state_from, v, p, depth, on_a, q, toward_surface)),
+                    Some(Hit {
+                        triangle: hint,
+                        ..hit(from, state_from, v, p, depth, on_a, q, toward_surface)
+                    }),
                     0.0,
                 ),
                 Depth::Outside { clearance } => (None, clearance),
@@ -754,10 +767,103 @@ fn side_hits(
         .collect()
 }
 
-/// Group hits into patches: connected on each mesh, then an A-side and a B-side group merged
-/// where their extents overlap within the deeper group's depth (the two sides of one
-/// intersection lie within its depth of each other). Deterministic order (by first hit).
-fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Vec<usize>> {
+/// One patch: its hits, and the peaks of the depth over them that its force counts.
+#[derive(Debug, Clone, Default)]
+struct Group {
+    members: Vec<usize>,
+    /// Each counted peak (a hit) and the links (pairs of hits) at which its part of the patch
+    /// joined a deeper part, shallowest last; the patch's own deepest hit has none.
+    peaks: Vec<(usize, Vec<[usize; 2]>)>,
+}
+
+/// The depth of a link's shallower end (mm) beyond which the part it joins to a deeper part
+/// counts no more (see [`Group::force_depth`]).
+const MERGED_AT_MM: f64 = 0.05;
+
+/// How much of a part's force is still counted once the link that joined it to a deeper part
+/// is `bridge` (mm) deep: 1 when just joined, falling smoothly to 0 at [`MERGED_AT_MM`].
+fn still_counted(bridge: f64) -> f64 {
+    let x = (1.0 - bridge / MERGED_AT_MM).max(0.0);
+    x * x
+}
+
+impl Group {
+    /// The depth δ (mm) of the IMPACT force k δ^e of this patch: its deepest hit's, and, while
+    /// a part joined it through a shallow link, that part's share too —
+    /// δ^e = Σ over peaks δ_p^e · Π over its links w(link depth), w of [`still_counted`].
+    /// Two patches that meet through a vertex at zero depth thus carry at first the sum of their
+    /// forces, and one force by the time the link is 0.05 mm deep: the force does not jump as
+    /// patches merge (a jump that left the solver no equilibrium to find), and a patch whose
+    /// parts are joined deeper than that is the one force of ADAMS' IMPACT.
+    fn force_depth(&self, hits: &[Hit], exponent: f64) -> f64 {
+        let sum: f64 = self
+            .peaks
+            .iter()
+            .map(|(peak, links)| {
+                let share: f64 = links
+                    .iter()
+                    .map(|&[u, v]| still_counted(hits[u].depth.min(hits[v].depth)))
+                    .product();
+                hits[*peak].depth.powf(exponent) * share
+            })
+            .sum();
+        sum.powf(1.0 / exponent)
+    }
+}
+
+/// Group hits into patches: connected on each mesh, and across the meshes where a hit's
+/// nearest triangle of the other surface has a penetrating corner. The two sides of one
+/// intersection meet along its rim, where the hits of one side lie on the triangles of the
+/// other whose corners are its hits, so from its first vertex on a side joins the other; two
+/// separate intersections stay separate however near. (Joining groups whose extents came
+/// within their depth, as before, counted the two sides of one meniscus–cartilage
+/// intersection twice while the coarser wedge mesh kept them apart, and halved the force when
+/// they met: 11.7 → 5.9 N in one step on lenhart2015.)
+///
+/// The parts of a patch are joined as in a merge tree (the hits taken deepest first, each
+/// joining its deeper neighbours; of two parts the one with the shallower peak joins the
+/// other), which records for [`Group::force_depth`] the links through which each peak joined.
+/// Deterministic order (by first hit).
+fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
+    let index = |side: bool| -> std::collections::HashMap<u32, usize> {
+        hits.iter()
+            .enumerate()
+            .filter(|(_, h)| h.on_a == side)
+            .map(|(h, hit)| (hit.vertex, h))
+            .collect()
+    };
+    let (index_a, index_b) = (index(true), index(false));
+    let mut links: Vec<Vec<usize>> = vec![vec![]; hits.len()];
+    for (h, hit) in hits.iter().enumerate() {
+        let (surface, own, other_surface, other) = if hit.on_a {
+            (a, &index_a, b, &index_b)
+        } else {
+            (b, &index_b, a, &index_a)
+        };
+        for u in surface.adjacency.ring(hit.vertex as usize) {
+            if let Some(&o) = own.get(u) {
+                links[h].push(o);
+            }
+        }
+        if let Some(corners) = other_surface.mesh.triangles.get(hit.triangle as usize) {
+            for c in corners {
+                if let Some(&o) = other.get(c) {
+                    links[h].push(o);
+                    links[o].push(h);
+                }
+            }
+        }
+    }
+    let mut order: Vec<usize> = (0..hits.len()).collect();
+    order.sort_by(|&x, &y| hits[y].depth.total_cmp(&hits[x].depth).then(x.cmp(&y)));
+    // The deeper of two peaks; of equal ones the earlier hit.
+    let deeper = |x: usize, y: usize| {
+        if hits[x].depth > hits[y].depth || (hits[x].depth == hits[y].depth && x < y) {
+            x
+        } else {
+            y
+        }
+    };
     let mut parent: Vec<usize> = (0..hits.len()).collect();
     fn find(parent: &mut [usize], mut x: usize) -> usize {
         while parent[x] != x {
@@ -766,54 +872,41 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Vec<usiz
         }
         x
     }
-    let union = |parent: &mut Vec<usize>, x: usize, y: usize| {
-        let (rx, ry) = (find(parent, x), find(parent, y));
-        if rx != ry {
-            parent[rx.max(ry)] = rx.min(ry);
-        }
-    };
-    for (side, surface) in [(true, a), (false, b)] {
-        let mut index = std::collections::HashMap::new();
-        for (h, hit) in hits.iter().enumerate().filter(|(_, h)| h.on_a == side) {
-            index.insert(hit.vertex, h);
-        }
-        for (h, hit) in hits.iter().enumerate().filter(|(_, h)| h.on_a == side) {
-            for u in surface.adjacency.ring(hit.vertex as usize) {
-                if let Some(&other) = index.get(u) {
-                    union(&mut parent, h, other);
+    // Per root (a part's deepest hit): the peaks counted with their links.
+    let mut counted: Vec<Vec<(usize, Vec<[usize; 2]>)>> = vec![vec![]; hits.len()];
+    let mut active = vec![false; hits.len()];
+    for &v in &order {
+        active[v] = true;
+        // The parts v touches, each with the neighbour through which it does.
+        let mut touched: Vec<(usize, usize)> = vec![];
+        for &u in &links[v] {
+            if active[u] && u != v {
+                let r = find(&mut parent, u);
+                if !touched.iter().any(|&(t, _)| t == r) {
+                    touched.push((r, u));
                 }
             }
         }
-    }
-    // Extents of the per-side groups, then merge across sides.
-    struct Extent {
-        on_a: bool,
-        lo: Point3<f64>,
-        hi: Point3<f64>,
-        depth: f64,
-    }
-    let mut extents: std::collections::BTreeMap<usize, Extent> = std::collections::BTreeMap::new();
-    for (h, hit) in hits.iter().enumerate() {
-        let root = find(&mut parent, h);
-        let e = extents.entry(root).or_insert(Extent {
-            on_a: hit.on_a,
-            lo: hit.point,
-            hi: hit.point,
-            depth: 0.0,
-        });
-        e.lo = e.lo.inf(&hit.point);
-        e.hi = e.hi.sup(&hit.point);
-        e.depth = e.depth.max(hit.depth);
-    }
-    let groups: Vec<(usize, Extent)> = extents.into_iter().collect();
-    for (i, (ri, gi)) in groups.iter().enumerate() {
-        for (rj, gj) in &groups[i + 1..] {
-            let reach = gi.depth.max(gj.depth);
-            let overlap =
-                (0..3).all(|k| gi.lo[k] - reach <= gj.hi[k] && gj.lo[k] - reach <= gi.hi[k]);
-            if gi.on_a != gj.on_a && overlap {
-                union(&mut parent, *ri, *rj);
+        let Some(elder) = touched.iter().map(|&(r, _)| r).reduce(deeper) else {
+            // A peak: a new part.
+            counted[v].push((v, vec![]));
+            continue;
+        };
+        parent[v] = elder;
+        // v is a saddle of every other part it touches: they join the deepest.
+        let share = still_counted(hits[v].depth);
+        for &(r, u) in &touched {
+            if r == elder {
+                continue;
             }
+            let mut joining = std::mem::take(&mut counted[r]);
+            if share > 0.0 {
+                for (_, chain) in &mut joining {
+                    chain.push([u, v]);
+                }
+                counted[elder].extend(joining);
+            }
+            parent[r] = elder;
         }
     }
     let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> =
@@ -822,7 +915,16 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Vec<usiz
         let root = find(&mut parent, h);
         by_root.entry(root).or_default().push(h);
     }
-    by_root.into_values().collect()
+    by_root
+        .into_values()
+        .map(|members| {
+            let root = find(&mut parent, members[0]);
+            Group {
+                peaks: std::mem::take(&mut counted[root]),
+                members,
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]
