@@ -640,10 +640,10 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert_eq!(sim.rows.len(), 131);
     // 2293 while a solve stuck on a jump of a meniscus wedge's contact force (118–120°) kept
     // "accepting" steps of 1e-15 mm at μ ≈ 1e15 N/mm to the iteration limit; 1690 since such a
-    // step counts as no progress, 1694 with joining patches' forces continuous.
+    // step counts as no progress, 1936 with the contact force continuous as patches join.
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
     eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
-    assert!(evaluations < 2000, "{evaluations} evaluations");
+    assert!(evaluations < 2150, "{evaluations} evaluations");
     eprintln!(
         "{}",
         std::fs::read_to_string(out.join("kinematics.csv")).unwrap()
@@ -661,7 +661,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     );
 }
 
-/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.031° and 0.021 mm
+/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.034° and 0.015 mm
 /// at most (2026-12-15), where the snap of the medial meniscus at 119° had moved the path by
 /// 0.056 mm while joining contact patches made the force jump.
 fn halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(

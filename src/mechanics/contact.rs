@@ -771,9 +771,26 @@ fn side_hits(
 #[derive(Debug, Clone, Default)]
 struct Group {
     members: Vec<usize>,
-    /// Each counted peak (a hit) and the links (pairs of hits) at which its part of the patch
-    /// joined a deeper part, shallowest last; the patch's own deepest hit has none.
-    peaks: Vec<(usize, Vec<[usize; 2]>)>,
+    /// Each counted peak (a hit) and the links at which its part of the patch joined a deeper
+    /// part, shallowest last; the patch's own deepest hit has none.
+    peaks: Vec<(usize, Vec<Link>)>,
+}
+
+/// Two hits joined: neighbours on one mesh (weight 1), or a hit and a corner of its nearest
+/// triangle of the other mesh, weighted by the barycentric coordinate of its nearest point
+/// there for that corner. Its depth is the weight times its shallower end's depth, so a link
+/// across the meshes appears and vanishes with zero depth as the nearest point slides from one
+/// triangle to the next.
+#[derive(Debug, Clone, Copy)]
+struct Link {
+    ends: [usize; 2],
+    weight: f64,
+}
+
+impl Link {
+    fn depth(&self, hits: &[Hit]) -> f64 {
+        self.weight * hits[self.ends[0]].depth.min(hits[self.ends[1]].depth)
+    }
 }
 
 /// The depth of a link's shallower end (mm) beyond which the part it joins to a deeper part
@@ -802,7 +819,7 @@ impl Group {
             .map(|(peak, links)| {
                 let share: f64 = links
                     .iter()
-                    .map(|&[u, v]| still_counted(hits[u].depth.min(hits[v].depth)))
+                    .map(|link| still_counted(link.depth(hits)))
                     .product();
                 hits[*peak].depth.powf(exponent) * share
             })
@@ -811,19 +828,38 @@ impl Group {
     }
 }
 
+/// The barycentric coordinates of `q` in the triangle `corners` (clamped to 0–1: `q` lies on
+/// it, up to rounding).
+fn barycentric(q: &Point3<f64>, corners: [Point3<f64>; 3]) -> [f64; 3] {
+    let (e1, e2, d) = (
+        corners[1] - corners[0],
+        corners[2] - corners[0],
+        q - corners[0],
+    );
+    let (d11, d12, d22) = (e1.dot(&e1), e1.dot(&e2), e2.dot(&e2));
+    let (d1, d2) = (d.dot(&e1), d.dot(&e2));
+    let det = d11 * d22 - d12 * d12;
+    if det <= 0.0 {
+        return [1.0 / 3.0; 3];
+    }
+    let v = ((d22 * d1 - d12 * d2) / det).clamp(0.0, 1.0);
+    let w = ((d11 * d2 - d12 * d1) / det).clamp(0.0, 1.0);
+    [(1.0 - v - w).max(0.0), v, w]
+}
+
 /// Group hits into patches: connected on each mesh, and across the meshes where a hit's
-/// nearest triangle of the other surface has a penetrating corner. The two sides of one
-/// intersection meet along its rim, where the hits of one side lie on the triangles of the
-/// other whose corners are its hits, so from its first vertex on a side joins the other; two
-/// separate intersections stay separate however near. (Joining groups whose extents came
-/// within their depth, as before, counted the two sides of one meniscus–cartilage
-/// intersection twice while the coarser wedge mesh kept them apart, and halved the force when
-/// they met: 11.7 → 5.9 N in one step on lenhart2015.)
+/// nearest triangle of the other surface has a penetrating corner ([`Link`]). The two sides of
+/// one intersection meet along its rim, where the hits of one side lie on the triangles of the
+/// other whose corners are its hits; two separate intersections stay separate however near.
+/// (Joining groups whose extents came within their depth, as before, counted the two sides of
+/// one meniscus–cartilage intersection twice while the coarser wedge mesh kept them apart,
+/// and halved the force when they met: 11.7 → 5.9 N in one step on lenhart2015.)
 ///
-/// The parts of a patch are joined as in a merge tree (the hits taken deepest first, each
-/// joining its deeper neighbours; of two parts the one with the shallower peak joins the
-/// other), which records for [`Group::force_depth`] the links through which each peak joined.
-/// Deterministic order (by first hit).
+/// The parts of a patch are joined as in a merge tree: the hits taken deepest first, each
+/// joining its deeper neighbours on its mesh, and each link across the meshes at its depth;
+/// of two parts the one with the shallower peak joins the other, and the links through which
+/// each peak joined are recorded for [`Group::force_depth`]. Deterministic order (by first
+/// hit).
 fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
     let index = |side: bool| -> std::collections::HashMap<u32, usize> {
         hits.iter()
@@ -833,7 +869,8 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
             .collect()
     };
     let (index_a, index_b) = (index(true), index(false));
-    let mut links: Vec<Vec<usize>> = vec![vec![]; hits.len()];
+    let mut neighbours: Vec<Vec<usize>> = vec![vec![]; hits.len()];
+    let mut across: Vec<(f64, Link)> = vec![];
     for (h, hit) in hits.iter().enumerate() {
         let (surface, own, other_surface, other) = if hit.on_a {
             (a, &index_a, b, &index_b)
@@ -842,20 +879,33 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
         };
         for u in surface.adjacency.ring(hit.vertex as usize) {
             if let Some(&o) = own.get(u) {
-                links[h].push(o);
+                neighbours[h].push(o);
             }
         }
         if let Some(corners) = other_surface.mesh.triangles.get(hit.triangle as usize) {
-            for c in corners {
+            let nearest = hit.into_point + hit.toward_surface * hit.depth;
+            let weights = barycentric(
+                &nearest,
+                corners.map(|c| other_surface.mesh.vertices[c as usize]),
+            );
+            for (c, weight) in corners.iter().zip(weights) {
                 if let Some(&o) = other.get(c) {
-                    links[h].push(o);
-                    links[o].push(h);
+                    let link = Link {
+                        ends: [h, o],
+                        weight,
+                    };
+                    across.push((link.depth(hits), link));
                 }
             }
         }
     }
     let mut order: Vec<usize> = (0..hits.len()).collect();
     order.sort_by(|&x, &y| hits[y].depth.total_cmp(&hits[x].depth).then(x.cmp(&y)));
+    across.sort_by(|x, y| {
+        y.0.total_cmp(&x.0)
+            .then(x.1.ends.cmp(&y.1.ends))
+            .then(x.1.weight.total_cmp(&y.1.weight))
+    });
     // The deeper of two peaks; of equal ones the earlier hit.
     let deeper = |x: usize, y: usize| {
         if hits[x].depth > hits[y].depth || (hits[x].depth == hits[y].depth && x < y) {
@@ -873,13 +923,43 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
         x
     }
     // Per root (a part's deepest hit): the peaks counted with their links.
-    let mut counted: Vec<Vec<(usize, Vec<[usize; 2]>)>> = vec![vec![]; hits.len()];
+    let mut counted: Vec<Vec<(usize, Vec<Link>)>> = vec![vec![]; hits.len()];
+    // The part rooted at `younger` joins the one at `elder` through `link`.
+    let join = |counted: &mut Vec<Vec<(usize, Vec<Link>)>>,
+                parent: &mut Vec<usize>,
+                elder: usize,
+                younger: usize,
+                link: Link| {
+        let mut joining = std::mem::take(&mut counted[younger]);
+        if still_counted(link.depth(hits)) > 0.0 {
+            for (_, chain) in &mut joining {
+                chain.push(link);
+            }
+            counted[elder].extend(joining);
+        }
+        parent[younger] = elder;
+    };
     let mut active = vec![false; hits.len()];
+    let mut next_across = 0;
     for &v in &order {
+        // The links across the meshes deeper than v first (both their ends are active).
+        while next_across < across.len() && across[next_across].0 > hits[v].depth {
+            let link = across[next_across].1;
+            next_across += 1;
+            let (r0, r1) = (
+                find(&mut parent, link.ends[0]),
+                find(&mut parent, link.ends[1]),
+            );
+            if r0 != r1 {
+                let elder = deeper(r0, r1);
+                let younger = if elder == r0 { r1 } else { r0 };
+                join(&mut counted, &mut parent, elder, younger, link);
+            }
+        }
         active[v] = true;
-        // The parts v touches, each with the neighbour through which it does.
+        // The parts v touches on its mesh, each with the neighbour through which it does.
         let mut touched: Vec<(usize, usize)> = vec![];
-        for &u in &links[v] {
+        for &u in &neighbours[v] {
             if active[u] && u != v {
                 let r = find(&mut parent, u);
                 if !touched.iter().any(|&(t, _)| t == r) {
@@ -894,19 +974,25 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
         };
         parent[v] = elder;
         // v is a saddle of every other part it touches: they join the deepest.
-        let share = still_counted(hits[v].depth);
         for &(r, u) in &touched {
-            if r == elder {
-                continue;
+            if r != elder {
+                let link = Link {
+                    ends: [u, v],
+                    weight: 1.0,
+                };
+                join(&mut counted, &mut parent, elder, r, link);
             }
-            let mut joining = std::mem::take(&mut counted[r]);
-            if share > 0.0 {
-                for (_, chain) in &mut joining {
-                    chain.push([u, v]);
-                }
-                counted[elder].extend(joining);
-            }
-            parent[r] = elder;
+        }
+    }
+    for &(_, link) in &across[next_across..] {
+        let (r0, r1) = (
+            find(&mut parent, link.ends[0]),
+            find(&mut parent, link.ends[1]),
+        );
+        if r0 != r1 {
+            let elder = deeper(r0, r1);
+            let younger = if elder == r0 { r1 } else { r0 };
+            join(&mut counted, &mut parent, elder, younger, link);
         }
     }
     let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> =

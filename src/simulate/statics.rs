@@ -37,14 +37,14 @@ pub struct StaticsOptions {
     pub max_iterations: usize,
     /// When no step reduces the residual, a solution within this many tolerances is accepted
     /// and marked noise-limited: the vertex-based contact is piecewise smooth (a vertex crossing
-    /// a surface, two contact groups merging into one patch), so its force has a granularity
-    /// of a few hundredths of a newton. Default 10.
+    /// a surface; two patches joining, which fade into one over 0.05 mm), so its force has a
+    /// granularity of a few hundredths of a newton. Default 10.
     pub noise_floor_factor: f64,
     /// A point is also accepted (and marked noise-limited) when the full Newton step from it is
     /// shorter than this (mm; rotations × 10 mm) and every residual entry beyond its tolerance
-    /// changes sign across that step: the root is then bracketed within the step — on a jump
-    /// of the contact force (two patches merging) there may be no point with a smaller
-    /// residual — and the configuration is known to this precision. Default 1e-4.
+    /// changes sign across that step: the root is then bracketed within the step — on a steep
+    /// change of the contact force (two patches fading into one) there may be no point with a
+    /// smaller residual — and the configuration is known to this precision. Default 1e-4.
     pub bracket_step_mm: f64,
     /// Initial proximal term μ (N/mm). Default 0.01.
     pub mu_start: f64,
