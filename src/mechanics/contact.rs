@@ -939,22 +939,23 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
         }
         parent[younger] = elder;
     };
+    // Two parts join through a link across the meshes, if they are two.
+    let join_across =
+        |counted: &mut Vec<Vec<(usize, Vec<Link>)>>, parent: &mut Vec<usize>, link: Link| {
+            let (r0, r1) = (find(parent, link.ends[0]), find(parent, link.ends[1]));
+            if r0 != r1 {
+                let elder = deeper(r0, r1);
+                let younger = if elder == r0 { r1 } else { r0 };
+                join(counted, parent, elder, younger, link);
+            }
+        };
     let mut active = vec![false; hits.len()];
     let mut next_across = 0;
     for &v in &order {
         // The links across the meshes deeper than v first (both their ends are active).
         while next_across < across.len() && across[next_across].0 > hits[v].depth {
-            let link = across[next_across].1;
+            join_across(&mut counted, &mut parent, across[next_across].1);
             next_across += 1;
-            let (r0, r1) = (
-                find(&mut parent, link.ends[0]),
-                find(&mut parent, link.ends[1]),
-            );
-            if r0 != r1 {
-                let elder = deeper(r0, r1);
-                let younger = if elder == r0 { r1 } else { r0 };
-                join(&mut counted, &mut parent, elder, younger, link);
-            }
         }
         active[v] = true;
         // The parts v touches on its mesh, each with the neighbour through which it does.
@@ -985,15 +986,7 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
         }
     }
     for &(_, link) in &across[next_across..] {
-        let (r0, r1) = (
-            find(&mut parent, link.ends[0]),
-            find(&mut parent, link.ends[1]),
-        );
-        if r0 != r1 {
-            let elder = deeper(r0, r1);
-            let younger = if elder == r0 { r1 } else { r0 };
-            join(&mut counted, &mut parent, elder, younger, link);
-        }
+        join_across(&mut counted, &mut parent, link);
     }
     let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> =
         std::collections::BTreeMap::new();
