@@ -793,8 +793,8 @@ impl Link {
     }
 }
 
-/// The depth of a link's shallower end (mm) beyond which the part it joins to a deeper part
-/// counts no more (see [`Group::force_depth`]).
+/// A link's depth (mm, [`Link::depth`]) beyond which the part it joins to a deeper part counts
+/// no more (see [`Group::force_depth`]).
 const MERGED_AT_MM: f64 = 0.05;
 
 /// How much of a part's force is still counted once the link that joined it to a deeper part
@@ -810,8 +810,8 @@ impl Group {
     /// δ^e = Σ over peaks δ_p^e · Π over its links w(link depth), w of [`still_counted`].
     /// Two patches that meet through a vertex at zero depth thus carry at first the sum of their
     /// forces, and one force by the time the link is 0.05 mm deep: the force does not jump as
-    /// patches merge (a jump that left the solver no equilibrium to find), and a patch whose
-    /// parts are joined deeper than that is the one force of ADAMS' IMPACT.
+    /// patches join or split (a jump that left the solver no equilibrium to find), and a patch
+    /// whose parts are joined deeper than that carries the one force of ADAMS' IMPACT.
     fn force_depth(&self, hits: &[Hit], exponent: f64) -> f64 {
         let sum: f64 = self
             .peaks
