@@ -348,8 +348,8 @@ fn two_bumps() -> ContactSurface {
 }
 
 /// Pressed onto a plane, the two bumps make two patches that join into one as the saddle
-/// sinks in; the force grows without a jump through the join (it would drop by k δ^e of the
-/// smaller patch, about 2 N of 5, if the joined patch counted only its deepest point at once),
+/// sinks in; the force grows without a jump through the join (it would drop by half, the
+/// bumps being alike, if the joined patch counted only its deepest point at once),
 /// and once the join is 0.05 mm deep it is the one patch's k δ^e.
 #[test]
 fn two_patches_join_without_a_jump_in_the_force() {
