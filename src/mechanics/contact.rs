@@ -593,19 +593,17 @@ pub fn evaluate_linearised(
             let p = from.mesh.vertices[h.vertex as usize];
             let q = into_from_from * p;
             let depth = (h.depth - h.toward_surface.dot(&(q - h.into_point))).max(0.0);
-            Hit {
-                triangle: h.triangle,
-                ..hit(
-                    from,
-                    state_from,
-                    h.vertex,
-                    p,
-                    depth,
-                    h.on_a,
-                    q,
-                    h.toward_surface,
-                )
-            }
+            hit(
+                from,
+                state_from,
+                h.vertex,
+                p,
+                depth,
+                h.on_a,
+                q,
+                h.toward_surface,
+                h.triangle,
+            )
         })
         .collect();
     forces(&hits, &frozen.groups, state_a, state_b, params)
@@ -692,7 +690,8 @@ fn forces(
     }
 }
 
-/// A penetrating vertex `v` (at `p` in its body's frame) of `from`, `depth` deep.
+/// A penetrating vertex `v` (at `p` in its body's frame) of `from`, `depth` deep; at
+/// `into_point` in the other body's frame, nearest to its `triangle`.
 #[allow(clippy::too_many_arguments)]
 fn hit(
     from: &ContactSurface,
@@ -703,6 +702,7 @@ fn hit(
     on_a: bool,
     into_point: Point3<f64>,
     toward_surface: Vector3<f64>,
+    triangle: u32,
 ) -> Hit {
     // Out of the other body: back along this vertex's own inward normal.
     let out = -(state_from.world_from_body.rotation * from.normals[v as usize]);
@@ -714,7 +714,7 @@ fn hit(
         normal_on_a: if on_a { out } else { -out },
         into_point,
         toward_surface,
-        triangle: u32::MAX,
+        triangle,
     }
 }
 
@@ -743,10 +743,17 @@ fn side_hits(
                     depth,
                     toward_surface,
                 } => (
-                    Some(Hit {
-                        triangle: hint,
-                        ..hit(from, state_from, v, p, depth, on_a, q, toward_surface)
-                    }),
+                    Some(hit(
+                        from,
+                        state_from,
+                        v,
+                        p,
+                        depth,
+                        on_a,
+                        q,
+                        toward_surface,
+                        hint,
+                    )),
                     0.0,
                 ),
                 Depth::Outside { clearance } => (None, clearance),
@@ -851,9 +858,9 @@ fn barycentric(q: &Point3<f64>, corners: [Point3<f64>; 3]) -> [f64; 3] {
 /// nearest triangle of the other surface has a penetrating corner ([`Link`]). The two sides of
 /// one intersection meet along its rim, where the hits of one side lie on the triangles of the
 /// other whose corners are its hits; two separate intersections stay separate however near.
-/// (Joining groups whose extents came within their depth, as before, counted the two sides of
-/// one meniscus–cartilage intersection twice while the coarser wedge mesh kept them apart,
-/// and halved the force when they met: 11.7 → 5.9 N in one step on lenhart2015.)
+/// (A rule joining groups whose extents come within their depth counted the two sides of one
+/// meniscus–cartilage intersection twice while the coarser wedge mesh kept them apart, and
+/// halved the force when they met: 11.7 → 5.9 N in one step on lenhart2015.)
 ///
 /// The parts of a patch are joined as in a merge tree: the hits taken deepest first, each
 /// joining its deeper neighbours on its mesh, and each link across the meshes at its depth;
