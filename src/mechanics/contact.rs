@@ -366,6 +366,8 @@ pub struct ContactCache {
     /// Per vertex of A (of B), what the last sweep that found it out of reach learnt.
     far_a: Vec<Far>,
     far_b: Vec<Far>,
+    /// Scratch of [`patches`], all `u32::MAX` between calls: per vertex of A and of B.
+    slots: [Vec<u32>; 2],
 }
 
 /// A vertex within reach of the other surface at the sweep.
@@ -564,7 +566,7 @@ pub fn evaluate_linearisable(
         search,
         false,
     ));
-    let groups = patches(a, b, &hits);
+    let groups = patches(a, b, &hits, &mut cache.slots);
     let contact = forces(&hits, &groups, state_a, state_b, params);
     (contact, Linearisation { hits, groups })
 }
@@ -867,28 +869,42 @@ fn barycentric(q: &Point3<f64>, corners: [Point3<f64>; 3]) -> [f64; 3] {
 /// of two parts the one with the shallower peak joins the other, and the links through which
 /// each peak joined are recorded for [`Group::force_depth`]. Deterministic order (by first
 /// hit).
-fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
-    let index = |side: bool| -> std::collections::HashMap<u32, usize> {
-        hits.iter()
-            .enumerate()
-            .filter(|(_, h)| h.on_a == side)
-            .map(|(h, hit)| (hit.vertex, h))
-            .collect()
-    };
-    let (index_a, index_b) = (index(true), index(false));
-    let mut neighbours: Vec<Vec<usize>> = vec![vec![]; hits.len()];
+fn patches(
+    a: &ContactSurface,
+    b: &ContactSurface,
+    hits: &[Hit],
+    slots: &mut [Vec<u32>; 2],
+) -> Vec<Group> {
+    // Per vertex of each mesh, its hit (`NO_HIT` if none): set here and cleared before
+    // returning, so that a lookup costs no hashing and the scratch no allocation.
+    const NO_HIT: u32 = u32::MAX;
+    let side = |on_a: bool| usize::from(!on_a);
+    for (s, surface) in [a, b].iter().enumerate() {
+        slots[s].resize(surface.mesh.vertices.len(), NO_HIT);
+    }
+    for (h, hit) in hits.iter().enumerate() {
+        slots[side(hit.on_a)][hit.vertex as usize] = h as u32;
+    }
+    // Each hit's neighbours on its mesh, flat: those of hit h at starts[h]..starts[h + 1].
+    let mut starts: Vec<usize> = Vec::with_capacity(hits.len() + 1);
+    let mut neighbours: Vec<usize> = Vec::with_capacity(hits.len() * 6);
     let mut across: Vec<(f64, Link)> = vec![];
     for (h, hit) in hits.iter().enumerate() {
         let (surface, own, other_surface, other) = if hit.on_a {
-            (a, &index_a, b, &index_b)
+            (a, &slots[0], b, &slots[1])
         } else {
-            (b, &index_b, a, &index_a)
+            (b, &slots[1], a, &slots[0])
         };
-        for u in surface.adjacency.ring(hit.vertex as usize) {
-            if let Some(&o) = own.get(u) {
-                neighbours[h].push(o);
-            }
-        }
+        starts.push(neighbours.len());
+        neighbours.extend(
+            surface
+                .adjacency
+                .ring(hit.vertex as usize)
+                .iter()
+                .map(|&u| own[u as usize])
+                .filter(|&o| o != NO_HIT)
+                .map(|o| o as usize),
+        );
         if let Some(corners) = other_surface.mesh.triangles.get(hit.triangle as usize) {
             let nearest = hit.into_point + hit.toward_surface * hit.depth;
             let weights = barycentric(
@@ -896,9 +912,10 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
                 corners.map(|c| other_surface.mesh.vertices[c as usize]),
             );
             for (c, weight) in corners.iter().zip(weights) {
-                if let Some(&o) = other.get(c) {
+                let o = other[*c as usize];
+                if o != NO_HIT {
                     let link = Link {
-                        ends: [h, o],
+                        ends: [h, o as usize],
                         weight,
                     };
                     across.push((link.depth(hits), link));
@@ -906,9 +923,15 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
             }
         }
     }
+    starts.push(neighbours.len());
+    for hit in hits {
+        slots[side(hit.on_a)][hit.vertex as usize] = NO_HIT;
+    }
     let mut order: Vec<usize> = (0..hits.len()).collect();
-    order.sort_by(|&x, &y| hits[y].depth.total_cmp(&hits[x].depth).then(x.cmp(&y)));
-    across.sort_by(|x, y| {
+    // Both orders are total (ties broken by index, or between identical links), so an
+    // unstable sort gives the one result.
+    order.sort_unstable_by(|&x, &y| hits[y].depth.total_cmp(&hits[x].depth).then(x.cmp(&y)));
+    across.sort_unstable_by(|x, y| {
         y.0.total_cmp(&x.0)
             .then(x.1.ends.cmp(&y.1.ends))
             .then(x.1.weight.total_cmp(&y.1.weight))
@@ -957,6 +980,7 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
             }
         };
     let mut active = vec![false; hits.len()];
+    let mut touched: Vec<(usize, usize)> = vec![];
     let mut next_across = 0;
     for &v in &order {
         // The links across the meshes deeper than v first (both their ends are active).
@@ -966,8 +990,8 @@ fn patches(a: &ContactSurface, b: &ContactSurface, hits: &[Hit]) -> Vec<Group> {
         }
         active[v] = true;
         // The parts v touches on its mesh, each with the neighbour through which it does.
-        let mut touched: Vec<(usize, usize)> = vec![];
-        for &u in &neighbours[v] {
+        touched.clear();
+        for &u in &neighbours[starts[v]..starts[v + 1]] {
             if active[u] && u != v {
                 let r = find(&mut parent, u);
                 if !touched.iter().any(|&(t, _)| t == r) {
