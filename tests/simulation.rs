@@ -640,10 +640,11 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert_eq!(sim.rows.len(), 131);
     // 2293 while a solve stuck on a jump of a meniscus wedge's contact force (118–120°) kept
     // "accepting" steps of 1e-15 mm at μ ≈ 1e15 N/mm to the iteration limit; 1690 since such a
-    // step counts as no progress, 1936 with the contact force continuous as patches join.
+    // step counts as no progress, 1936 with the contact force continuous as patches join, 1797
+    // since μ stops at 1000 N/mm.
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
     eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
-    assert!(evaluations < 2150, "{evaluations} evaluations");
+    assert!(evaluations < 1950, "{evaluations} evaluations");
     eprintln!(
         "{}",
         std::fs::read_to_string(out.join("kinematics.csv")).unwrap()

@@ -9,8 +9,8 @@
 //! that μ (N/mm) means the same for both. μ is the proximal (overdamped) term that carries the
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
-//! μ starts at `mu_start`, shrinks ×0.3 after an accepted full step and grows ×10 when the line
-//! search fails; the line search halves the step down to 1/32. A full step that does not increase the residual is accepted: across a gap,
+//! μ starts at `mu_start`, shrinks ×0.3 after an accepted full step and grows ×10 (up to
+//! `mu_max`) when the line search fails; the line search halves the step down to 1/32. A full step that does not increase the residual is accepted: across a gap,
 //! where nothing touches yet, the residual is flat and the proximal step is what closes it —
 //! unless it is shorter than `bracket_step_mm`, which is no progress (nor is a larger μ, which
 //! only shortens it). Steps are capped at `max_step_mm` (translations) and `max_step_mm / 10 mm`
@@ -48,6 +48,13 @@ pub struct StaticsOptions {
     pub bracket_step_mm: f64,
     /// Initial proximal term μ (N/mm). Default 0.01.
     pub mu_start: f64,
+    /// Largest proximal term μ (N/mm): a line search that fails at it ends the iteration as
+    /// failed (the Jacobian is then recomputed, or the solve stops). Default 1000: there a
+    /// 1 N residual moves a coordinate by about a micrometre, and on lenhart2015 no solve that
+    /// raised μ past it reached the tolerances (they climbed to 1e4–1e5 N/mm, at six
+    /// evaluations a rung, and stopped at the iteration limit or the noise floor): with it the
+    /// sweep takes 1797 evaluations instead of 1936, its kinematics byte-identical.
+    pub mu_max: f64,
     /// Largest translation per iteration (mm). Default 0.5.
     pub max_step_mm: f64,
 }
@@ -61,6 +68,7 @@ impl Default for StaticsOptions {
             noise_floor_factor: 10.0,
             bracket_step_mm: 1e-4,
             mu_start: 0.01,
+            mu_max: 1e3,
             max_step_mm: 0.5,
         }
     }
@@ -394,7 +402,10 @@ pub fn solve_with_step(
                     weights.iter().map(|w| mu * w),
                 ));
             let Some(delta) = a.lu().solve(&(-&r)) else {
-                mu *= 10.0;
+                if mu >= options.mu_max {
+                    break;
+                }
+                mu = (mu * 10.0).min(options.mu_max);
                 continue;
             };
             // Cap the step.
@@ -417,7 +428,10 @@ pub fn solve_with_step(
             let negligible = largest * cap <= options.bracket_step_mm;
             // Halving down to 1/32 at every μ: a rule that gave up after one halving (9 % fewer
             // evaluations on lenhart2015) left the extension settle stalled at the iteration
-            // limit, its medial meniscus 0.7 mm from the converged state.
+            // limit, its medial meniscus 0.7 mm from the converged state; halving only at an
+            // iteration's first μ (1936 → 1526 evaluations) stalled it at the noise floor, and
+            // in flexion steps only, it moved the 120° snap by 0.08 mm between 0.5° and 0.25°
+            // increments.
             let mut alpha = 1.0;
             while alpha > 1.0 / 64.0 {
                 let trial_x = &x + &delta * alpha;
@@ -463,10 +477,10 @@ pub fn solve_with_step(
                 }
                 break;
             }
-            if stale || negligible {
+            if stale || negligible || mu >= options.mu_max {
                 break;
             }
-            mu *= 10.0;
+            mu = (mu * 10.0).min(options.mu_max);
         }
         if !accepted && stale {
             // The reused Jacobian could not make progress: a fresh one next, from the
