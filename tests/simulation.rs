@@ -644,7 +644,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     // since μ stops at 1000 N/mm.
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
     eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
-    assert!(evaluations < 1950, "{evaluations} evaluations");
+    assert!(evaluations < 1850, "{evaluations} evaluations");
     eprintln!(
         "{}",
         std::fs::read_to_string(out.join("kinematics.csv")).unwrap()
