@@ -384,12 +384,44 @@ fn physiological_checks() {
         s.capsule_above_31_n, 0.0,
         "MPC and LPC carry nothing above 30°"
     );
-    // No fibre passes through bone at extension (the model's check) — and at 130°?
+    // No fibre passes through bone at extension (the model's check); along the sweep, see
+    // the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion.
     assert!(
         r.stage.model.warnings.is_empty(),
         "{:?}",
         r.stage.model.warnings
     );
+}
+
+/// The fibres' straight lines against the bones at every output angle (`sanity.json`): on the
+/// demo phantom none lies deeper in a bone than the model's 0.5 mm tolerance before 20°, and in
+/// deep flexion the PCL's lines cross the femur — the protocol's fibres are straight, with no
+/// wrapping surface in the notch. Measured: PCL_4 3.93 mm deep at 116°, beyond 0.5 mm from
+/// 41°; the lateral anterior horn through the tibia from 25° (2.0 mm at 130°).
+#[test]
+fn the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion() {
+    let r = run();
+    let s = &r.simulation.sanity;
+    assert_eq!(s.fibre_in_bone_tolerance_mm, 0.5);
+    for pair in s.fibres_in_bone.windows(2) {
+        assert!(pair[0].depth_mm >= pair[1].depth_mm, "deepest first");
+    }
+    for f in &s.fibres_in_bone {
+        eprintln!(
+            "{} in the {}: {:.2} mm at {}°, beyond tolerance from {:?}°",
+            f.fibre, f.bone, f.depth_mm, f.at_deg, f.beyond_tolerance_from_deg
+        );
+        assert!(f.beyond_tolerance_from_deg.is_none_or(|deg| deg >= 20.0));
+    }
+    let pcl = s
+        .fibres_in_bone
+        .iter()
+        .find(|f| f.fibre == "PCL_4")
+        .expect("PCL_4 enters a bone");
+    assert_eq!(pcl.bone, "femur");
+    assert!(pcl.depth_mm > 2.0 && pcl.at_deg > 90.0, "{pcl:?}");
+    let json = std::fs::read_to_string(r.out.join("sanity.json")).unwrap();
+    assert!(json.contains("\"fibres_in_bone\""));
 }
 
 /// Where the femur bears on the tibia (`contact_points.csv`, TibCS): at every angle each

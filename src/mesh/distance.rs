@@ -56,19 +56,26 @@ impl DistanceField {
         points
             .vertices
             .par_iter()
-            .map(|p| {
-                let q = Vector::new(p.x, p.y, p.z);
-                match self
-                    .mesh
-                    .project_local_point_with_max_dist(q, false, max_depth_mm)
-                {
-                    Some(proj) if self.mesh.contains_local_point(q) => (proj.point - q).length(),
-                    Some(_) => 0.0,
-                    None if self.mesh.contains_local_point(q) => max_depth_mm,
-                    None => 0.0,
-                }
-            })
+            .map(|p| self.signed_depth(p, max_depth_mm).max(0.0))
             .reduce(|| 0.0, f64::max)
+    }
+
+    /// How deep `p` lies inside this surface (mm, positive; at most `max_depth_mm`), or how far
+    /// outside it is (negative: minus its distance, at most `max_depth_mm`).
+    pub fn signed_depth(&self, p: &nalgebra::Point3<f64>, max_depth_mm: f64) -> f64 {
+        let q = Vector::new(p.x, p.y, p.z);
+        let sign = if self.mesh.contains_local_point(q) {
+            1.0
+        } else {
+            -1.0
+        };
+        match self
+            .mesh
+            .project_local_point_with_max_dist(q, false, max_depth_mm)
+        {
+            Some(proj) => sign * (proj.point - q).length(),
+            None => sign * max_depth_mm,
+        }
     }
 }
 

@@ -11,7 +11,6 @@ use nalgebra::Point3;
 
 use crate::mechanics::contact::{evaluate, BodyState, ContactCache, ContactParams, ContactSurface};
 use crate::mesh::distance::DistanceField;
-use crate::mesh::TriMesh;
 
 /// A bone surface for [`deepest_in_bone`].
 pub struct Bone<'a> {
@@ -36,26 +35,25 @@ pub fn deepest_in_bone(
     let steps = (length / 0.25).ceil().max(1.0) as usize;
     let mut deepest = (0.0, None);
     for bone in bones {
-        let samples: Vec<Point3<f64>> = (1..steps)
-            .map(|i| i as f64 / steps as f64)
-            .filter(|t| {
-                let from_a = t * length;
-                let from_b = (1.0 - t) * length;
-                !(bone.body == a_body && from_a < skip_mm
-                    || bone.body == b_body && from_b < skip_mm)
-            })
-            .map(|t| a + (b - a) * t)
-            .collect();
-        if samples.is_empty() {
-            continue;
-        }
-        let probe = TriMesh {
-            vertices: samples,
-            triangles: vec![],
-        };
-        let depth = bone.field.max_penetration(&probe, 50.0);
-        if depth > deepest.0 {
-            deepest = (depth, Some(bone.name.to_string()));
+        // The last sample measured outside and its clearance: the distance to a surface
+        // changes no faster than the point moves, so samples nearer to it than that are
+        // outside too and need no query.
+        let mut clear: Option<(Point3<f64>, f64)> = None;
+        for i in 1..steps {
+            let t = i as f64 / steps as f64;
+            let (from_a, from_b) = (t * length, (1.0 - t) * length);
+            if bone.body == a_body && from_a < skip_mm || bone.body == b_body && from_b < skip_mm {
+                continue;
+            }
+            let p = a + (b - a) * t;
+            if clear.is_some_and(|(at, clearance)| (p - at).norm() < clearance) {
+                continue;
+            }
+            let depth = bone.field.signed_depth(&p, 50.0);
+            if depth > deepest.0 {
+                deepest = (depth, Some(bone.name.to_string()));
+            }
+            clear = (depth < 0.0).then_some((p, -depth));
         }
     }
     deepest
@@ -89,15 +87,27 @@ mod tests {
     use super::*;
     use crate::mesh::shapes::cuboid;
 
-    #[test]
-    fn a_line_through_a_box_is_found_and_one_beside_it_is_not() {
-        let block = cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
-        let field = DistanceField::new(&block).unwrap();
-        let bones = [Bone {
+    /// A 10 mm cube about the origin.
+    fn block() -> DistanceField {
+        DistanceField::new(&cuboid(
+            Point3::new(-5.0, -5.0, -5.0),
+            Point3::new(5.0, 5.0, 5.0),
+        ))
+        .unwrap()
+    }
+
+    fn femur(field: &DistanceField) -> [Bone<'_>; 1] {
+        [Bone {
             name: "femur",
             body: "femur",
-            field: &field,
-        }];
+            field,
+        }]
+    }
+
+    #[test]
+    fn a_line_through_a_box_is_found_and_one_beside_it_is_not() {
+        let field = block();
+        let bones = femur(&field);
         let through = deepest_in_bone(
             &Point3::new(-20.0, 0.0, 1.0),
             &Point3::new(20.0, 0.0, 1.0),
@@ -124,5 +134,23 @@ mod tests {
             4.0,
         );
         assert_eq!(inserted.0, 0.0);
+    }
+
+    /// Samples nearer to the last outside sample than its clearance are not queried: a line
+    /// that runs far from a block and then clips a slab 0.4 mm deep gets the depth that
+    /// querying every sample gives, bit for bit.
+    #[test]
+    fn passing_by_samples_within_the_clearance_misses_no_depth() {
+        let field = block();
+        let bones = femur(&field);
+        // From 30 mm away, grazing the top face: at most 0.4 mm under it.
+        let (a, b) = (Point3::new(-40.0, 0.0, 25.0), Point3::new(3.0, 0.0, 4.6));
+        let (depth, _) = deepest_in_bone(&a, &b, ["tibia", "tibia"], &bones, 4.0);
+        let steps = ((b - a).norm() / 0.25).ceil() as usize;
+        let every = (1..steps)
+            .map(|i| field.signed_depth(&(a + (b - a) * (i as f64 / steps as f64)), 50.0))
+            .fold(0.0, f64::max);
+        assert!(every > 0.1, "the line enters the block: {every}");
+        assert_eq!(depth, every);
     }
 }

@@ -34,12 +34,14 @@ use serde::Serialize;
 use crate::config::Pipeline;
 use crate::error::{output, Error};
 use crate::io;
+use crate::model::options::ModelOptions;
 use crate::model::{KneeModel, ModelGeometry};
 use crate::progress::Ui;
 use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
+use crate::simulate::through_bone::{self, FibreInBone};
 use crate::simulate::{dynamics, options::Method};
 
 /// Why the simulation stopped.
@@ -190,6 +192,8 @@ pub fn run(
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
     timings_s.push(lap("passive flexion"));
+    let sanity = sanity(&system, geometry, &rows, &pipeline.model);
+    timings_s.push(lap("sanity checks"));
     for (name, seconds) in &timings_s {
         ui.detail(&format!("{name}: {seconds:.1} s"));
     }
@@ -212,7 +216,6 @@ pub fn run(
         &poses_csv(&system, &rows, options.rate_deg_per_s),
     )?;
     write_plots(&system, &rows, &calibration, out_dir, suffix)?;
-    let sanity = sanity(&system, &rows);
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
     ui.note(&format!(
         "passive flexion to {}° written to {}",
@@ -572,10 +575,22 @@ pub struct Sanity {
     /// needs the lateral one to roll back farther.
     pub medial_contact_anterior_change_0_90_mm: Option<f64>,
     pub lateral_contact_anterior_change_0_90_mm: Option<f64>,
+    /// Every fibre whose straight line enters bone at some output angle, the deepest first:
+    /// how deep, where, and from which angle it is deeper than `fibre_in_bone_tolerance_mm`
+    /// (`[model] through_bone_tolerance_mm`, the model's limit at extension).
+    pub fibres_in_bone: Vec<FibreInBone>,
+    pub fibre_in_bone_tolerance_mm: f64,
 }
 
-/// Measure the sanity checks on `rows`.
-pub fn sanity(system: &System, rows: &[FlexionRow]) -> Sanity {
+/// Measure the sanity checks on `rows`; `model_options` give the through-bone check's
+/// insertion skip (twice `max_insertion_distance_mm`) and tolerance
+/// ([`through_bone::fibres_in_bone`]).
+pub fn sanity(
+    system: &System,
+    geometry: &ModelGeometry,
+    rows: &[FlexionRow],
+    model_options: &ModelOptions,
+) -> Sanity {
     let model = &system.model;
     let cartilage: Vec<usize> = model
         .contacts
@@ -654,5 +669,13 @@ pub fn sanity(system: &System, rows: &[FlexionRow]) -> Sanity {
         capsule_above_31_n: capsule_above,
         medial_contact_anterior_change_0_90_mm: anterior_change(0),
         lateral_contact_anterior_change_0_90_mm: anterior_change(1),
+        fibres_in_bone: through_bone::fibres_in_bone(
+            system,
+            geometry,
+            rows,
+            2.0 * model_options.max_insertion_distance_mm,
+            model_options.through_bone_tolerance_mm,
+        ),
+        fibre_in_bone_tolerance_mm: model_options.through_bone_tolerance_mm,
     }
 }

@@ -1,6 +1,6 @@
 //! Stages 6–7 — the simulation (SPEC sections 6 and 7): the model compiled into equations
 //! ([`system`]), static equilibrium ([`statics`]), the contact assessment ([`assessment`]),
-//! the slack-length calibration ([`calibration`]) and passive flexion, quasi-static ([`flexion`]) or dynamic ([`dynamics`]).
+//! the slack-length calibration ([`calibration`]) and passive flexion, quasi-static ([`flexion`]) or dynamic ([`dynamics`]), checked for fibres through bone ([`through_bone`]).
 
 pub mod assessment;
 pub mod calibration;
@@ -9,3 +9,4 @@ pub mod flexion;
 pub mod options;
 pub mod statics;
 pub mod system;
+pub mod through_bone;

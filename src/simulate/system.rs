@@ -382,6 +382,24 @@ impl System {
         )
     }
 
+    /// Both ends of every fibre at `c` (world frame, mm), in the model's fibre order.
+    pub fn fibre_ends(&self, c: &Configuration) -> Vec<[Point3<f64>; 2]> {
+        let poses = self.poses(c);
+        let mut ends = vec![[Point3::origin(); 2]; self.model.fibres.len()];
+        for element in &self.elements {
+            if let Element::Fibre {
+                index,
+                bodies,
+                points,
+                ..
+            } = element
+            {
+                ends[*index] = [poses[bodies[0]] * points[0], poses[bodies[1]] * points[1]];
+            }
+        }
+        ends
+    }
+
     /// World pose of every body.
     pub fn poses(&self, c: &Configuration) -> Vec<Isometry3<f64>> {
         let tibia = Self::tibia_pose(&c.tibia);

@@ -1,0 +1,124 @@
+//! Whether fibres pass through bone along the sweep (SPEC section 7: the knee stays intact
+//! through 130°): the model's check at extension ([`checks::deepest_in_bone`]) repeated at
+//! every output angle. Each fibre is the straight line between its insertions; it is sampled
+//! every 0.25 mm in the frame of each bone's body (femur; tibia and fibula), and the deepest
+//! sample inside a bone is its depth there. Samples within `skip_mm` of an end fixed to that
+//! bone are not tested, since an insertion may lie that far inside its own bone (the model
+//! skips twice `max_insertion_distance_mm`).
+//!
+//! [`checks::deepest_in_bone`]: crate::model::checks::deepest_in_bone
+
+use rayon::prelude::*;
+
+use super::flexion::FlexionRow;
+use super::system::System;
+use crate::mesh::distance::DistanceField;
+use crate::model::checks::{deepest_in_bone, Bone};
+use crate::model::ModelGeometry;
+
+/// A fibre that enters a bone somewhere along the sweep.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FibreInBone {
+    pub fibre: String,
+    /// The bone it enters deepest.
+    pub bone: String,
+    /// Its deepest (mm) over the sweep, and where (femur rotation, deg; the earliest of equal
+    /// depths).
+    pub depth_mm: f64,
+    pub at_deg: f64,
+    /// The first output angle at which it lies deeper than the tolerance in any bone (deg);
+    /// `None` if it never does.
+    pub beyond_tolerance_from_deg: Option<f64>,
+}
+
+/// Bones as (part, the body it moves with).
+const BONES: [(&str, &str); 3] = [("femur", "femur"), ("tibia", "tibia"), ("fibula", "tibia")];
+
+/// Every fibre that enters a bone at any of `rows`, the deepest first (of equal depths, in the
+/// model's fibre order); `tolerance_mm` sets [`FibreInBone::beyond_tolerance_from_deg`].
+/// Bones absent from `geometry` or from the model's bodies are not tested.
+pub fn fibres_in_bone(
+    system: &System,
+    geometry: &ModelGeometry,
+    rows: &[FlexionRow],
+    skip_mm: f64,
+    tolerance_mm: f64,
+) -> Vec<FibreInBone> {
+    let model = &system.model;
+    let bones: Vec<(&str, &str, usize, DistanceField)> = BONES
+        .iter()
+        .filter_map(|&(part, body)| {
+            let field = DistanceField::new(geometry.parts.get(part)?)?;
+            Some((part, body, model.body_index(body)?, field))
+        })
+        .collect();
+    // The body an end is fixed to, as the insertion skip sees it: the sMCL's wrapping spheres
+    // ride on the tibia.
+    let end_body = |fibre: usize, end: usize| -> &str {
+        let body = model.fibres[fibre].ends[end].body.as_str();
+        if body.starts_with("smcl_sphere") {
+            "tibia"
+        } else {
+            body
+        }
+    };
+    // depths[row][fibre][bone]
+    let depths: Vec<Vec<Vec<f64>>> = rows
+        .par_iter()
+        .map(|row| {
+            let poses = system.poses(&row.configuration);
+            system
+                .fibre_ends(&row.configuration)
+                .into_iter()
+                .enumerate()
+                .map(|(f, [a, b])| {
+                    bones
+                        .iter()
+                        .map(|(part, body, index, field)| {
+                            let body_from_world = poses[*index].inverse();
+                            deepest_in_bone(
+                                &(body_from_world * a),
+                                &(body_from_world * b),
+                                [end_body(f, 0), end_body(f, 1)],
+                                &[Bone {
+                                    name: part,
+                                    body,
+                                    field,
+                                }],
+                                skip_mm,
+                            )
+                            .0
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
+    let mut found: Vec<FibreInBone> = (0..model.fibres.len())
+        .filter_map(|f| {
+            let mut deepest: Option<(f64, usize, usize)> = None;
+            let mut beyond = None;
+            for (r, at_row) in depths.iter().enumerate() {
+                for (k, &depth) in at_row[f].iter().enumerate() {
+                    if depth > deepest.map_or(0.0, |d| d.0) {
+                        deepest = Some((depth, r, k));
+                    }
+                    if depth > tolerance_mm && beyond.is_none() {
+                        beyond = Some(rows[r].flexion_deg);
+                    }
+                }
+            }
+            let (depth_mm, r, k) = deepest?;
+            Some(FibreInBone {
+                fibre: model.fibres[f].name.clone(),
+                bone: bones[k].0.to_string(),
+                depth_mm,
+                at_deg: rows[r].flexion_deg,
+                beyond_tolerance_from_deg: beyond,
+            })
+        })
+        .collect();
+    // Stable: equal depths keep the model's order.
+    found.sort_by(|x, y| y.depth_mm.total_cmp(&x.depth_mm));
+    found
+}
