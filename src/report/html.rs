@@ -32,6 +32,34 @@ fn number(v: &Value, digits: usize) -> String {
         .map_or_else(|| escape(&v.to_string()), |x| format!("{x:.digits$}"))
 }
 
+/// A list of records (a sanity check's findings) as a table, one column per key of the first;
+/// "none" when empty.
+fn table_of(rows: &[Value]) -> String {
+    let Some(first) = rows.first().and_then(Value::as_object) else {
+        return "none".into();
+    };
+    let keys: Vec<&String> = first.keys().collect();
+    let mut t = String::from("<table><tr>");
+    for k in &keys {
+        let _ = write!(t, "<th>{}</th>", escape(k));
+    }
+    t.push_str("</tr>");
+    for row in rows {
+        t.push_str("<tr>");
+        for k in &keys {
+            let cell = match &row[k.as_str()] {
+                Value::String(text) => escape(text),
+                Value::Null => "–".into(),
+                v => number(v, 2),
+            };
+            let _ = write!(t, "<td>{cell}</td>");
+        }
+        t.push_str("</tr>");
+    }
+    t.push_str("</table>");
+    t
+}
+
 /// The page.
 pub fn page(run: &RunFiles) -> String {
     let mut s = String::new();
@@ -183,12 +211,11 @@ pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#
             "<h2>Physiological checks (measured)</h2><table><tr><th>check</th><th>value</th></tr>"
         );
         for (k, v) in sanity {
-            let _ = writeln!(
-                w,
-                "<tr><td>{}</td><td>{}</td></tr>",
-                escape(k),
-                number(v, 3)
-            );
+            let cell = match v.as_array() {
+                Some(rows) => table_of(rows),
+                None => number(v, 3),
+            };
+            let _ = writeln!(w, "<tr><td>{}</td><td>{cell}</td></tr>", escape(k));
         }
         let _ = writeln!(w, "</table>");
     }
@@ -225,12 +252,18 @@ mod tests {
             frames: None,
             model: None,
             calibration: None,
-            sanity: None,
+            sanity: Some(serde_json::json!({
+                "fibres_in_bone": [{"fibre": "PCL_4", "depth_mm": 3.9293}],
+                "nothing_found": [],
+            })),
             assessment: None,
             timings_s: vec![("coords".into(), 1.5)],
             pictures: vec!["plots/kinematics.png".into()],
         });
         assert!(page.contains("&lt;knee&gt;"));
+        assert!(page.contains("none"), "an empty list of findings");
+        assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
+        assert!(page.contains("<td>3.93</td>"));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));
     }
