@@ -3,6 +3,7 @@
 //! the slack-length calibration ([`calibration`]) and passive flexion, quasi-static ([`flexion`]) or dynamic ([`dynamics`]), checked for fibres through bone ([`through_bone`]).
 
 pub mod assessment;
+pub mod bordered;
 pub mod calibration;
 pub mod dynamics;
 pub mod flexion;

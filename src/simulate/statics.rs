@@ -1,7 +1,9 @@
 //! Static equilibrium of the free coordinates, R(x) = 0, by damped Newton
 //! (Levenberg–Marquardt) with a backtracking line search.
 //!
-//! Each iteration solves (J − μ W) δ = −R, J = ∂R/∂x by locality-aware forward differences
+//! Each iteration solves (J − μ W) δ = −R (by [`bordered::solve`]: the wedges' coordinates
+//! couple only to their neighbours and to the tibia and spheres, so the matrix is a band
+//! bordered by a few dense rows and columns), J = ∂R/∂x by locality-aware forward differences
 //! with every contact's penetrating set frozen ([`System::jacobian_at`]; differentiated in
 //! full once when the frozen one makes no progress; kept for the next iteration after a full
 //! step that cut the residual by 4× or more — and handed on to the next flexion angle's
@@ -21,6 +23,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::bordered;
 use super::system::{Configuration, ContactDerivative, Evaluation, System, TibiaFreedom};
 
 /// Options of the equilibrium solve.
@@ -264,6 +267,7 @@ pub fn solve_with_step(
 ) -> Result<Equilibrium, NotConverged> {
     const ROTATION_SCALE_MM: f64 = 10.0;
     let rot = rotational(system, freedom);
+    let interior = system.wedge_coordinates(freedom);
     let with_step = |r: DVector<f64>, c: &Configuration| match step {
         Some(s) => s.residual(r, &system.pack(c, freedom)),
         None => r,
@@ -401,7 +405,7 @@ pub fn solve_with_step(
                     weights.len(),
                     weights.iter().map(|w| mu * w),
                 ));
-            let Some(delta) = a.lu().solve(&(-&r)) else {
+            let Some(delta) = bordered::solve(&a, &(-&r), &interior) else {
                 if mu >= options.mu_max {
                     break;
                 }

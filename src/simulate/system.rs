@@ -947,6 +947,26 @@ impl System {
         format!("coordinate {index}")
     }
 
+    /// The wedges' coordinates in the packed vector ([`System::pack`]), ascending: the banded
+    /// interior of the Newton matrix ([`super::bordered`]).
+    pub fn wedge_coordinates(&self, freedom: TibiaFreedom) -> Vec<usize> {
+        let tibia_dofs = match freedom {
+            TibiaFreedom::Five => 5,
+            TibiaFreedom::Along(_) => 1,
+        };
+        let mut wedges: Vec<usize> = self
+            .roles
+            .iter()
+            .filter_map(|role| match *role {
+                Role::Wedge { first, .. } => Some(tibia_dofs + first),
+                _ => None,
+            })
+            .flat_map(|first| first..first + 6)
+            .collect();
+        wedges.sort_unstable();
+        wedges
+    }
+
     /// μ per coordinate (as [`System::pack`]): `mu_translation` (N/mm) for each wedge
     /// translation, × (10 mm)² for each wedge rotation, 0 elsewhere.
     pub fn wedge_damping(&self, mu_translation: f64, freedom: TibiaFreedom) -> DVector<f64> {
