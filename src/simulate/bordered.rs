@@ -14,7 +14,10 @@
 use nalgebra::{DMatrix, DVector};
 
 /// Solve `a x = b`, `interior` the indices (ascending) of the banded block; `None` when a
-/// pivot is exactly zero (singular), as the dense LU.
+/// pivot is exactly zero, as the dense LU — here also when the interior block alone is
+/// singular (pivots are not sought in the border). The Newton matrix's interior is regular:
+/// every wedge is held by its neighbours, its horn or coronary springs and the proximal term
+/// μW, which the solver raises when this returns `None`.
 pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, interior: &[usize]) -> Option<DVector<f64>> {
     let n = a.nrows();
     let mut is_interior = vec![false; n];
