@@ -422,6 +422,7 @@ fn the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion() {
     assert!(pcl.depth_mm > 2.0 && pcl.at_deg > 90.0, "{pcl:?}");
     let json = std::fs::read_to_string(r.out.join("sanity.json")).unwrap();
     assert!(json.contains("\"fibres_in_bone\""));
+    assert!(r.out.join("plots/fibres_in_bone.png").is_file());
 }
 
 /// Where the femur bears on the tibia (`contact_points.csv`, TibCS): at every angle each

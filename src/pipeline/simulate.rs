@@ -34,14 +34,13 @@ use serde::Serialize;
 use crate::config::Pipeline;
 use crate::error::{output, Error};
 use crate::io;
-use crate::model::options::ModelOptions;
 use crate::model::{KneeModel, ModelGeometry};
 use crate::progress::Ui;
 use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
-use crate::simulate::through_bone::{self, FibreInBone};
+use crate::simulate::through_bone::{self, BoneDepths, FibreInBone};
 use crate::simulate::{dynamics, options::Method};
 
 /// Why the simulation stopped.
@@ -192,7 +191,18 @@ pub fn run(
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
     timings_s.push(lap("passive flexion"));
-    let sanity = sanity(&system, geometry, &rows, &pipeline.model);
+    let bone_depths = through_bone::bone_depths(
+        &system,
+        geometry,
+        &rows,
+        2.0 * pipeline.model.max_insertion_distance_mm,
+    );
+    let sanity = sanity(
+        &system,
+        &rows,
+        &bone_depths,
+        pipeline.model.through_bone_tolerance_mm,
+    );
     timings_s.push(lap("sanity checks"));
     for (name, seconds) in &timings_s {
         ui.detail(&format!("{name}: {seconds:.1} s"));
@@ -215,7 +225,14 @@ pub fn run(
         &file("poses"),
         &poses_csv(&system, &rows, options.rate_deg_per_s),
     )?;
-    write_plots(&system, &rows, &calibration, out_dir, suffix)?;
+    write_plots(
+        &system,
+        &rows,
+        &calibration,
+        (&bone_depths, pipeline.model.through_bone_tolerance_mm),
+        out_dir,
+        suffix,
+    )?;
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
     ui.note(&format!(
         "passive flexion to {}° written to {}",
@@ -238,6 +255,7 @@ fn write_plots(
     system: &System,
     rows: &[FlexionRow],
     calibration: &Calibration,
+    (bone_depths, tolerance_mm): (&BoneDepths, f64),
     out_dir: &Path,
     suffix: &str,
 ) -> Result<(), Error> {
@@ -362,11 +380,42 @@ fn write_plots(
         ],
         (900, 480),
     );
+    let last_deg = rows.last().map_or(0.0, x);
+    let mut in_bone = vec![Series {
+        name: "tolerance".into(),
+        points: vec![(0.0, tolerance_mm), (last_deg, tolerance_mm)],
+        highlight: false,
+    }];
+    for (f, fibre) in system.model.fibres.iter().enumerate() {
+        let points: Vec<(f64, f64)> = rows
+            .iter()
+            .zip(&bone_depths.by_row)
+            .map(|(r, d)| (x(r), d[f].0))
+            .collect();
+        if points.iter().any(|p| p.1 > tolerance_mm) {
+            in_bone.push(Series {
+                name: fibre.name.clone(),
+                points,
+                highlight: true,
+            });
+        }
+    }
+    let in_bone = plots::render(
+        &[Plot {
+            title: "fibres inside bone (straight lines deeper than the tolerance)".into(),
+            x_label: "femur rotation (deg)".into(),
+            y_label: "depth in bone (mm)".into(),
+            series: in_bone,
+        }],
+        1,
+        (900, 560),
+    );
     for (name, picture) in [
         ("kinematics", kinematics),
         ("ligament_forces", ligaments),
         ("contact_forces", contacts),
         ("calibration", calibration_plot),
+        ("fibres_in_bone", in_bone),
     ] {
         let base = out_dir.join("plots");
         let png = base.join(format!("{name}{suffix}.png"));
@@ -582,14 +631,13 @@ pub struct Sanity {
     pub fibre_in_bone_tolerance_mm: f64,
 }
 
-/// Measure the sanity checks on `rows`; `model_options` give the through-bone check's
-/// insertion skip (twice `max_insertion_distance_mm`) and tolerance
-/// ([`through_bone::fibres_in_bone`]).
+/// Measure the sanity checks on `rows`, with the fibres' `bone_depths` there and the
+/// model's `through_bone_tolerance_mm` ([`through_bone::fibres_in_bone`]).
 pub fn sanity(
     system: &System,
-    geometry: &ModelGeometry,
     rows: &[FlexionRow],
-    model_options: &ModelOptions,
+    bone_depths: &BoneDepths,
+    through_bone_tolerance_mm: f64,
 ) -> Sanity {
     let model = &system.model;
     let cartilage: Vec<usize> = model
@@ -670,12 +718,11 @@ pub fn sanity(
         medial_contact_anterior_change_0_90_mm: anterior_change(0),
         lateral_contact_anterior_change_0_90_mm: anterior_change(1),
         fibres_in_bone: through_bone::fibres_in_bone(
+            bone_depths,
             system,
-            geometry,
             rows,
-            2.0 * model_options.max_insertion_distance_mm,
-            model_options.through_bone_tolerance_mm,
+            through_bone_tolerance_mm,
         ),
-        fibre_in_bone_tolerance_mm: model_options.through_bone_tolerance_mm,
+        fibre_in_bone_tolerance_mm: through_bone_tolerance_mm,
     }
 }

@@ -34,16 +34,24 @@ pub struct FibreInBone {
 /// Bones as (part, the body it moves with).
 const BONES: [(&str, &str); 3] = [("femur", "femur"), ("tibia", "tibia"), ("fibula", "tibia")];
 
-/// Every fibre that enters a bone at any of `rows`, the deepest first (of equal depths, in the
-/// model's fibre order); `tolerance_mm` sets [`FibreInBone::beyond_tolerance_from_deg`].
-/// Bones absent from `geometry` or from the model's bodies are not tested.
-pub fn fibres_in_bone(
+/// Each fibre's depth in bone at each output angle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoneDepths {
+    /// The bones tested (part names).
+    pub bones: Vec<String>,
+    /// Per output row, per fibre (the model's order): its depth (mm) in the bone it lies
+    /// deepest in, 0 when in none, and that bone's index in `bones`.
+    pub by_row: Vec<Vec<(f64, usize)>>,
+}
+
+/// Each fibre's depth in bone at each of `rows`; bones absent from `geometry` or from the
+/// model's bodies are not tested.
+pub fn bone_depths(
     system: &System,
     geometry: &ModelGeometry,
     rows: &[FlexionRow],
     skip_mm: f64,
-    tolerance_mm: f64,
-) -> Vec<FibreInBone> {
+) -> BoneDepths {
     let model = &system.model;
     let bones: Vec<(&str, &str, usize, DistanceField)> = BONES
         .iter()
@@ -62,8 +70,7 @@ pub fn fibres_in_bone(
             body
         }
     };
-    // depths[row][fibre][bone]
-    let depths: Vec<Vec<Vec<f64>>> = rows
+    let by_row = rows
         .par_iter()
         .map(|row| {
             let poses = system.poses(&row.configuration);
@@ -72,46 +79,62 @@ pub fn fibres_in_bone(
                 .into_iter()
                 .enumerate()
                 .map(|(f, [a, b])| {
-                    bones
-                        .iter()
-                        .map(|(part, body, index, field)| {
-                            let body_from_world = poses[*index].inverse();
-                            deepest_in_bone(
-                                &(body_from_world * a),
-                                &(body_from_world * b),
-                                [end_body(f, 0), end_body(f, 1)],
-                                &[Bone {
-                                    name: part,
-                                    body,
-                                    field,
-                                }],
-                                skip_mm,
-                            )
-                            .0
-                        })
-                        .collect()
+                    let mut deepest = (0.0, 0);
+                    for (k, (part, body, index, field)) in bones.iter().enumerate() {
+                        let body_from_world = poses[*index].inverse();
+                        let (depth, _) = deepest_in_bone(
+                            &(body_from_world * a),
+                            &(body_from_world * b),
+                            [end_body(f, 0), end_body(f, 1)],
+                            &[Bone {
+                                name: part,
+                                body,
+                                field,
+                            }],
+                            skip_mm,
+                        );
+                        if depth > deepest.0 {
+                            deepest = (depth, k);
+                        }
+                    }
+                    deepest
                 })
                 .collect()
         })
         .collect();
+    BoneDepths {
+        bones: bones.iter().map(|b| b.0.to_string()).collect(),
+        by_row,
+    }
+}
+
+/// Every fibre that enters a bone at any of the rows of `depths` ([`bone_depths`] at `rows`),
+/// the deepest first (of equal depths, in the model's fibre order); `tolerance_mm` sets
+/// [`FibreInBone::beyond_tolerance_from_deg`].
+pub fn fibres_in_bone(
+    depths: &BoneDepths,
+    system: &System,
+    rows: &[FlexionRow],
+    tolerance_mm: f64,
+) -> Vec<FibreInBone> {
+    let model = &system.model;
     let mut found: Vec<FibreInBone> = (0..model.fibres.len())
         .filter_map(|f| {
             let mut deepest: Option<(f64, usize, usize)> = None;
             let mut beyond = None;
-            for (r, at_row) in depths.iter().enumerate() {
-                for (k, &depth) in at_row[f].iter().enumerate() {
-                    if depth > deepest.map_or(0.0, |d| d.0) {
-                        deepest = Some((depth, r, k));
-                    }
-                    if depth > tolerance_mm && beyond.is_none() {
-                        beyond = Some(rows[r].flexion_deg);
-                    }
+            for (r, at_row) in depths.by_row.iter().enumerate() {
+                let (depth, k) = at_row[f];
+                if depth > deepest.map_or(0.0, |d| d.0) {
+                    deepest = Some((depth, r, k));
+                }
+                if depth > tolerance_mm && beyond.is_none() {
+                    beyond = Some(rows[r].flexion_deg);
                 }
             }
             let (depth_mm, r, k) = deepest?;
             Some(FibreInBone {
                 fibre: model.fibres[f].name.clone(),
-                bone: bones[k].0.to_string(),
+                bone: depths.bones[k].clone(),
                 depth_mm,
                 at_deg: rows[r].flexion_deg,
                 beyond_tolerance_from_deg: beyond,
