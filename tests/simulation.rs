@@ -525,27 +525,7 @@ fn halving_the_increment_changes_the_kinematics_by_less_than_01_deg_and_005_mm()
     let statics = statics::StaticsOptions::default();
     let full = sweep_to(&system, &start, 30.0, 1.0, &statics).unwrap();
     let half = sweep_to(&system, &start, 30.0, 0.5, &statics).unwrap();
-    let (mut worst_deg, mut worst_mm) = (0.0f64, 0.0f64);
-    for a in &full {
-        let b = half
-            .iter()
-            .find(|b| (b.flexion_deg - a.flexion_deg).abs() < 1e-9)
-            .unwrap();
-        let (ka, kb) = (a.coordinates, b.coordinates);
-        for (x, y) in [
-            (ka.varus_rad, kb.varus_rad),
-            (ka.internal_rad, kb.internal_rad),
-        ] {
-            worst_deg = worst_deg.max((x - y).abs().to_degrees());
-        }
-        for (x, y) in [
-            (ka.medial_mm, kb.medial_mm),
-            (ka.anterior_mm, kb.anterior_mm),
-            (ka.proximal_mm, kb.proximal_mm),
-        ] {
-            worst_mm = worst_mm.max((x - y).abs());
-        }
-    }
+    let (worst_deg, worst_mm, _) = differences(&system, &full, &half, 0.0..=30.0);
     eprintln!("1° vs 0.5° increments, 0–30°: {worst_deg:.4}°, {worst_mm:.4} mm");
     assert!(worst_deg < 0.1 && worst_mm < 0.05);
 }
@@ -714,39 +694,13 @@ fn halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_00
     let halved =
         kneeprep::pipeline::simulate::run(&half, &stage.model, &stage.geometry, &out, false, &ui)
             .unwrap();
-    let (mut worst_deg, mut worst_mm) = ((0.0f64, 0.0), (0.0f64, 0.0));
-    for (a, b) in sim.rows.iter().zip(&halved.rows) {
-        assert_eq!(a.flexion_deg, b.flexion_deg);
-        let (ka, kb) = (a.coordinates, b.coordinates);
-        for d in [
-            (ka.varus_rad - kb.varus_rad).to_degrees(),
-            (ka.internal_rad - kb.internal_rad).to_degrees(),
-        ] {
-            if d.abs() > worst_deg.0 {
-                worst_deg = (d.abs(), a.flexion_deg);
-            }
-        }
-        for d in [
-            ka.medial_mm - kb.medial_mm,
-            ka.anterior_mm - kb.anterior_mm,
-            ka.proximal_mm - kb.proximal_mm,
-        ] {
-            if d.abs() > worst_mm.0 {
-                worst_mm = (d.abs(), a.flexion_deg);
-            }
-        }
-    }
+    let (worst_deg, worst_mm, _) = differences(&sim.system, &sim.rows, &halved.rows, 0.0..=130.0);
     eprintln!(
-        "lenhart2015, {}° vs {}° increments: {:.4}° at {}°, {:.4} mm at {}°",
-        pipeline.simulate.increment_deg,
-        half.simulate.increment_deg,
-        worst_deg.0,
-        worst_deg.1,
-        worst_mm.0,
-        worst_mm.1
+        "lenhart2015, {}° vs {}° increments: {worst_deg:.4}°, {worst_mm:.4} mm",
+        pipeline.simulate.increment_deg, half.simulate.increment_deg,
     );
     assert_eq!(halved.rows.len(), sim.rows.len());
-    assert!(worst_deg.0 < 0.1 && worst_mm.0 < 0.05);
+    assert!(worst_deg < 0.1 && worst_mm < 0.05);
 }
 
 /// The simulated path against this knee's own dynamic-MRI passive trial (9–46° of flexion),

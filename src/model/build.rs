@@ -589,16 +589,16 @@ pub fn build(
             SlackRule::PercentOfExtension { percent } => length * percent / 100.0,
             _ => length,
         };
-        let skip = 2.0 * limit;
-        let body_of = |e: &Attachment| {
-            if e.body.starts_with("smcl_sphere") {
-                "tibia".to_string()
-            } else {
-                e.body.clone()
-            }
-        };
-        let (ba, bb) = (body_of(&ends[0]), body_of(&ends[1]));
-        let (deepest, bone) = checks::deepest_in_bone(&a, &b, [&ba, &bb], &bone_list, skip);
+        let (deepest, bone) = checks::deepest_in_bone(
+            &a,
+            &b,
+            [
+                checks::bone_body(&ends[0].body),
+                checks::bone_body(&ends[1].body),
+            ],
+            &bone_list,
+            options.insertion_skip_mm(),
+        );
         if deepest > options.through_bone_tolerance_mm {
             warnings.push(format!(
                 "{}: its straight line passes {deepest:.2} mm deep through the {} at full extension",

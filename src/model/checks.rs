@@ -21,6 +21,16 @@ pub struct Bone<'a> {
     pub field: &'a DistanceField,
 }
 
+/// The body an insertion on `body` counts as fixed to for the insertion skip of
+/// [`deepest_in_bone`]: the sMCL's wrapping spheres ride on the tibia.
+pub fn bone_body(body: &str) -> &str {
+    if body.starts_with("smcl_sphere") {
+        "tibia"
+    } else {
+        body
+    }
+}
+
 /// The deepest point of the segment `a`–`b` inside any of `bones` (mm) and which bone;
 /// `a_body`/`b_body` are the bodies the ends are fixed to, `skip_mm` the length near an end
 /// that is not tested against that end's own body's bones.

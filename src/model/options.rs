@@ -169,6 +169,12 @@ impl Default for ModelOptions {
 }
 
 impl ModelOptions {
+    /// How near an end fixed to a bone a fibre's samples are not tested against that bone
+    /// (mm): twice `max_insertion_distance_mm`, since an insertion may lie that far inside it.
+    pub fn insertion_skip_mm(&self) -> f64 {
+        2.0 * self.max_insertion_distance_mm
+    }
+
     /// Check ranges and names; the message names the key and what was expected.
     pub fn validate(&self) -> Result<(), String> {
         let positive = |key: &str, v: f64| {

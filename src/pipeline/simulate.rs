@@ -191,12 +191,8 @@ pub fn run(
     .map_err(|e| Error::Simulation(e.into()))?;
     bar.finish_and_clear();
     timings_s.push(lap("passive flexion"));
-    let bone_depths = through_bone::bone_depths(
-        &system,
-        geometry,
-        &rows,
-        2.0 * pipeline.model.max_insertion_distance_mm,
-    );
+    let bone_depths =
+        through_bone::bone_depths(&system, geometry, &rows, pipeline.model.insertion_skip_mm());
     let sanity = sanity(
         &system,
         &rows,

@@ -56,7 +56,8 @@ pub struct StaticsOptions {
     /// 1 N residual moves a coordinate by about a micrometre, and on lenhart2015 no solve that
     /// raised μ past it reached the tolerances (they climbed to 1e4–1e5 N/mm, at six
     /// evaluations a rung, and stopped at the iteration limit or the noise floor): with it the
-    /// sweep takes 1797 evaluations instead of 1936, its kinematics byte-identical.
+    /// sweep took 1797 evaluations instead of 1936 (with the dense LU of the time), its
+    /// kinematics byte-identical.
     pub mu_max: f64,
     /// Largest translation per iteration (mm). Default 0.5.
     pub max_step_mm: f64,

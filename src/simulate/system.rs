@@ -137,6 +137,16 @@ pub enum TibiaFreedom {
     Along(Vector3<f64>),
 }
 
+impl TibiaFreedom {
+    /// How many of the packed coordinates ([`System::pack`]) are the tibia's; they come first.
+    pub fn tibia_coordinates(self) -> usize {
+        match self {
+            TibiaFreedom::Five => 5,
+            TibiaFreedom::Along(_) => 1,
+        }
+    }
+}
+
 /// The compiled model. Immutable but for the contact caches.
 pub struct System {
     pub model: KneeModel,
@@ -667,10 +677,7 @@ impl System {
         body_wrench: &[Wrench],
         freedom: TibiaFreedom,
     ) -> DVector<f64> {
-        let tibia_dofs = match freedom {
-            TibiaFreedom::Five => 5,
-            TibiaFreedom::Along(_) => 1,
-        };
+        let tibia_dofs = freedom.tibia_coordinates();
         let mut r = DVector::zeros(tibia_dofs + self.body_dofs);
         let tibia_pose = Self::tibia_pose(&c.tibia);
         let mut tibia_total = body_wrench[self.tibia];
@@ -914,10 +921,7 @@ impl System {
 
     /// A name for entry `index` of a residual with `freedom`: the body and the coordinate.
     pub fn dof_name(&self, index: usize, freedom: TibiaFreedom) -> String {
-        let tibia_dofs = match freedom {
-            TibiaFreedom::Five => 5,
-            TibiaFreedom::Along(_) => 1,
-        };
+        let tibia_dofs = freedom.tibia_coordinates();
         if index < tibia_dofs {
             let names = match freedom {
                 TibiaFreedom::Five => [
@@ -950,10 +954,7 @@ impl System {
     /// The wedges' coordinates in the packed vector ([`System::pack`]), ascending: the banded
     /// interior of the Newton matrix ([`super::bordered`]).
     pub fn wedge_coordinates(&self, freedom: TibiaFreedom) -> Vec<usize> {
-        let tibia_dofs = match freedom {
-            TibiaFreedom::Five => 5,
-            TibiaFreedom::Along(_) => 1,
-        };
+        let tibia_dofs = freedom.tibia_coordinates();
         let mut wedges: Vec<usize> = self
             .roles
             .iter()
@@ -970,10 +971,7 @@ impl System {
     /// μ per coordinate (as [`System::pack`]): `mu_translation` (N/mm) for each wedge
     /// translation, × (10 mm)² for each wedge rotation, 0 elsewhere.
     pub fn wedge_damping(&self, mu_translation: f64, freedom: TibiaFreedom) -> DVector<f64> {
-        let tibia_dofs = match freedom {
-            TibiaFreedom::Five => 5,
-            TibiaFreedom::Along(_) => 1,
-        };
+        let tibia_dofs = freedom.tibia_coordinates();
         let mut mu = DVector::zeros(tibia_dofs + self.body_dofs);
         for role in &self.roles {
             if let Role::Wedge { first, .. } = *role {

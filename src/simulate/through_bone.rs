@@ -3,8 +3,10 @@
 //! every output angle. Each fibre is the straight line between its insertions; it is sampled
 //! every 0.25 mm in the frame of each bone's body (femur; tibia and fibula), and the deepest
 //! sample inside a bone is its depth there. Samples within `skip_mm` of an end fixed to that
-//! bone are not tested, since an insertion may lie that far inside its own bone (the model
-//! skips twice `max_insertion_distance_mm`).
+//! bone are not tested, since an insertion may lie that far inside its own bone
+//! ([`ModelOptions::insertion_skip_mm`]).
+//!
+//! [`ModelOptions::insertion_skip_mm`]: crate::model::options::ModelOptions::insertion_skip_mm
 //!
 //! [`checks::deepest_in_bone`]: crate::model::checks::deepest_in_bone
 
@@ -13,7 +15,7 @@ use rayon::prelude::*;
 use super::flexion::FlexionRow;
 use super::system::System;
 use crate::mesh::distance::DistanceField;
-use crate::model::checks::{deepest_in_bone, Bone};
+use crate::model::checks::{bone_body, deepest_in_bone, Bone};
 use crate::model::ModelGeometry;
 
 /// A fibre that enters a bone somewhere along the sweep.
@@ -60,16 +62,7 @@ pub fn bone_depths(
             Some((part, body, model.body_index(body)?, field))
         })
         .collect();
-    // The body an end is fixed to, as the insertion skip sees it: the sMCL's wrapping spheres
-    // ride on the tibia.
-    let end_body = |fibre: usize, end: usize| -> &str {
-        let body = model.fibres[fibre].ends[end].body.as_str();
-        if body.starts_with("smcl_sphere") {
-            "tibia"
-        } else {
-            body
-        }
-    };
+    let end_body = |fibre: usize, end: usize| bone_body(&model.fibres[fibre].ends[end].body);
     let by_row = rows
         .par_iter()
         .map(|row| {
