@@ -7,7 +7,7 @@ use std::path::Path;
 
 use kneeprep::config::Pipeline;
 use kneeprep::frames::femur::{femur_frame, FemurFrameOptions};
-use kneeprep::frames::grood_suntay;
+use kneeprep::frames::imaged_pose;
 use kneeprep::frames::tibia::{tibia_frame, TibiaFrameOptions};
 use kneeprep::frames::{Frame, LongAxis};
 use kneeprep::mesh::TriMesh;
@@ -100,19 +100,18 @@ fn lenhart2015_frames_and_equivariance() {
             && (40.0..60.0).contains(&(2.0 * ellipse.semi_minor_mm))
     );
     // The joint at the fixture pose is at full extension (knee_r flexion 0, adduction −1°).
-    // The protocol's axes, on this crop, lean 31° apart; the shaft axes read extension.
-    let c = grood_suntay::coordinates(
-        &femur.scanner_from_frame(),
-        &tibia.scanner_from_frame(),
-        pipeline.specimen.side,
+    // The protocol's axes, on this crop, lean 31° apart — which frames.json reports and warns
+    // of; the shaft axes read extension.
+    let frames: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("frames.json")).unwrap()).unwrap();
+    let imaged = &frames["imaged_pose"];
+    eprintln!("fixture pose, protocol axes: {imaged}");
+    assert!((-35.0..-25.0).contains(&imaged["flexion_deg"].as_f64().unwrap()));
+    let warnings = frames["warnings"].as_array().unwrap();
+    assert!(
+        warnings.len() == 1 && warnings[0].as_str().unwrap().contains("hyperextension"),
+        "{warnings:?}"
     );
-    eprintln!(
-        "fixture pose, protocol axes: flexion {:.1}°, varus {:.1}°, internal {:.1}°",
-        c.flexion_rad.to_degrees(),
-        c.varus_rad.to_degrees(),
-        c.internal_rad.to_degrees()
-    );
-    assert!((-35.0..-25.0).contains(&c.flexion_rad.to_degrees()));
     let smoothed = |t: Tissue| stage.meshes.smoothed_mesh(t).unwrap();
     let shaft_femur = FemurFrameOptions {
         long_axis: LongAxis::Shaft,
@@ -130,13 +129,13 @@ fn lenhart2015_frames_and_equivariance() {
     )
     .unwrap();
     let (ts, _) = tibia_frame(smoothed(Tissue::Tibia), &fs, &shaft_tibia).unwrap();
-    let c = grood_suntay::coordinates(
-        &fs.scanner_from_frame(),
-        &ts.scanner_from_frame(),
-        pipeline.specimen.side,
+    let c = imaged_pose::imaged_pose(&fs, &ts, pipeline.specimen.side);
+    eprintln!(
+        "fixture pose, shaft axes: {c:?}; tibial shaft {:.1}° from S",
+        angle_deg(&ts.x, &s)
     );
-    eprintln!("fixture pose, shaft axes: flexion {:.1}°, varus {:.1}°, internal {:.1}°; tibial shaft {:.1}° from S", c.flexion_rad.to_degrees(), c.varus_rad.to_degrees(), c.internal_rad.to_degrees(), angle_deg(&ts.x, &s));
-    assert!(c.flexion_rad.to_degrees().abs() < 8.0 && c.varus_rad.to_degrees().abs() < 8.0);
+    assert!(c.flexion_deg.abs() < 8.0 && c.varus_deg.abs() < 8.0);
+    assert_eq!(imaged_pose::implausible(&c), None);
     // Landmarks found automatically agree with those the data gives (found there by the
     // same kind of method; measured 0.6–1.1 mm).
     eprintln!("given vs found: {:?}", stage.given_vs_found_mm);

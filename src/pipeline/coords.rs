@@ -5,7 +5,8 @@
 //! Writes, besides the mesh stage's outputs:
 //! - `frames.json`: origins and unit axes in scanner mm, `femur_from_scanner` and
 //!   `tibia_from_scanner` (row-major 4×4: the protocol's SCN2FemCS and SCN2TibCS), the side,
-//!   and the diagnostics (femoral sections, every tibial slice's ellipse);
+//!   the diagnostics (femoral sections, every tibial slice's ellipse), the knee's Grood–Suntay
+//!   coordinates as imaged (`imaged_pose`) and `warnings` (a pose no knee is imaged in);
 //! - `femcs/<tissue>.stl`: every smoothed mesh in FemCS; `femcs/landmarks.csv` and
 //!   `femcs/insertions.csv` likewise;
 //! - `femcs/{medial,lateral}_femoral_cartilage.stl` (and tibial, for a one-label tibial
@@ -27,6 +28,7 @@ use crate::config::Pipeline;
 use crate::cut;
 use crate::error::{output, Error};
 use crate::frames::femur::{femur_frame, FemurDiagnostics};
+use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
 use crate::frames::landmarks::{self, FoundLandmarks};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
@@ -83,6 +85,9 @@ struct FramesJson<'a> {
     femur_diagnostics: &'a FemurDiagnostics,
     tibia_diagnostics: &'a TibiaDiagnostics,
     landmarks: LandmarksJson<'a>,
+    /// The Grood–Suntay coordinates of the knee as imaged ([`imaged_pose`]).
+    imaged_pose: ImagedPose,
+    warnings: Vec<String>,
 }
 
 #[derive(Serialize)]
@@ -195,6 +200,11 @@ pub fn run(
             .map_err(|e| Error::Frame(e.into()))?;
 
     let femur_from_scanner = femur.frame_from_scanner();
+    let imaged = imaged_pose(&femur, &tibia, pipeline.specimen.side);
+    let warnings: Vec<String> = imaged_pose::implausible(&imaged).into_iter().collect();
+    for w in &warnings {
+        ui.note(&format!("warning: {w}"));
+    }
     let json = FramesJson {
         side: pipeline.specimen.side,
         femur: (&femur).into(),
@@ -212,6 +222,8 @@ pub fn run(
             found: &found,
             given_vs_found_mm: &given_vs_found_mm,
         },
+        imaged_pose: imaged,
+        warnings,
     };
     let path = out_dir.join("frames.json");
     io::atomic::write_bytes(

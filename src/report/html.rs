@@ -88,7 +88,7 @@ pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#
 
     // Warnings.
     let mut warnings: Vec<String> = vec![];
-    for source in [&run.mesh_report, &run.model] {
+    for source in [&run.mesh_report, &run.frames, &run.model] {
         if let Some(list) = source.as_ref().and_then(|v| v["warnings"].as_array()) {
             warnings.extend(list.iter().filter_map(|x| x.as_str().map(str::to_string)));
         }
@@ -249,7 +249,9 @@ mod tests {
         let page = page(&RunFiles {
             resolved_toml: Some("name = \"<knee>\"".into()),
             mesh_report: None,
-            frames: None,
+            frames: Some(
+                serde_json::json!({"warnings": ["the frames read 30.8° of hyperextension"]}),
+            ),
             model: None,
             calibration: None,
             sanity: Some(serde_json::json!({
@@ -264,6 +266,7 @@ mod tests {
         assert!(page.contains("none"), "an empty list of findings");
         assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
         assert!(page.contains("<td>3.93</td>"));
+        assert!(page.contains("<li class=\"warn\">the frames read 30.8° of hyperextension</li>"));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));
     }
