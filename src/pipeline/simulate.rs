@@ -16,7 +16,8 @@
 //!   system spent reaching it (failed attempts included), smallest increment, the last
 //!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
-//!   smallest allowed size exceeded the error tolerance on the way to it);
+//!   smallest allowed size exceeded the error tolerance on the way to it), drawn as
+//!   `plots/convergence.png`;
 //! - `contact_points.csv`: where the femur bears on each plateau, the medial and lateral
 //!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
 //!   anterior positive on either side; empty while a plateau carries no force);
@@ -39,6 +40,7 @@ use crate::progress::Ui;
 use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
+use crate::simulate::statics::StaticsOptions;
 use crate::simulate::system::System;
 use crate::simulate::through_bone::{self, BoneDepths, FibreInBone};
 use crate::simulate::{dynamics, options::Method};
@@ -226,6 +228,7 @@ pub fn run(
         &rows,
         &calibration,
         (&bone_depths, pipeline.model.through_bone_tolerance_mm),
+        &options.statics,
         out_dir,
         suffix,
     )?;
@@ -245,13 +248,15 @@ pub fn run(
     })
 }
 
-/// `plots/{kinematics,ligament_forces,contact_forces,calibration}{suffix}.{png,svg}`; the
-/// kinematics picture's sixth panel is `contact_points.csv`'s anterior positions.
+/// `plots/{kinematics,ligament_forces,contact_forces,calibration,fibres_in_bone,
+/// convergence}{suffix}.{png,svg}`; the kinematics picture's sixth panel is
+/// `contact_points.csv`'s anterior positions, the convergence picture `convergence.csv`.
 fn write_plots(
     system: &System,
     rows: &[FlexionRow],
     calibration: &Calibration,
     (bone_depths, tolerance_mm): (&BoneDepths, f64),
+    statics: &StaticsOptions,
     out_dir: &Path,
     suffix: &str,
 ) -> Result<(), Error> {
@@ -406,12 +411,14 @@ fn write_plots(
         1,
         (900, 560),
     );
+    let convergence = convergence_plot(rows, statics);
     for (name, picture) in [
         ("kinematics", kinematics),
         ("ligament_forces", ligaments),
         ("contact_forces", contacts),
         ("calibration", calibration_plot),
         ("fibres_in_bone", in_bone),
+        ("convergence", convergence),
     ] {
         let base = out_dir.join("plots");
         let png = base.join(format!("{name}{suffix}.png"));
@@ -420,6 +427,61 @@ fn write_plots(
         write_text(&svg, &picture.svg)?;
     }
     Ok(())
+}
+
+/// How each output angle was reached: its residuals against the tolerances (1 = at the
+/// tolerance; up to the noise floor a solution is accepted only as noise-limited), the system
+/// evaluations it cost (failed attempts included) and the smallest increment on the way.
+fn convergence_plot(
+    rows: &[FlexionRow],
+    statics: &StaticsOptions,
+) -> crate::report::plots::Picture {
+    use crate::report::plots::{self, Plot, Series};
+    let last_deg = rows.last().map_or(0.0, |r| r.flexion_deg);
+    let level = |name: &str, value: f64| Series {
+        name: name.into(),
+        points: vec![(0.0, value), (last_deg, value)],
+        highlight: false,
+    };
+    let curve = |name: &str, f: &dyn Fn(&FlexionRow) -> f64| Series {
+        name: name.into(),
+        points: rows.iter().map(|r| (r.flexion_deg, f(r))).collect(),
+        highlight: true,
+    };
+    let panel = |title: &str, y_label: &str, series: Vec<Series>| Plot {
+        title: title.into(),
+        x_label: "femur rotation (deg)".into(),
+        y_label: y_label.into(),
+        series,
+    };
+    plots::render(
+        &[
+            panel(
+                "residual at each output angle",
+                "largest residual / tolerance",
+                vec![
+                    level("tolerance", 1.0),
+                    level("noise floor", statics.noise_floor_factor),
+                    curve("force", &|r| r.force_residual_n / statics.force_tolerance_n),
+                    curve("moment", &|r| {
+                        r.moment_residual_n_mm / statics.moment_tolerance_n_mm
+                    }),
+                ],
+            ),
+            panel(
+                "cost of reaching each output angle",
+                "system evaluations",
+                vec![curve("evaluations", &|r| r.evaluations as f64)],
+            ),
+            panel(
+                "smallest increment on the way",
+                "increment (deg)",
+                vec![curve("increment", &|r| r.increment_deg)],
+            ),
+        ],
+        3,
+        (520, 380),
+    )
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), Error> {
