@@ -60,6 +60,8 @@ fn csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
                 .map(|v| match v {
                     "true" => 1.0,
                     "false" => 0.0,
+                    // A quoted text field (convergence.csv's last retried step).
+                    v if v.starts_with('"') => f64::NAN,
                     v => v.parse().unwrap(),
                 })
                 .collect()
@@ -358,6 +360,8 @@ fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
             (line[3], line[4]),
             (row.iterations as f64, row.evaluations as f64)
         );
+        retried_steps_are_where_the_increment_was_halved(row, 0.5);
+        assert_eq!(line[8], row.retried.len() as f64);
         total += row.evaluations;
     }
     eprintln!("{total} evaluations of the system over the sweep");
@@ -368,6 +372,31 @@ fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
         !r.simulation.assessment.noise_limited,
         "the extension settle converged within the tolerances"
     );
+}
+
+/// A row reached with a smaller increment than `increment_deg` went through failed steps, each
+/// recorded between the previous output angle and this one.
+fn retried_steps_are_where_the_increment_was_halved(row: &flexion::FlexionRow, increment_deg: f64) {
+    if row.flexion_deg == 0.0 {
+        return;
+    }
+    let halvings = (increment_deg / row.increment_deg).log2().round() as usize;
+    assert!(
+        row.retried.len() >= halvings,
+        "{}°: increment {}° after {} retried steps",
+        row.flexion_deg,
+        row.increment_deg,
+        row.retried.len()
+    );
+    for e in &row.retried {
+        assert!(
+            e.angle_deg > row.flexion_deg - 1.0 && e.angle_deg <= row.flexion_deg + 1e-9,
+            "{}°: a step retried at {}°",
+            row.flexion_deg,
+            e.angle_deg
+        );
+        assert!(!e.dominant.is_empty() && !e.worst.is_empty());
+    }
 }
 
 #[test]
@@ -657,6 +686,21 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     // step counts as no progress, 1936 with the contact force continuous as patches join, 1797
     // since μ stops at 1000 N/mm, 1850 with the banded linear solve: the count at the snap of
     // the medial meniscus (119–120°) moves by tens with the last digits of the Newton steps.
+    // The medial meniscus's snap at 119–120° is passed by halving the increment: the row says
+    // which steps failed on the way and why.
+    for row in &sim.rows {
+        retried_steps_are_where_the_increment_was_halved(row, 0.5);
+        for e in &row.retried {
+            eprintln!(
+                "retried at {:.4}° in {:.4}°: largest at {}; {}",
+                e.angle_deg,
+                e.increment_deg,
+                e.worst,
+                e.dominant.join(", ")
+            );
+        }
+    }
+    assert!(!sim.rows[120].retried.is_empty());
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
     eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
     assert!(evaluations < 1920, "{evaluations} evaluations");

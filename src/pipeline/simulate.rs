@@ -16,8 +16,10 @@
 //!   system spent reaching it (failed attempts included), smallest increment, the last
 //!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
-//!   smallest allowed size exceeded the error tolerance on the way to it), drawn as
-//!   `plots/convergence.png`;
+//!   smallest allowed size exceeded the error tolerance on the way to it), `retried_steps`
+//!   and `last_retried`: how many steps on the way did not converge and were retried at half
+//!   the increment, and the last one's angle, increment, residual, its largest coordinate and
+//!   the largest forces (quoted); drawn as `plots/convergence.png`;
 //! - `contact_points.csv`: where the femur bears on each plateau, the medial and lateral
 //!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
 //!   anterior positive on either side; empty while a plateau carries no force);
@@ -233,6 +235,19 @@ pub fn run(
         suffix,
     )?;
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
+    let retried: Vec<String> = rows
+        .iter()
+        .flat_map(|r| &r.retried)
+        .map(|e| format!("{:.2}°", e.angle_deg))
+        .collect();
+    if !retried.is_empty() {
+        ui.note(&format!(
+            "passive flexion: {} steps did not converge and were retried at half the increment \
+             (at {}); convergence.csv names what each one's residual was made of",
+            retried.len(),
+            retried.join(", ")
+        ));
+    }
     ui.note(&format!(
         "passive flexion to {}° written to {}",
         options.flexion_max_deg,
@@ -638,12 +653,12 @@ fn contact_points_csv(system: &System, rows: &[FlexionRow]) -> String {
 
 fn convergence_csv(rows: &[FlexionRow]) -> String {
     let mut s = String::from(
-        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,evaluations,increment_deg,last_newton_step,noise_limited\n",
+        "flexion_deg,force_residual_n,moment_residual_n_mm,iterations,evaluations,increment_deg,last_newton_step,noise_limited,retried_steps,last_retried\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{:.6},{:.6},{},{},{},{:.3e},{}",
+            "{},{:.6},{:.6},{},{},{},{:.3e},{},{},\"{}\"",
             r.flexion_deg,
             r.force_residual_n,
             r.moment_residual_n_mm,
@@ -651,10 +666,29 @@ fn convergence_csv(rows: &[FlexionRow]) -> String {
             r.evaluations,
             r.increment_deg,
             r.last_step,
-            r.noise_limited
+            r.noise_limited,
+            r.retried.len(),
+            r.retried
+                .last()
+                .map_or(String::new(), retried_step)
+                .replace('"', "'")
         );
     }
     s
+}
+
+/// A retried step in a sentence: where, at what increment, the coordinate with the largest
+/// residual and the largest forces then.
+fn retried_step(e: &flexion::FlexionError) -> String {
+    format!(
+        "at {:.4}° in {:.4}°: {:.3} N, {:.3} N·mm, largest at {}; largest forces {}",
+        e.angle_deg,
+        e.increment_deg,
+        e.force_residual_n,
+        e.moment_residual_n_mm,
+        e.worst,
+        e.dominant.join("; ")
+    )
 }
 
 /// The physiological checks of a run (SPEC section 7; issue "The solver"), measured.

@@ -94,6 +94,7 @@ pub fn sweep(
         iterations_0,
         evaluations_0,
         0.0,
+        vec![],
     )];
     let mut hint = None;
     let mut h = options.initial_step_s.min(output_interval);
@@ -101,6 +102,7 @@ pub fn sweep(
     let (mut iterations, mut evaluations) = (0, 0);
     let (mut smallest, mut floor_accepted) = (f64::INFINITY, false);
     let mut retrying = false;
+    let mut retried = vec![];
     let mut next_output = 1;
     while history.last().expect("history").t < end - 1e-9 {
         let last = history.last().expect("history");
@@ -171,6 +173,11 @@ pub fn sweep(
                         e,
                     ));
                 }
+                retried.push(FlexionError::new(
+                    sweep.rate_deg_per_s * t,
+                    sweep.rate_deg_per_s * h_step,
+                    e,
+                ));
                 h = h_step / 2.0;
                 retrying = true;
                 continue;
@@ -221,6 +228,7 @@ pub fn sweep(
                 iterations,
                 evaluations,
                 sweep.rate_deg_per_s * smallest,
+                std::mem::take(&mut retried),
             ));
             progress(deg);
             (iterations, evaluations) = (0, 0);

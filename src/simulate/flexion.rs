@@ -37,9 +37,14 @@ pub struct FlexionRow {
     pub last_step: f64,
     /// Accepted at the contact force's noise floor (see [`statics::StaticsOptions`]).
     pub noise_limited: bool,
+    /// The steps on the way here that did not converge and were retried at half the increment
+    /// (dynamic method: half the time step), in order: where, at what increment, and what
+    /// the residual was made of.
+    pub retried: Vec<FlexionError>,
 }
 
-/// A sweep that stopped.
+/// A step that did not converge: the error that stops a sweep or, in
+/// [`FlexionRow::retried`], one retried at half the increment.
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, after halving the step to {increment_deg:.4}°); largest forces: {}", dominant.join(", "))]
 pub struct FlexionError {
@@ -60,6 +65,7 @@ impl FlexionRow {
         iterations: usize,
         evaluations: usize,
         increment_deg: f64,
+        retried: Vec<FlexionError>,
     ) -> Self {
         FlexionRow {
             flexion_deg,
@@ -73,6 +79,7 @@ impl FlexionRow {
             noise_limited: eq.noise_limited,
             evaluation: eq.evaluation,
             configuration: eq.configuration,
+            retried,
         }
     }
 }
@@ -139,6 +146,7 @@ pub fn sweep(
         first.iterations,
         first.evaluations,
         output_step_deg,
+        vec![],
     )];
     let mut previous: Option<Configuration> = None;
     let mut current = first.configuration;
@@ -153,6 +161,7 @@ pub fn sweep(
             output_step_deg / (output_step_deg / increment_deg - 1e-9).ceil().max(1.0);
         let mut smallest = increment;
         let (mut iterations, mut evaluations) = (0, 0);
+        let mut retried = vec![];
         let mut last = None;
         while angle < target - 1e-9 {
             let next = (angle + increment).min(target);
@@ -200,6 +209,7 @@ pub fn sweep(
                     {
                         return Err(FlexionError::new(next, increment, e));
                     }
+                    retried.push(FlexionError::new(next, increment, e));
                     increment /= 2.0;
                     smallest = smallest.min(increment);
                 }
@@ -213,6 +223,7 @@ pub fn sweep(
             iterations,
             evaluations,
             smallest,
+            retried,
         ));
         progress(target);
     }
