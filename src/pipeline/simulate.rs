@@ -235,17 +235,28 @@ pub fn run(
         suffix,
     )?;
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
-    let retried: Vec<String> = rows
-        .iter()
-        .flat_map(|r| &r.retried)
-        .map(|e| format!("{:.2}°", e.angle_deg))
-        .collect();
+    let mut retried: Vec<(String, usize)> = vec![];
+    for e in rows.iter().flat_map(|r| &r.retried) {
+        let angle = format!("{:.2}°", e.angle_deg);
+        match retried.last_mut() {
+            Some((last, n)) if *last == angle => *n += 1,
+            _ => retried.push((angle, 1)),
+        }
+    }
     if !retried.is_empty() {
+        let places: Vec<String> = retried
+            .iter()
+            .map(|(angle, n)| match n {
+                1 => angle.clone(),
+                n => format!("{angle} ({n}×)"),
+            })
+            .collect();
         ui.note(&format!(
             "passive flexion: {} steps did not converge and were retried at half the increment \
-             (at {}); convergence.csv names what each one's residual was made of",
-            retried.len(),
-            retried.join(", ")
+             (at {}); convergence.csv names the last one on the way to each output angle \
+             and its residual",
+            retried.iter().map(|(_, n)| n).sum::<usize>(),
+            places.join(", ")
         ));
     }
     ui.note(&format!(
