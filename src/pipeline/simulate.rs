@@ -39,6 +39,7 @@ use crate::error::{output, Error};
 use crate::io;
 use crate::model::{KneeModel, ModelGeometry};
 use crate::progress::Ui;
+use crate::report::plots::{self, Picture, Plot, Series};
 use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
@@ -235,29 +236,8 @@ pub fn run(
         suffix,
     )?;
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
-    let mut retried: Vec<(String, usize)> = vec![];
-    for e in rows.iter().flat_map(|r| &r.retried) {
-        let angle = format!("{:.2}°", e.angle_deg);
-        match retried.last_mut() {
-            Some((last, n)) if *last == angle => *n += 1,
-            _ => retried.push((angle, 1)),
-        }
-    }
-    if !retried.is_empty() {
-        let places: Vec<String> = retried
-            .iter()
-            .map(|(angle, n)| match n {
-                1 => angle.clone(),
-                n => format!("{angle} ({n}×)"),
-            })
-            .collect();
-        ui.note(&format!(
-            "passive flexion: {} steps did not converge and were retried at half the increment \
-             (at {}); convergence.csv names the last one on the way to each output angle \
-             and its residual",
-            retried.iter().map(|(_, n)| n).sum::<usize>(),
-            places.join(", ")
-        ));
+    if let Some(summary) = retried_summary(&rows) {
+        ui.note(&summary);
     }
     ui.note(&format!(
         "passive flexion to {}° written to {}",
@@ -274,6 +254,46 @@ pub fn run(
     })
 }
 
+/// The steps of the sweep that did not converge and were retried, in a sentence for the
+/// terminal (repeats at one angle counted once with their number); `None` for none.
+fn retried_summary(rows: &[FlexionRow]) -> Option<String> {
+    let mut places: Vec<(String, usize)> = vec![];
+    for e in rows.iter().flat_map(|r| &r.retried) {
+        let angle = format!("{:.2}°", e.angle_deg);
+        match places.last_mut() {
+            Some((last, n)) if *last == angle => *n += 1,
+            _ => places.push((angle, 1)),
+        }
+    }
+    if places.is_empty() {
+        return None;
+    }
+    let listed: Vec<String> = places
+        .iter()
+        .map(|(angle, n)| match n {
+            1 => angle.clone(),
+            n => format!("{angle} ({n}×)"),
+        })
+        .collect();
+    Some(format!(
+        "passive flexion: {} steps did not converge and were retried at half the increment \
+         (at {}); convergence.csv names the last one on the way to each output angle and its \
+         residual",
+        places.iter().map(|(_, n)| n).sum::<usize>(),
+        listed.join(", ")
+    ))
+}
+
+/// A grey horizontal line at `value` over the sweep of `rows` (a tolerance, a limit).
+fn level_line(name: &str, value: f64, rows: &[FlexionRow]) -> Series {
+    let last_deg = rows.last().map_or(0.0, |r| r.flexion_deg);
+    Series {
+        name: name.into(),
+        points: vec![(0.0, value), (last_deg, value)],
+        highlight: false,
+    }
+}
+
 /// `plots/{kinematics,ligament_forces,contact_forces,calibration,fibres_in_bone,
 /// convergence}{suffix}.{png,svg}`; the kinematics picture's sixth panel is
 /// `contact_points.csv`'s anterior positions, the convergence picture `convergence.csv`.
@@ -286,7 +306,6 @@ fn write_plots(
     out_dir: &Path,
     suffix: &str,
 ) -> Result<(), Error> {
-    use crate::report::plots::{self, Plot, Series};
     let x = |r: &FlexionRow| r.flexion_deg;
     let coordinate = |title: &str, unit: &str, f: &dyn Fn(&FlexionRow) -> f64| Plot {
         title: title.into(),
@@ -407,12 +426,7 @@ fn write_plots(
         ],
         (900, 480),
     );
-    let last_deg = rows.last().map_or(0.0, x);
-    let mut in_bone = vec![Series {
-        name: "tolerance".into(),
-        points: vec![(0.0, tolerance_mm), (last_deg, tolerance_mm)],
-        highlight: false,
-    }];
+    let mut in_bone = vec![level_line("tolerance", tolerance_mm, rows)];
     for (f, fibre) in system.model.fibres.iter().enumerate() {
         let points: Vec<(f64, f64)> = rows
             .iter()
@@ -458,17 +472,7 @@ fn write_plots(
 /// How each output angle was reached: its residuals against the tolerances (1 = at the
 /// tolerance; up to the noise floor a solution is accepted only as noise-limited), the system
 /// evaluations it cost (failed attempts included) and the smallest increment on the way.
-fn convergence_plot(
-    rows: &[FlexionRow],
-    statics: &StaticsOptions,
-) -> crate::report::plots::Picture {
-    use crate::report::plots::{self, Plot, Series};
-    let last_deg = rows.last().map_or(0.0, |r| r.flexion_deg);
-    let level = |name: &str, value: f64| Series {
-        name: name.into(),
-        points: vec![(0.0, value), (last_deg, value)],
-        highlight: false,
-    };
+fn convergence_plot(rows: &[FlexionRow], statics: &StaticsOptions) -> Picture {
     let curve = |name: &str, f: &dyn Fn(&FlexionRow) -> f64| Series {
         name: name.into(),
         points: rows.iter().map(|r| (r.flexion_deg, f(r))).collect(),
@@ -486,8 +490,8 @@ fn convergence_plot(
                 "residual at each output angle",
                 "largest residual / tolerance",
                 vec![
-                    level("tolerance", 1.0),
-                    level("noise floor", statics.noise_floor_factor),
+                    level_line("tolerance", 1.0, rows),
+                    level_line("noise floor", statics.noise_floor_factor, rows),
                     curve("force", &|r| r.force_residual_n / statics.force_tolerance_n),
                     curve("moment", &|r| {
                         r.moment_residual_n_mm / statics.moment_tolerance_n_mm
