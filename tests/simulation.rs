@@ -684,7 +684,8 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     // 2293 while a solve stuck on a jump of a meniscus wedge's contact force (118–120°) kept
     // "accepting" steps of 1e-15 mm at μ ≈ 1e15 N/mm to the iteration limit; 1690 since such a
     // step counts as no progress, 1936 with the contact force continuous as patches join, 1797
-    // since μ stops at 1000 N/mm, 1850 with the banded linear solve: the count at the snap of
+    // since μ stops at 1000 N/mm, 1850 with the banded linear solve, 1420 since a retriable
+    // solve gives up once it stalls and climbs μ by full steps alone: the count at the snap of
     // the medial meniscus (119–120°) moves by tens with the last digits of the Newton steps.
     // The medial meniscus's snap at 119–120° is passed by halving the increment: the row says
     // which steps failed on the way and why.
@@ -703,7 +704,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert!(!sim.rows[120].retried.is_empty());
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
     eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
-    assert!(evaluations < 1920, "{evaluations} evaluations");
+    assert!(evaluations < 1500, "{evaluations} evaluations");
     eprintln!(
         "{}",
         std::fs::read_to_string(out.join("kinematics.csv")).unwrap()
@@ -721,8 +722,8 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     );
 }
 
-/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.040° and 0.016 mm
-/// at most (2026-12-15), where the snap of the medial meniscus at 119° had moved the path by
+/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.029° and 0.017 mm
+/// at most (2026-12-15; 0.040° and 0.016 mm before stalled solves gave up early), where the snap of the medial meniscus at 119° had moved the path by
 /// 0.056 mm while joining contact patches made the force jump.
 fn halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
     pipeline: &Pipeline,

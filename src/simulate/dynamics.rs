@@ -160,6 +160,7 @@ pub fn sweep(
             sweep.statics,
             Some(statics::Step::Bdf(&step)),
             hint.take(),
+            h_step > smallest_allowed * (1.0 + 1e-9),
         );
         let mut eq = match solved {
             Ok(eq) => eq,

@@ -4,7 +4,9 @@
 //! extrapolated, in equal increments of at most `increment_deg` between output angles. A step
 //! that does not converge is retried as two half steps, down to
 //! `output_step_deg / 2^max_halvings`; if it still fails the sweep stops with the angle, the
-//! residual and the largest forces. Rows are only written for converged angles.
+//! residual and the largest forces. Above that smallest step a solve that stalls gives up early
+//! (`StaticsOptions::stall_iterations`): the shorter step is the cheaper way on; at it the
+//! solve has every iteration. Rows are only written for converged angles.
 //!
 //! The wedges are massless bodies whose motion the IMPACT contacts damp. With
 //! `wedge_damping` = c (N·s/mm) each step solves the wedges' equilibrium with that damping
@@ -185,6 +187,8 @@ pub fn sweep(
                     mu: system.wedge_damping(c / dt, freedom),
                 }
             });
+            let smallest_allowed =
+                increment <= output_step_deg / f64::from(1u32 << max_halvings) * (1.0 + 1e-9);
             match statics::solve_with_step(
                 system,
                 &guess,
@@ -192,6 +196,7 @@ pub fn sweep(
                 statics_options,
                 damping.as_ref().map(statics::Step::Damping),
                 hint.take(),
+                !smallest_allowed,
             ) {
                 Ok(mut eq) => {
                     hint = eq.jacobian.take();
@@ -205,8 +210,7 @@ pub fn sweep(
                 Err(e) => {
                     iterations += e.iterations;
                     evaluations += e.evaluations;
-                    if increment <= output_step_deg / f64::from(1u32 << max_halvings) * (1.0 + 1e-9)
-                    {
+                    if smallest_allowed {
                         return Err(FlexionError::new(next, increment, e));
                     }
                     retried.push(FlexionError::new(next, increment, e));

@@ -12,14 +12,16 @@
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
 //! only shapes the step, so a converged solution is a true equilibrium (R ≈ 0, not R = μ W δ).
 //! μ starts at `mu_start`, shrinks ×0.3 after an accepted full step and grows ×10 (up to
-//! `mu_max`) when the line search fails; the line search halves the step down to 1/32. A full step that does not increase the residual is accepted: across a gap,
+//! `mu_max`) when the line search fails; the line search halves the step down to 1/32 (in a
+//! retriable solve only at the iteration's first μ; at the larger ones it tries the full
+//! step). A full step that does not increase the residual is accepted: across a gap,
 //! where nothing touches yet, the residual is flat and the proximal step is what closes it —
 //! unless it is shorter than `bracket_step_mm`, which is no progress (nor is a larger μ, which
 //! only shortens it). Steps are capped at `max_step_mm` (translations) and `max_step_mm / 10 mm`
 //! (rotations). Converged when every force residual is below `force_tolerance_n` and every
 //! moment residual below `moment_tolerance_n_mm` — or, when no step reduces the residual any
-//! more or the iterations run out, within `noise_floor_factor` of them (marked
-//! `noise_limited`).
+//! more, the iterations run out or a retriable solve stalls (`stall_iterations`), within
+//! `noise_floor_factor` of them (marked `noise_limited`).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -61,6 +63,16 @@ pub struct StaticsOptions {
     pub mu_max: f64,
     /// Largest translation per iteration (mm). Default 0.5.
     pub max_step_mm: f64,
+    /// A continuation step that its caller can still retry with a shorter one gives up when
+    /// this many accepted iterations have not halved the merit (the squared residual norm,
+    /// moments scaled by 10 mm) — accepted as noise-limited if within the noise floor.
+    /// Newton from a good predictor cuts it by far more per iteration; a solve that does not
+    /// is creeping along a kink of the vertex-based contact (a patch's deepest vertex
+    /// changing), and on lenhart2015 such solves crept for 20–40 iterations, then failed and
+    /// were retried anyway: giving up after 3 took the sweep from 1850 to 1604 evaluations,
+    /// the path within 0.038° and 0.031 mm of before; after 2 it failed at 119.875° even in
+    /// the smallest step. 0 never gives up early. Default 3.
+    pub stall_iterations: usize,
 }
 
 impl Default for StaticsOptions {
@@ -74,6 +86,7 @@ impl Default for StaticsOptions {
             mu_start: 0.01,
             mu_max: 1e3,
             max_step_mm: 0.5,
+            stall_iterations: 3,
         }
     }
 }
@@ -157,7 +170,7 @@ pub fn solve(
     freedom: TibiaFreedom,
     options: &StaticsOptions,
 ) -> Result<Equilibrium, NotConverged> {
-    solve_with_step(system, start, freedom, options, None, None)
+    solve_with_step(system, start, freedom, options, None, None, false)
 }
 
 /// Viscous resistance of some coordinates to moving from where they were one time step ago:
@@ -257,7 +270,9 @@ impl Step<'_> {
 }
 
 /// [`solve`] with a continuation `step`'s terms when given, starting from the Jacobian `hint`
-/// (a nearby solve's) when given: it is kept only while it works.
+/// (a nearby solve's) when given: it is kept only while it works. `retriable`: the caller
+/// answers a failure with a shorter step, so a stalled solve gives up early
+/// ([`StaticsOptions::stall_iterations`]).
 pub fn solve_with_step(
     system: &System,
     start: &Configuration,
@@ -265,6 +280,7 @@ pub fn solve_with_step(
     options: &StaticsOptions,
     step: Option<Step>,
     hint: Option<DMatrix<f64>>,
+    retriable: bool,
 ) -> Result<Equilibrium, NotConverged> {
     const ROTATION_SCALE_MM: f64 = 10.0;
     let rot = rotational(system, freedom);
@@ -361,6 +377,9 @@ pub fn solve_with_step(
     // Set after a fresh frozen-contact Jacobian failed to make progress: the next one
     // differentiates the contacts in full.
     let mut derivative = ContactDerivative::Frozen;
+    // The merit at the start and after every accepted step.
+    let mut merits: Vec<f64> = vec![];
+    let mut moved = true;
     for iteration in 0..options.max_iterations {
         let stale = jacobian.is_some();
         let (r, evaluation, linearisation) = at_c.take().unwrap_or_else(|| linearise(&c));
@@ -398,9 +417,32 @@ pub fn solve_with_step(
         }
         let x = system.pack(&c, freedom);
         let current = merit(&r);
+        if moved {
+            moved = false;
+            merits.push(current);
+            let window = options.stall_iterations;
+            if retriable
+                && window > 0
+                && merits.len() > window
+                && current > 0.5 * merits[merits.len() - 1 - window]
+            {
+                if within_floor(&r) {
+                    return Ok(finish(
+                        c,
+                        evaluation,
+                        iteration,
+                        &r,
+                        last_step,
+                        true,
+                        Some(j_undamped),
+                    ));
+                }
+                return Err(not_converged(&r, &evaluation, iteration));
+            }
+        }
         let mut accepted = false;
         let mut merit_after = current;
-        for _attempt in 0..8 {
+        for attempt in 0..8 {
             let a = &j
                 - DMatrix::from_diagonal(&DVector::from_iterator(
                     weights.len(),
@@ -436,9 +478,18 @@ pub fn solve_with_step(
             // limit, its medial meniscus 0.7 mm from the converged state; halving only at an
             // iteration's first μ (1936 → 1526 evaluations) stalled it at the noise floor, and
             // in flexion steps only, it moved the 120° snap by 0.08 mm between 0.5° and 0.25°
-            // increments.
+            // increments. A retriable solve, which gives up once it stalls, halves only at the
+            // first μ and tries the full step alone at the larger ones (a rung of μ then costs
+            // one evaluation, not six): on lenhart2015 1420 evaluations instead of 1604 with
+            // the stall rule alone, the path within 0.004° of it, and halving the increment
+            // moves it by 0.029° and 0.017 mm.
+            let shortest = if retriable && attempt > 0 {
+                1.0
+            } else {
+                1.0 / 32.0
+            };
             let mut alpha = 1.0;
-            while alpha > 1.0 / 64.0 {
+            while alpha >= shortest {
                 let trial_x = &x + &delta * alpha;
                 let mut trial = c.clone();
                 system.unpack(&trial_x, &mut trial, freedom);
@@ -469,6 +520,7 @@ pub fn solve_with_step(
                     at_c = Some((trial_undamped, trial_evaluation, trial_linearisation));
                     last_step = (&delta * alpha).norm();
                     accepted = true;
+                    moved = true;
                     break;
                 }
                 alpha /= 2.0;
