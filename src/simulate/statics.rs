@@ -357,6 +357,29 @@ pub fn solve_with_step(
             dominant: system.dominant_elements(evaluation, 4),
         }
     };
+    // Where the solve ends without meeting the tolerances: accepted as noise-limited within
+    // the noise floor, not converged beyond it.
+    let stop = |configuration: Configuration,
+                evaluation: Evaluation,
+                iterations: usize,
+                r: &DVector<f64>,
+                last_step: f64,
+                jacobian: Option<DMatrix<f64>>| {
+        if within_floor(r) {
+            let noise_limited = !tolerance_met(r);
+            Ok(finish(
+                configuration,
+                evaluation,
+                iterations,
+                r,
+                last_step,
+                noise_limited,
+                jacobian,
+            ))
+        } else {
+            Err(not_converged(r, &evaluation, iterations))
+        }
+    };
     // Whether every residual entry beyond its tolerance changes sign from `r` to `after`.
     let bracketed = |r: &DVector<f64>, after: &DVector<f64>| {
         (0..r.len()).all(|k| {
@@ -426,18 +449,7 @@ pub fn solve_with_step(
                 && merits.len() > window
                 && current > 0.5 * merits[merits.len() - 1 - window]
             {
-                if within_floor(&r) {
-                    return Ok(finish(
-                        c,
-                        evaluation,
-                        iteration,
-                        &r,
-                        last_step,
-                        true,
-                        Some(j_undamped),
-                    ));
-                }
-                return Err(not_converged(&r, &evaluation, iteration));
+                return stop(c, evaluation, iteration, &r, last_step, Some(j_undamped));
             }
         }
         let mut accepted = false;
@@ -551,18 +563,7 @@ pub fn solve_with_step(
             continue;
         }
         if !accepted {
-            if within_floor(&r) {
-                return Ok(finish(
-                    c,
-                    evaluation,
-                    iteration,
-                    &r,
-                    last_step,
-                    true,
-                    Some(j_undamped),
-                ));
-            }
-            return Err(not_converged(&r, &evaluation, iteration));
+            return stop(c, evaluation, iteration, &r, last_step, Some(j_undamped));
         }
     }
     let (r, evaluation) = match at_c {
@@ -573,17 +574,12 @@ pub fn solve_with_step(
         }
     };
     let r = with_step(r, &c);
-    if within_floor(&r) {
-        let noise_limited = !tolerance_met(&r);
-        return Ok(finish(
-            c,
-            evaluation,
-            options.max_iterations,
-            &r,
-            last_step,
-            noise_limited,
-            jacobian.take(),
-        ));
-    }
-    Err(not_converged(&r, &evaluation, options.max_iterations))
+    stop(
+        c,
+        evaluation,
+        options.max_iterations,
+        &r,
+        last_step,
+        jacobian.take(),
+    )
 }
