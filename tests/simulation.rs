@@ -607,6 +607,50 @@ fn a_step_that_cannot_converge_is_an_error_naming_the_angle() {
     assert!(text.contains("largest forces"), "{text}");
 }
 
+/// With tolerances below the contact force's granularity no solve converges: Newton cuts the
+/// residual until it reaches that noise, then creeps. A solve whose caller can retry it with
+/// a shorter step gives up there; one that cannot keeps trying to the end.
+#[test]
+fn a_retriable_step_gives_up_once_it_stalls() {
+    use kneeprep::simulate::system::TibiaFreedom;
+    let (system, start) = calibrated_system();
+    let unreachable = statics::StaticsOptions {
+        force_tolerance_n: 1e-9,
+        moment_tolerance_n_mm: 1e-9,
+        noise_floor_factor: 1.0,
+        ..Default::default()
+    };
+    let mut guess = start.clone();
+    guess.flexion_rad = 1f64.to_radians();
+    let solve = |options: &statics::StaticsOptions, retriable: bool| {
+        statics::solve_with_step(
+            &system,
+            &guess,
+            TibiaFreedom::Five,
+            options,
+            None,
+            None,
+            retriable,
+        )
+        .unwrap_err()
+    };
+    let patient = solve(&unreachable, false);
+    let retriable = solve(&unreachable, true);
+    eprintln!(
+        "unreachable tolerances: {} iterations, {} evaluations; retriable {} and {}",
+        patient.iterations, patient.evaluations, retriable.iterations, retriable.evaluations
+    );
+    assert!(retriable.iterations < patient.iterations);
+    assert!(retriable.evaluations < patient.evaluations);
+    // Three accepted iterations without halving the merit, after at least the first one.
+    assert!(retriable.iterations >= unreachable.stall_iterations);
+    let never = statics::StaticsOptions {
+        stall_iterations: 0,
+        ..unreachable.clone()
+    };
+    assert!(solve(&never, true).iterations > retriable.iterations);
+}
+
 #[test]
 fn unreachable_targets_are_reported_by_group() {
     let r = run();
