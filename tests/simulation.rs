@@ -110,6 +110,40 @@ fn outputs_cover_0_to_130_degrees_every_degree() {
     let (header, rows) = csv(&r.out.join("fiber_forces.csv"));
     assert_eq!(header.len(), 46);
     assert!(rows.iter().flatten().all(|v| *v >= 0.0), "tension only");
+    // A fibre pulls exactly while it is longer than its slack length (quasi-static: no
+    // damping), the posterior capsule only up to 30°.
+    let (length_header, lengths) = csv(&r.out.join("fiber_lengths.csv"));
+    assert_eq!(length_header.len(), 46);
+    let slack: Vec<(String, f64)> = std::fs::read_to_string(r.out.join("slack_lengths.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_string(), f[3].parse().unwrap())
+        })
+        .collect();
+    for (fibre, l0) in &slack {
+        let k = header
+            .iter()
+            .position(|h| *h == format!("{fibre}_N"))
+            .unwrap();
+        assert_eq!(length_header[k], format!("{fibre}_mm"));
+        let capsule = fibre.starts_with("PMC") || fibre.starts_with("PLC");
+        for (force, length) in rows.iter().zip(&lengths) {
+            if capsule && force[0] > 30.0 {
+                continue;
+            }
+            assert_eq!(
+                force[k] > 0.0,
+                length[k] > *l0,
+                "{fibre} at {}°: {} N, {} mm against l0 {l0} mm",
+                force[0],
+                force[k],
+                length[k]
+            );
+        }
+    }
     let (header, _) = csv(&r.out.join("contact_forces.csv"));
     assert!(header.contains(&"medial_tf_N".to_string()));
     assert!(header.contains(&"lateral_tf_N".to_string()));
@@ -761,6 +795,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
     passive_flexion_tracks_the_measured_passive_trial(&out);
+    fibres_lengthen_as_along_the_measured_passive_trial(&out);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
     );
@@ -845,6 +880,140 @@ fn passive_flexion_tracks_the_measured_passive_trial(run: &std::path::Path) {
             );
         }
     }
+}
+
+/// Every fibre between the femur and the tibia, along the knee's own dynamic-MRI passive trial
+/// (its measured bone poses, `insertions.csv` carried on the bones) and along the simulated
+/// sweep (`fiber_lengths.csv`), over the Grood–Suntay flexion both cover in the run's frames:
+/// the change in length as a fraction of the imaged length. Measured 2026-12-15: every fibre
+/// within 3.0 percentage points but the ALL (+6.3: the simulation stretches it, the trial does
+/// not), the cruciates within 2.0 (PCL_4 +9.2 both, ACL_1 +8.2 measured, +6.2 simulated): the
+/// cruciates' tightening in flexion is the knee's own, given these insertions.
+fn fibres_lengthen_as_along_the_measured_passive_trial(run: &std::path::Path) {
+    use nalgebra::{Matrix4, Vector4};
+    let knee = common::shared_data().unwrap().join("knees/lenhart2015");
+    let trial = kneeprep::io::poses::read(
+        &knee.join("experimental/dynamic_mri/passive_body_transformations.sto"),
+    )
+    .unwrap();
+    let labels: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(knee.join("labels.json")).unwrap()).unwrap();
+    // body (m) → scanner (mm), and the trial's body names
+    let body = |mesh: &str, name: &str| {
+        let rows: [[f64; 4]; 4] =
+            serde_json::from_value(labels["mesh_to_world_mm"][mesh].clone()).unwrap();
+        (
+            Matrix4::from_fn(|r, c| rows[r][c]).try_inverse().unwrap(),
+            name.to_string(),
+        )
+    };
+    let bodies = [
+        (
+            "femur",
+            body("lenhart2015-R-femur-bone.stl", "femur_distal_r"),
+        ),
+        (
+            "tibia",
+            body("lenhart2015-R-tibia-bone.stl", "tibia_proximal_r"),
+        ),
+    ];
+    // Per fibre, its ends on those two bodies: (index into `bodies`, scanner point in mm).
+    type Ends = Vec<(usize, Vector4<f64>)>;
+    let mut ends: Vec<(String, Ends)> = vec![];
+    for line in std::fs::read_to_string(knee.join("insertions.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+    {
+        let f: Vec<&str> = line.split(',').collect();
+        let p = Vector4::new(
+            f[2].parse().unwrap(),
+            f[3].parse().unwrap(),
+            f[4].parse().unwrap(),
+            1.0,
+        );
+        if ends.last().is_none_or(|(name, _)| name != f[0]) {
+            ends.push((f[0].to_string(), vec![]));
+        }
+        if let Some(b) = bodies.iter().position(|(name, _)| *name == f[1]) {
+            ends.last_mut().unwrap().1.push((b, p));
+        }
+    }
+    let measured_flexion = csv(&run.join("passive_trial.csv")).1;
+    let simulated_flexion = csv(&run.join("kinematics.csv")).1;
+    let (header, simulated) = csv(&run.join("fiber_lengths.csv"));
+    let (lo, hi) = {
+        let range = |rows: &[Vec<f64>]| {
+            rows.iter()
+                .map(|r| r[0])
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                    (a.min(x), b.max(x))
+                })
+        };
+        let (m, s) = (range(&measured_flexion), range(&simulated_flexion));
+        (m.0.max(s.0), m.1.min(s.1))
+    };
+    // Linear interpolation of (flexion, length) at `x`, the samples sorted by flexion.
+    let at = |mut samples: Vec<(f64, f64)>, x: f64| {
+        samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let k = samples
+            .partition_point(|s| s.0 < x)
+            .clamp(1, samples.len() - 1);
+        let ((x0, y0), (x1, y1)) = (samples[k - 1], samples[k]);
+        y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+    };
+    let mut differences = vec![];
+    for (fibre, points) in &ends {
+        let [(b0, p0), (b1, p1)] = points[..] else {
+            continue;
+        };
+        if b0 == b1 {
+            continue;
+        }
+        let imaged = (p0 - p1).norm();
+        let measured: Vec<(f64, f64)> = trial
+            .iter()
+            .zip(&measured_flexion)
+            .map(|(row, flexion)| {
+                let world = |b: usize, p: &Vector4<f64>| {
+                    let (body_from_scanner, name) = &bodies[b].1;
+                    row.poses[name] * body_from_scanner * p
+                };
+                (
+                    flexion[0],
+                    (world(b0, &p0) - world(b1, &p1)).norm() * 1000.0,
+                )
+            })
+            .collect();
+        let column = header
+            .iter()
+            .position(|h| *h == format!("{fibre}_mm"))
+            .unwrap();
+        let simulated: Vec<(f64, f64)> = simulated_flexion
+            .iter()
+            .zip(&simulated)
+            .map(|(k, l)| (k[0], l[column]))
+            .collect();
+        let change =
+            |samples: Vec<(f64, f64)>| (at(samples.clone(), hi) - at(samples, lo)) / imaged;
+        let (m, s) = (change(measured), change(simulated));
+        eprintln!(
+            "{fibre}: length change over {lo:.1}°–{hi:.1}° measured {:+.1} %, simulated {:+.1} %",
+            100.0 * m,
+            100.0 * s
+        );
+        if fibre.starts_with("ACL") || fibre.starts_with("PCL") {
+            assert!(
+                (s - m).abs() <= 0.025,
+                "{fibre}: {m} measured, {s} simulated"
+            );
+        }
+        differences.push((s - m).abs());
+    }
+    differences.sort_by(f64::total_cmp);
+    assert!(differences.len() >= 25, "{} fibres", differences.len());
+    let median = differences[differences.len() / 2];
+    assert!(median <= 0.02, "median difference {median}");
 }
 
 fn dynamic_to(

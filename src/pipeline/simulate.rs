@@ -9,7 +9,8 @@
 //!   prescribed rotation `femur_rotation_deg` (the key of the other files);
 //! - `ligament_forces.csv`: `flexion_deg` (the femur's rotation) and `<structure>_N`, the
 //!   magnitude of the vector sum of each structure's fibre forces, `sMCL_N` being its proximal
-//!   part's; `fiber_forces.csv`: every fibre's tension;
+//!   part's; `fiber_forces.csv`: every fibre's tension; `fiber_lengths.csv`: every fibre's
+//!   length between its two attachment points (mm), the one its force law reads;
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
 //! - `convergence.csv`: per row the residuals, Newton iterations and full evaluations of the
@@ -218,7 +219,14 @@ pub fn run(
     let file = |name: &str| out_dir.join(format!("{name}{suffix}.csv"));
     write_text(&file("kinematics"), &kinematics_csv(&rows))?;
     write_text(&file("ligament_forces"), &ligament_csv(&system, &rows))?;
-    write_text(&file("fiber_forces"), &fibre_csv(&system, &rows))?;
+    write_text(
+        &file("fiber_forces"),
+        &fibre_csv(&system, &rows, "N", |r| &r.evaluation.fibre_tension_n),
+    )?;
+    write_text(
+        &file("fiber_lengths"),
+        &fibre_csv(&system, &rows, "mm", |r| &r.evaluation.fibre_length_mm),
+    )?;
     write_text(&file("contact_forces"), &contact_csv(&system, &rows))?;
     write_text(&file("convergence"), &convergence_csv(&rows))?;
     write_text(&file("contact_points"), &contact_points_csv(&system, &rows))?;
@@ -615,16 +623,22 @@ fn ligament_csv(system: &System, rows: &[FlexionRow]) -> String {
     s
 }
 
-fn fibre_csv(system: &System, rows: &[FlexionRow]) -> String {
+/// One column per fibre, `<fibre>_<unit>`, of `value` (a row's per-fibre quantity).
+fn fibre_csv(
+    system: &System,
+    rows: &[FlexionRow],
+    unit: &str,
+    value: impl Fn(&FlexionRow) -> &[f64],
+) -> String {
     let mut s = String::from("flexion_deg");
     for f in &system.model.fibres {
-        let _ = write!(s, ",{}_N", f.name);
+        let _ = write!(s, ",{}_{unit}", f.name);
     }
     s.push('\n');
     for r in rows {
         let _ = write!(s, "{}", r.flexion_deg);
-        for t in &r.evaluation.fibre_tension_n {
-            let _ = write!(s, ",{t:.6}");
+        for v in value(r) {
+            let _ = write!(s, ",{v:.6}");
         }
         s.push('\n');
     }
