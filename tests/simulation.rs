@@ -167,6 +167,7 @@ fn every_plot_is_drawn_and_not_blank() {
         ("contact_forces", (900, 560)),
         ("calibration", (900, 480)),
         ("convergence", (1560, 380)),
+        ("fibre_strains", (1560, 760)),
     ] {
         let png = r.out.join(format!("plots/{name}.png"));
         let image = image::open(&png).unwrap().to_rgb8();

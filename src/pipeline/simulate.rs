@@ -303,8 +303,9 @@ fn level_line(name: &str, value: f64, rows: &[FlexionRow]) -> Series {
 }
 
 /// `plots/{kinematics,ligament_forces,contact_forces,calibration,fibres_in_bone,
-/// convergence}{suffix}.{png,svg}`; the kinematics picture's sixth panel is
-/// `contact_points.csv`'s anterior positions, the convergence picture `convergence.csv`.
+/// convergence,fibre_strains}{suffix}.{png,svg}`; the kinematics picture's sixth panel is
+/// `contact_points.csv`'s anterior positions, the convergence picture `convergence.csv`, the
+/// strains `fiber_lengths.csv` over `slack_lengths.csv`.
 fn write_plots(
     system: &System,
     rows: &[FlexionRow],
@@ -460,6 +461,7 @@ fn write_plots(
         (900, 560),
     );
     let convergence = convergence_plot(rows, statics);
+    let strains = fibre_strain_plot(system, rows);
     for (name, picture) in [
         ("kinematics", kinematics),
         ("ligament_forces", ligaments),
@@ -467,6 +469,7 @@ fn write_plots(
         ("calibration", calibration_plot),
         ("fibres_in_bone", in_bone),
         ("convergence", convergence),
+        ("fibre_strains", strains),
     ] {
         let base = out_dir.join("plots");
         let png = base.join(format!("{name}{suffix}.png"));
@@ -475,6 +478,51 @@ fn write_plots(
         write_text(&svg, &picture.svg)?;
     }
     Ok(())
+}
+
+/// Every fibre's strain l / l0 − 1 (%) against the femur's rotation, by structure: a fibre
+/// pulls above the zero line.
+fn fibre_strain_plot(system: &System, rows: &[FlexionRow]) -> Picture {
+    let panel = |title: &str, structures: &[&str]| {
+        let mut series = vec![level_line("slack length", 0.0, rows)];
+        for (f, fibre) in system.model.fibres.iter().enumerate() {
+            if structures.contains(&fibre.structure.as_str()) {
+                series.push(Series {
+                    name: fibre.name.clone(),
+                    points: rows
+                        .iter()
+                        .map(|r| {
+                            let strain =
+                                r.evaluation.fibre_length_mm[f] / fibre.slack_length_mm - 1.0;
+                            (r.flexion_deg, 100.0 * strain)
+                        })
+                        .collect(),
+                    highlight: true,
+                });
+            }
+        }
+        Plot {
+            title: title.into(),
+            x_label: "femur rotation (deg)".into(),
+            y_label: "strain (% of slack length)".into(),
+            series,
+        }
+    };
+    plots::render(
+        &[
+            panel("ACL", &["ACL"]),
+            panel("PCL", &["PCL"]),
+            panel("sMCL and POL", &["sMCL_Prox", "sMCL_Dist", "POL"]),
+            panel("LCL, FFL and ALL", &["LCL", "FFL", "ALL"]),
+            panel("OPL and posterior capsule", &["OPL", "PMC", "PLC"]),
+            panel(
+                "meniscal horns and coronaries",
+                &["MM_horn", "MM_coronary", "LM_horn", "LM_coronary"],
+            ),
+        ],
+        3,
+        (520, 380),
+    )
 }
 
 /// How each output angle was reached: its residuals against the tolerances (1 = at the
