@@ -480,8 +480,22 @@ fn write_plots(
     Ok(())
 }
 
-/// Every fibre's strain l / l0 − 1 (%) against the femur's rotation, by structure: a fibre
-/// pulls above the zero line.
+/// The panels of `plots/fibre_strains`: a title and the structures drawn in it — every
+/// structure of the catalogue in one (tested).
+const STRAIN_PANELS: [(&str, &[&str]); 6] = [
+    ("ACL", &["ACL"]),
+    ("PCL", &["PCL"]),
+    ("sMCL and POL", &["sMCL_Prox", "sMCL_Dist", "POL"]),
+    ("LCL, FFL and ALL", &["LCL", "FFL", "ALL"]),
+    ("OPL and posterior capsule", &["OPL", "PMC", "PLC"]),
+    (
+        "meniscal horns and coronaries",
+        &["MM_horn", "MM_coronary", "LM_horn", "LM_coronary"],
+    ),
+];
+
+/// Every fibre's strain l / l0 − 1 (%) against the femur's rotation, by structure
+/// ([`STRAIN_PANELS`]): a fibre pulls above the zero line.
 fn fibre_strain_plot(system: &System, rows: &[FlexionRow]) -> Picture {
     let panel = |title: &str, structures: &[&str]| {
         let mut series = vec![level_line("slack length", 0.0, rows)];
@@ -508,21 +522,11 @@ fn fibre_strain_plot(system: &System, rows: &[FlexionRow]) -> Picture {
             series,
         }
     };
-    plots::render(
-        &[
-            panel("ACL", &["ACL"]),
-            panel("PCL", &["PCL"]),
-            panel("sMCL and POL", &["sMCL_Prox", "sMCL_Dist", "POL"]),
-            panel("LCL, FFL and ALL", &["LCL", "FFL", "ALL"]),
-            panel("OPL and posterior capsule", &["OPL", "PMC", "PLC"]),
-            panel(
-                "meniscal horns and coronaries",
-                &["MM_horn", "MM_coronary", "LM_horn", "LM_coronary"],
-            ),
-        ],
-        3,
-        (520, 380),
-    )
+    let panels: Vec<Plot> = STRAIN_PANELS
+        .iter()
+        .map(|(title, structures)| panel(title, structures))
+        .collect();
+    plots::render(&panels, 3, (520, 380))
 }
 
 /// How each output angle was reached: its residuals against the tolerances (1 = at the
@@ -893,5 +897,22 @@ pub fn sanity(
             through_bone_tolerance_mm,
         ),
         fibre_in_bone_tolerance_mm: through_bone_tolerance_mm,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::STRAIN_PANELS;
+    use crate::model::ligaments::FIBRES;
+
+    #[test]
+    fn every_structure_has_a_strain_panel() {
+        for f in &FIBRES {
+            let panels = STRAIN_PANELS
+                .iter()
+                .filter(|(_, structures)| structures.contains(&f.structure))
+                .count();
+            assert_eq!(panels, 1, "{} ({})", f.name, f.structure);
+        }
     }
 }

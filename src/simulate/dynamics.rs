@@ -153,6 +153,7 @@ pub fn sweep(
             let x = &last.x + (&last.x - &p.x) * s;
             system.unpack(&x, &mut guess, freedom);
         }
+        let at_smallest = h_step <= smallest_allowed * (1.0 + 1e-9);
         let solved = statics::solve_with_step(
             system,
             &guess,
@@ -160,14 +161,14 @@ pub fn sweep(
             sweep.statics,
             Some(statics::Step::Bdf(&step)),
             hint.take(),
-            h_step > smallest_allowed * (1.0 + 1e-9),
+            !at_smallest,
         );
         let mut eq = match solved {
             Ok(eq) => eq,
             Err(e) => {
                 iterations += e.iterations;
                 evaluations += e.evaluations;
-                if h_step <= smallest_allowed * (1.0 + 1e-9) {
+                if at_smallest {
                     return Err(FlexionError::new(
                         sweep.rate_deg_per_s * t,
                         sweep.rate_deg_per_s * h_step,

@@ -187,7 +187,7 @@ pub fn sweep(
                     mu: system.wedge_damping(c / dt, freedom),
                 }
             });
-            let smallest_allowed =
+            let at_smallest =
                 increment <= output_step_deg / f64::from(1u32 << max_halvings) * (1.0 + 1e-9);
             match statics::solve_with_step(
                 system,
@@ -196,7 +196,7 @@ pub fn sweep(
                 statics_options,
                 damping.as_ref().map(statics::Step::Damping),
                 hint.take(),
-                !smallest_allowed,
+                !at_smallest,
             ) {
                 Ok(mut eq) => {
                     hint = eq.jacobian.take();
@@ -210,7 +210,7 @@ pub fn sweep(
                 Err(e) => {
                     iterations += e.iterations;
                     evaluations += e.evaluations;
-                    if smallest_allowed {
+                    if at_smallest {
                         return Err(FlexionError::new(next, increment, e));
                     }
                     retried.push(FlexionError::new(next, increment, e));
