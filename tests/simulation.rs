@@ -205,6 +205,67 @@ fn every_plot_is_drawn_and_not_blank() {
     }
 }
 
+/// `plots/knee_poses.png` shows the model at 0, 30, …, 120 and 130°, from the lateral side
+/// with the femur fixed and from the front with the tibia fixed: in each row the fixed bone
+/// is drawn in the same place in every column, and the moving one is not.
+#[test]
+fn the_knee_pose_sheet_holds_each_rows_bone_still() {
+    use kneeprep::report::render::{panel_origin, sheet_size, PANEL_PX};
+    let r = run();
+    let image = image::open(r.out.join("plots/knee_poses.png"))
+        .unwrap()
+        .to_rgb8();
+    assert_eq!(image.dimensions(), sheet_size(2, 6));
+    // Bone is drawn beige (222, 210, 180) times its light: the fibres over it are orange,
+    // red or grey, the cartilage blue, the menisci green.
+    let bone = |p: &image::Rgb<u8>| {
+        let [r, g, b] = p.0.map(f64::from);
+        r > g && g > b && b >= 0.7 * r
+    };
+    // Of the bone pixels of a rectangle (x and y ranges within the panel) in column `a` of a
+    // sheet row, the share that column `b` draws the same.
+    let still =
+        |row: usize, a: usize, b: usize, xs: std::ops::Range<u32>, ys: std::ops::Range<u32>| {
+            let (pa, pb) = (panel_origin(row, a), panel_origin(row, b));
+            let (mut bone_pixels, mut equal) = (0, 0);
+            for y in ys.clone() {
+                for x in xs.clone() {
+                    let p = image.get_pixel(pa.0 + x, pa.1 + y);
+                    if bone(p) {
+                        bone_pixels += 1;
+                        equal += usize::from(p == image.get_pixel(pb.0 + x, pb.1 + y));
+                    }
+                }
+            }
+            assert!(bone_pixels > 1000, "row {row}: {bone_pixels} bone pixels");
+            equal as f64 / bone_pixels as f64
+        };
+    let (half, quarter) = (PANEL_PX / 2, PANEL_PX / 4);
+    // Below the captions and clear of the tibia, which swings up behind the femur in deep
+    // flexion: the femur's shaft and condyles in the top right of the lateral views.
+    let femur = || (half..PANEL_PX, quarter / 2..quarter + quarter / 2);
+    // The tibial shaft at the bottom of the front views.
+    let tibia = || (0..PANEL_PX, 3 * quarter..PANEL_PX);
+    for column in 1..6 {
+        let femur_still = still(0, 0, column, femur().0, femur().1);
+        let tibia_still = still(1, 0, column, tibia().0, tibia().1);
+        // The other way round, the moving bone: the femur of the front views, the tibia of
+        // the lateral ones.
+        let femur_moves = still(1, 0, column, 0..PANEL_PX, femur().1);
+        let tibia_moves = still(0, 0, column, tibia().0, tibia().1);
+        // Measured on the demo: 0.97–1.00 still (fibres crossing the femur), at most 0.001
+        // moving.
+        assert!(
+            femur_still > 0.9 && tibia_still > 0.9,
+            "column {column}: femur {femur_still:.3}, tibia {tibia_still:.3} drawn the same"
+        );
+        assert!(
+            femur_moves < 0.2 && tibia_moves < 0.2,
+            "column {column}: the moving femur {femur_moves:.3}, tibia {tibia_moves:.3}"
+        );
+    }
+}
+
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();
@@ -747,6 +808,27 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
         started.elapsed().as_secs_f64()
     );
     assert!(sim.calibration.converged);
+    // No meniscal pair is left over the limit; a tibiofemoral one may be, bearing the
+    // compression (the lateral one carries 10.18 N), and the assessment says so.
+    for (p, c) in sim.assessment.pairs.iter().zip(&stage.model.contacts) {
+        if p.over_limit {
+            eprintln!("assessment: {} {:.2} N", p.pair, p.force_after_n);
+            assert_eq!(
+                c.kind,
+                kneeprep::model::ContactKind::Tibiofemoral,
+                "{}",
+                p.pair
+            );
+            assert!(
+                sim.assessment
+                    .actions
+                    .iter()
+                    .any(|a| a.starts_with(&p.pair) && a.contains("compression")),
+                "{:?}",
+                sim.assessment.actions
+            );
+        }
+    }
     // A settle stalled at the noise floor moved the medial meniscus 0.7 mm once (see README).
     assert!(
         !sim.assessment.noise_limited,

@@ -25,7 +25,9 @@
 //!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
 //!   anterior positive on either side; empty while a plateau carries no force);
 //! - `poses.csv`: `time` (s) and every body's pose as `<body>_T11 … <body>_T44` (mm);
-//! - `sanity.json`: the physiological checks of the run, measured.
+//! - `sanity.json`: the physiological checks of the run, measured;
+//! - `plots/`: the CSVs drawn (PNG and SVG), and `knee_poses.png`, the model in its poses
+//!   (see [`knee_pose_sheet`]).
 //!
 //! A calibration that misses a target stops the run (after `calibration.json` is written)
 //! unless `--allow-uncalibrated`, which marks every output file's name with `_uncalibrated`.
@@ -33,14 +35,19 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use image::{Rgb, RgbImage};
+use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::config::Pipeline;
 use crate::error::{output, Error};
+use crate::frames::grood_suntay::side_sign;
 use crate::io;
+use crate::model::BodyKind;
 use crate::model::{KneeModel, ModelGeometry};
 use crate::progress::Ui;
 use crate::report::plots::{self, Picture, Plot, Series};
+use crate::report::render;
 use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
@@ -117,6 +124,12 @@ pub fn run(
     write_json(&out_dir.join("assessment.json"), &assessment)?;
     for action in &assessment.actions {
         ui.detail(&format!("assessment: {action}"));
+    }
+    for pair in assessment.pairs.iter().filter(|p| p.over_limit) {
+        ui.note(&format!(
+            "contact assessment: {} carries {:.2} N at the settled state, above the {} N limit (see assessment.json)",
+            pair.pair, pair.force_after_n, assessment.force_limit_n
+        ));
     }
     timings_s.push(lap("contact assessment"));
     bar.inc(1);
@@ -243,6 +256,13 @@ pub fn run(
         out_dir,
         suffix,
     )?;
+    let poses_png = out_dir.join(format!("plots/knee_poses{suffix}.png"));
+    io::atomic::write_bytes(
+        &poses_png,
+        &io::picture::png(&knee_pose_sheet(&system, geometry, &rows)),
+    )
+    .map_err(output(&poses_png))?;
+    timings_s.push(lap("outputs and pictures"));
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
     if let Some(summary) = retried_summary(&rows) {
         ui.note(&summary);
@@ -478,6 +498,111 @@ fn write_plots(
         write_text(&svg, &picture.svg)?;
     }
     Ok(())
+}
+
+/// The femur rotations `plots/knee_poses` shows (deg): extension, every 30° and the last.
+fn pose_sheet_angles(rows: &[FlexionRow]) -> Vec<usize> {
+    let last = rows.len().saturating_sub(1);
+    let mut picked: Vec<usize> = (0..rows.len())
+        .filter(|&i| {
+            let deg = rows[i].flexion_deg;
+            (deg / 30.0 - (deg / 30.0).round()).abs() < 1e-9 && i != last
+        })
+        .collect();
+    picked.push(last);
+    picked.dedup();
+    picked
+}
+
+/// `plots/knee_poses.png`: the model at the angles of [`pose_sheet_angles`], seen from the
+/// lateral side with the femur fixed (the tibia swinging back under it) and from behind with
+/// the tibia fixed (the condyles on the plateau, the menisci's posterior horns, the cruciates
+/// and the capsule), every fibre drawn straight over the surfaces and coloured by its tension
+/// (see [`render`]). Each panel names the femur's rotation and the Grood–Suntay flexion,
+/// varus and internal rotation there. Views along FemCS axes at extension: lateral +Y,
+/// posterior −s·Z (s of the Grood–Suntay table), proximal −X up.
+fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow]) -> RgbImage {
+    let model = &system.model;
+    let body_of = |kind: fn(&BodyKind) -> bool| {
+        model
+            .bodies
+            .iter()
+            .position(|b| kind(&b.kind))
+            .expect("a model has a femur and a tibia")
+    };
+    let femur = body_of(|k| matches!(k, BodyKind::Femur));
+    let tibia = body_of(|k| matches!(k, BodyKind::Tibia));
+    let anterior = side_sign(model.side) * Vector3::z();
+    let views = [
+        (
+            "seen from the lateral side, femur fixed",
+            femur,
+            Vector3::y(),
+        ),
+        ("seen from the front, tibia fixed", tibia, anterior),
+    ];
+    let picked = pose_sheet_angles(rows);
+    let scene = |row: &FlexionRow, frame: usize| {
+        let poses = system.poses(&row.configuration);
+        let scene_from_world = poses[frame].inverse();
+        let solids = model
+            .bodies
+            .iter()
+            .zip(&poses)
+            .flat_map(|(body, pose)| {
+                body.parts.iter().filter_map(move |part| {
+                    let mesh = geometry.parts.get(&part.name)?;
+                    let (colour, in_window) = match body.kind {
+                        BodyKind::MeniscusWedge { .. } => (Rgb([100, 175, 100]), true),
+                        BodyKind::SmclSphere { .. } => (Rgb([180, 110, 180]), false),
+                        _ if part.name.contains("cartilage") => (Rgb([110, 160, 215]), true),
+                        _ => (Rgb([222, 210, 180]), false),
+                    };
+                    Some(render::Solid {
+                        mesh,
+                        scene_from_mesh: scene_from_world * pose,
+                        colour,
+                        in_window,
+                    })
+                })
+            })
+            .collect();
+        let fibres = system
+            .fibre_ends(&row.configuration)
+            .iter()
+            .zip(&row.evaluation.fibre_tension_n)
+            .map(|(ends, &tension_n)| render::Fibre {
+                ends: ends.map(|p| scene_from_world * p),
+                tension_n,
+            })
+            .collect();
+        let c = &row.coordinates;
+        render::Scene {
+            solids,
+            fibres,
+            caption: vec![
+                format!("femur {:.0}°", row.flexion_deg),
+                format!(
+                    "flexion {:.1}°, varus {:.1}°",
+                    c.flexion_rad.to_degrees(),
+                    c.varus_rad.to_degrees()
+                ),
+                format!("internal {:.1}°", c.internal_rad.to_degrees()),
+            ],
+        }
+    };
+    let sheet_rows: Vec<render::Row> = views
+        .iter()
+        .map(|&(title, frame, toward_viewer)| render::Row {
+            title: title.into(),
+            view: render::View {
+                toward_viewer,
+                up: -Vector3::x(),
+            },
+            scenes: picked.iter().map(|&i| scene(&rows[i], frame)).collect(),
+        })
+        .collect();
+    render::sheet(&sheet_rows)
 }
 
 /// The panels of `plots/fibre_strains`: a title and the structures drawn in it — every

@@ -3,4 +3,5 @@
 pub mod html;
 pub mod model_report;
 pub mod plots;
+pub mod render;
 pub mod slices;

@@ -24,7 +24,9 @@ pub struct PairAssessment {
     pub force_before_n: f64,
     pub depth_after_mm: f64,
     pub force_after_n: f64,
-    /// Above the limit after the assessment.
+    /// Above the limit (by more than 0.05 N) after the assessment. A meniscal pair over it is
+    /// one the procedure could not resolve; a tibiofemoral pair may be, as it bears the
+    /// compression and the ligaments' pull at the settled state. Either is named in `actions`.
     pub over_limit: bool,
 }
 
@@ -144,7 +146,26 @@ pub fn assess(
             force_after_n: after.contact_force_n[i],
             over_limit: after.contact_force_n[i] > force_limit_n + 0.05,
         })
-        .collect();
+        .collect::<Vec<PairAssessment>>();
+    for (p, c) in pairs.iter().zip(&system.model.contacts) {
+        if !p.over_limit {
+            continue;
+        }
+        actions.push(if wedge_pair(c.kind) {
+            format!(
+                "{} still carries {:.2} N at the settled state, above the {force_limit_n} N limit",
+                p.pair, p.force_after_n
+            )
+        } else {
+            format!(
+                "{} carries {:.2} N at the settled state, above the {force_limit_n} N limit: \
+                 the tibiofemoral contacts bear the {} N compression and the ligaments' pull, \
+                 which settling does not remove (its depth {:.3} mm is that load's, not an \
+                 initial penetration's)",
+                p.pair, p.force_after_n, system.model.loads.compression_n, p.depth_after_mm
+            )
+        });
+    }
     let t = nalgebra::Vector3::new(settled.tibia[2], settled.tibia[3], settled.tibia[4]);
     Ok(Assessment {
         force_limit_n,

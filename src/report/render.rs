@@ -1,0 +1,553 @@
+//! Pictures of the knee model in its simulated poses: a sheet of orthographic views, one row
+//! per view and one column per pose, each a depth-buffered rendering of the bodies' triangle
+//! meshes with every fibre drawn over it as a straight line coloured by its tension.
+//!
+//! Rasterisation: each triangle, projected orthographically, fills the pixels whose centres
+//! lie inside it (edge functions; a pixel on an edge belongs to both triangles), the nearest
+//! surface to the viewer winning (a depth buffer). The light at a vertex follows the angle
+//! between its area-weighted normal and the viewing direction (a light at the eye:
+//! 0.3 + 0.7 |n · v|, so either side of a surface reads the same) and is interpolated across
+//! each triangle (Gouraud shading), which hides the facets of a marching-cubes surface. Fibres are drawn on top of every surface: a
+//! straight fibre that passes through bone stays visible, as the model sees it. Captions are
+//! set with plotters in the built-in font.
+//!
+//! Units: scenes are in millimetres; a row's scale (pixels per mm) and centre are the same in
+//! every column, so that what moves between columns moved in the frame the row names.
+
+use image::{Rgb, RgbImage};
+use nalgebra::{Isometry3, Point3, Vector3};
+use plotters::prelude::*;
+use rayon::prelude::*;
+
+use crate::mesh::adjacency::vertex_normals;
+use crate::mesh::TriMesh;
+
+/// A mesh in a scene: `scene_from_mesh` takes its vertices into the scene's frame.
+pub struct Solid<'a> {
+    pub mesh: &'a TriMesh,
+    pub scene_from_mesh: Isometry3<f64>,
+    pub colour: Rgb<u8>,
+    /// Whether the row's window must hold it (the articular tissues; the bones may run out of
+    /// the picture).
+    pub in_window: bool,
+}
+
+/// A fibre's straight line in the scene's frame and its tension (N); the window holds its ends.
+pub struct Fibre {
+    pub ends: [Point3<f64>; 2],
+    pub tension_n: f64,
+}
+
+/// One panel's content.
+pub struct Scene<'a> {
+    pub solids: Vec<Solid<'a>>,
+    pub fibres: Vec<Fibre>,
+    /// Lines of text in the panel's top-left corner.
+    pub caption: Vec<String>,
+}
+
+/// An orthographic view direction in the scene's frame: `toward_viewer` and `up`, orthogonal
+/// unit vectors; the image's right is up × toward_viewer, as a camera looking along
+/// −`toward_viewer` sees it (not mirrored).
+#[derive(Debug, Clone, Copy)]
+pub struct View {
+    pub toward_viewer: Vector3<f64>,
+    pub up: Vector3<f64>,
+}
+
+impl View {
+    fn right(&self) -> Vector3<f64> {
+        self.up.cross(&self.toward_viewer)
+    }
+
+    /// (right, up, toward the viewer) coordinates of a point (mm).
+    fn project(&self, p: &Point3<f64>) -> [f64; 3] {
+        [
+            p.coords.dot(&self.right()),
+            p.coords.dot(&self.up),
+            p.coords.dot(&self.toward_viewer),
+        ]
+    }
+}
+
+/// A row of the sheet: its title, its view and one scene per column.
+pub struct Row<'a> {
+    pub title: String,
+    pub view: View,
+    pub scenes: Vec<Scene<'a>>,
+}
+
+/// Panel size (pixels, square), the band above each row for its title and the legend's band.
+pub const PANEL_PX: u32 = 300;
+const TITLE_PX: u32 = 24;
+const LEGEND_PX: u32 = 40;
+/// Tension at which a fibre's colour saturates (N).
+const FULL_COLOUR_N: f64 = 100.0;
+const BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);
+
+/// The sheet's size (pixels) for `rows` rows of `columns` panels.
+pub fn sheet_size(rows: usize, columns: usize) -> (u32, u32) {
+    (
+        PANEL_PX * columns.max(1) as u32,
+        (TITLE_PX + PANEL_PX) * rows as u32 + LEGEND_PX,
+    )
+}
+
+/// Draw the sheet: every row's scenes side by side under the row's title, and a legend of the
+/// fibres' colours. Panels render in parallel; the picture does not depend on the thread count.
+pub fn sheet(rows: &[Row]) -> RgbImage {
+    let columns = rows.iter().map(|r| r.scenes.len()).max().unwrap_or(0);
+    let (width, height) = sheet_size(rows.len(), columns);
+    let windows: Vec<Window> = rows.iter().map(Window::of_row).collect();
+    let jobs: Vec<(usize, usize)> = rows
+        .iter()
+        .enumerate()
+        .flat_map(|(r, row)| (0..row.scenes.len()).map(move |c| (r, c)))
+        .collect();
+    let panels: Vec<RgbImage> = jobs
+        .par_iter()
+        .map(|&(r, c)| rasterise(&rows[r].scenes[c], &rows[r].view, &windows[r]))
+        .collect();
+    let mut image = RgbImage::from_pixel(width, height, BACKGROUND);
+    for (&(r, c), panel) in jobs.iter().zip(&panels) {
+        let (left, top) = panel_origin(r, c);
+        image::imageops::replace(&mut image, panel, i64::from(left), i64::from(top));
+    }
+    let mut buffer = image.into_raw();
+    overlay(&mut buffer, (width, height), rows, &windows);
+    RgbImage::from_raw(width, height, buffer).expect("a buffer of the sheet's size")
+}
+
+/// The top-left pixel of the panel at `row`, `column` of a sheet.
+pub fn panel_origin(row: usize, column: usize) -> (u32, u32) {
+    (
+        PANEL_PX * column as u32,
+        (TITLE_PX + PANEL_PX) * row as u32 + TITLE_PX,
+    )
+}
+
+/// A row's mapping from view coordinates (mm) to a panel's pixels: the square of side
+/// `2 half_mm` about `centre` fills the panel.
+struct Window {
+    centre: [f64; 2],
+    half_mm: f64,
+}
+
+impl Window {
+    /// The square holding every in-window solid and fibre end of the row's scenes, 20 % wider.
+    fn of_row(row: &Row) -> Self {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        let mut take = |p: &Point3<f64>| {
+            let q = row.view.project(p);
+            for a in 0..2 {
+                lo[a] = lo[a].min(q[a]);
+                hi[a] = hi[a].max(q[a]);
+            }
+        };
+        for scene in &row.scenes {
+            for solid in scene.solids.iter().filter(|s| s.in_window) {
+                for v in &solid.mesh.vertices {
+                    take(&(solid.scene_from_mesh * v));
+                }
+            }
+            for fibre in &scene.fibres {
+                fibre.ends.iter().for_each(&mut take);
+            }
+        }
+        if !lo[0].is_finite() {
+            return Self {
+                centre: [0.0, 0.0],
+                half_mm: 50.0,
+            };
+        }
+        Self {
+            centre: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
+            half_mm: 0.6 * (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1.0),
+        }
+    }
+
+    /// Panel pixel coordinates (x right, y down) of view coordinates.
+    fn pixel(&self, q: &[f64; 3]) -> [f64; 2] {
+        let per_mm = f64::from(PANEL_PX) / (2.0 * self.half_mm);
+        let half = f64::from(PANEL_PX) / 2.0;
+        [
+            half + (q[0] - self.centre[0]) * per_mm,
+            half - (q[1] - self.centre[1]) * per_mm,
+        ]
+    }
+}
+
+/// The scene's meshes in one panel, depth-buffered and flat-shaded.
+fn rasterise(scene: &Scene, view: &View, window: &Window) -> RgbImage {
+    let size = PANEL_PX as usize;
+    let mut image = RgbImage::from_pixel(PANEL_PX, PANEL_PX, BACKGROUND);
+    let mut depth = vec![f64::NEG_INFINITY; size * size];
+    for solid in &scene.solids {
+        let points: Vec<Point3<f64>> = solid
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| solid.scene_from_mesh * v)
+            .collect();
+        let projected: Vec<[f64; 3]> = points.iter().map(|p| view.project(p)).collect();
+        let pixels: Vec<[f64; 2]> = projected.iter().map(|q| window.pixel(q)).collect();
+        let light: Vec<f64> = vertex_normals(solid.mesh)
+            .iter()
+            .map(|n| {
+                0.3 + 0.7
+                    * (solid.scene_from_mesh.rotation * n)
+                        .dot(&view.toward_viewer)
+                        .abs()
+            })
+            .collect();
+        for t in &solid.mesh.triangles {
+            let corners = t.map(|v| Corner {
+                pixel: pixels[v as usize],
+                depth: projected[v as usize][2],
+                light: light[v as usize],
+            });
+            fill_triangle(&mut image, &mut depth, corners, solid.colour);
+        }
+    }
+    image
+}
+
+/// Twice the signed area of (a, b, p): positive when p is left of a → b (y down).
+fn edge(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+    (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
+}
+
+/// A projected triangle corner: panel pixel coordinates, depth toward the viewer (mm) and light.
+#[derive(Clone, Copy)]
+struct Corner {
+    pixel: [f64; 2],
+    depth: f64,
+    light: f64,
+}
+
+/// Fill the pixels of a triangle nearer than the depth buffer, its light interpolated
+/// between the corners (Gouraud).
+fn fill_triangle(image: &mut RgbImage, depth: &mut [f64], corners: [Corner; 3], colour: Rgb<u8>) {
+    let [a, b, c] = corners.map(|k| k.pixel);
+    let area = edge(a, b, c);
+    if area.abs() < 1e-12 {
+        return;
+    }
+    // The pixels (inclusive) whose centres the triangle's box along `axis` may hold.
+    let span = |axis: usize| {
+        let (lo, hi) = [a, b, c]
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                (l.min(p[axis]), h.max(p[axis]))
+            });
+        (
+            lo.floor().max(0.0),
+            hi.ceil().min(f64::from(PANEL_PX) - 1.0),
+        )
+    };
+    let ((x0, x1), (y0, y1)) = (span(0), span(1));
+    if x0 > x1 || y0 > y1 {
+        return;
+    }
+    for y in y0 as usize..=y1 as usize {
+        for x in x0 as usize..=x1 as usize {
+            let p = [x as f64 + 0.5, y as f64 + 0.5];
+            let weights = [
+                edge(b, c, p) / area,
+                edge(c, a, p) / area,
+                edge(a, b, p) / area,
+            ];
+            if weights.iter().any(|&w| w < 0.0) {
+                continue;
+            }
+            let mix = |f: fn(&Corner) -> f64| {
+                weights
+                    .iter()
+                    .zip(&corners)
+                    .map(|(w, k)| w * f(k))
+                    .sum::<f64>()
+            };
+            let z = mix(|k| k.depth);
+            let slot = &mut depth[y * PANEL_PX as usize + x];
+            if z > *slot {
+                *slot = z;
+                let light = mix(|k| k.light);
+                let shaded = colour.0.map(|v| (f64::from(v) * light).round() as u8);
+                image.put_pixel(x as u32, y as u32, Rgb(shaded));
+            }
+        }
+    }
+}
+
+/// A slack fibre's colour; a taut one's runs from orange at 0 N to dark red at
+/// [`FULL_COLOUR_N`] and beyond.
+fn fibre_colour(tension_n: f64) -> RGBColor {
+    if tension_n <= 0.0 {
+        return RGBColor(140, 140, 140);
+    }
+    let t = (tension_n / FULL_COLOUR_N).clamp(0.0, 1.0);
+    let mix = |a: f64, b: f64| (a + (b - a) * t).round() as u8;
+    RGBColor(mix(255.0, 120.0), mix(170.0, 0.0), 0)
+}
+
+/// The part of segment a–b inside [0, size]² (Liang–Barsky), if any.
+fn clip(a: [f64; 2], b: [f64; 2], size: f64) -> Option<([f64; 2], [f64; 2])> {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+    for axis in 0..2 {
+        for (p, q) in [(-d[axis], a[axis]), (d[axis], size - a[axis])] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return None;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+    }
+    let at = |t: f64| [a[0] + t * d[0], a[1] + t * d[1]];
+    (t0 <= t1).then(|| (at(t0), at(t1)))
+}
+
+/// The fibres, captions, row titles and legend over the rendered panels (`buffer`: RGB rows).
+fn overlay(buffer: &mut [u8], size: (u32, u32), rows: &[Row], windows: &[Window]) {
+    super::plots::register_font();
+    let root = BitMapBackend::with_buffer(buffer, size).into_drawing_area();
+    let font = |px: u32| ("sans-serif", px).into_font();
+    let text = |s: &str, at: (i32, i32), px: u32, colour: RGBColor| {
+        root.draw(&Text::new(s.to_string(), at, font(px).color(&colour)))
+            .expect("drawing into memory cannot fail");
+    };
+    for (r, (row, window)) in rows.iter().zip(windows).enumerate() {
+        let top = ((TITLE_PX + PANEL_PX) * r as u32) as i32;
+        text(&row.title, (8, top + 4), 16, BLACK);
+        for (c, scene) in row.scenes.iter().enumerate() {
+            let (left, panel_top) = panel_origin(r, c);
+            let mut fibres: Vec<&Fibre> = scene.fibres.iter().collect();
+            // Slack ones first, then by tension: the most loaded on top.
+            fibres.sort_by(|a, b| a.tension_n.total_cmp(&b.tension_n));
+            for fibre in fibres {
+                let [a, b] = fibre.ends.map(|p| window.pixel(&row.view.project(&p)));
+                let Some((a, b)) = clip(a, b, f64::from(PANEL_PX)) else {
+                    continue;
+                };
+                let at = |p: [f64; 2]| {
+                    (
+                        left as i32 + p[0].round() as i32,
+                        panel_top as i32 + p[1].round() as i32,
+                    )
+                };
+                let width = if fibre.tension_n > 0.0 { 2 } else { 1 };
+                let style = ShapeStyle::from(fibre_colour(fibre.tension_n)).stroke_width(width);
+                root.draw(&PathElement::new(vec![at(a), at(b)], style))
+                    .expect("drawing into memory cannot fail");
+            }
+            for (i, line) in scene.caption.iter().enumerate() {
+                let at = (left as i32 + 6, panel_top as i32 + 4 + 16 * i as i32);
+                text(line, at, 13, BLACK);
+            }
+            if c > 0 {
+                root.draw(&PathElement::new(
+                    vec![
+                        (left as i32, panel_top as i32),
+                        (left as i32, (panel_top + PANEL_PX) as i32),
+                    ],
+                    ShapeStyle::from(RGBColor(220, 220, 220)),
+                ))
+                .expect("drawing into memory cannot fail");
+            }
+        }
+    }
+    let top = size.1 as i32 - LEGEND_PX as i32 + 10;
+    text("fibre tension:", (8, top), 14, BLACK);
+    let (ramp_left, ramp_width) = (120, 200);
+    for i in 0..ramp_width {
+        let tension = FULL_COLOUR_N * f64::from(i) / f64::from(ramp_width - 1);
+        let x = ramp_left + i;
+        root.draw(&Rectangle::new(
+            [(x, top + 2), (x + 1, top + 14)],
+            fibre_colour(tension.max(1e-9)).filled(),
+        ))
+        .expect("drawing into memory cannot fail");
+    }
+    text("0 N", (ramp_left - 2, top + 16), 11, BLACK);
+    text(
+        &format!("≥ {FULL_COLOUR_N:.0} N"),
+        (ramp_left + ramp_width - 20, top + 16),
+        11,
+        BLACK,
+    );
+    let slack_left = ramp_left + ramp_width + 40;
+    root.draw(&PathElement::new(
+        vec![(slack_left, top + 8), (slack_left + 30, top + 8)],
+        ShapeStyle::from(fibre_colour(0.0)),
+    ))
+    .expect("drawing into memory cannot fail");
+    text(
+        "slack; every fibre is drawn over the surfaces, straight, as the model sees it",
+        (slack_left + 38, top),
+        14,
+        BLACK,
+    );
+    root.present().expect("drawing into memory cannot fail");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes;
+
+    fn cube_scene(mesh: &TriMesh, at: Vector3<f64>, colour: Rgb<u8>) -> Solid<'_> {
+        Solid {
+            mesh,
+            scene_from_mesh: Isometry3::translation(at.x, at.y, at.z),
+            colour,
+            in_window: true,
+        }
+    }
+
+    fn front() -> View {
+        View {
+            toward_viewer: Vector3::z(),
+            up: Vector3::y(),
+        }
+    }
+
+    fn count(image: &RgbImage, colour: impl Fn(&Rgb<u8>) -> bool) -> usize {
+        image.pixels().filter(|p| colour(p)).count()
+    }
+
+    #[test]
+    fn a_sphere_fills_its_disc_lit_full_at_the_centre_and_dim_at_the_rim() {
+        // A sphere of radius 10 mm alone in the row: the window is 24 mm across (20 % wider
+        // than its 20 mm), so it covers a disc of 10/24 of the panel's width in radius; the
+        // pixel at the centre faces the viewer (light 1), those at the rim are lit near 0.3.
+        let sphere = shapes::icosphere(Point3::origin(), 10.0, 4);
+        let colour = Rgb([200, 100, 50]);
+        let solid = || Solid {
+            mesh: &sphere,
+            scene_from_mesh: Isometry3::identity(),
+            colour,
+            in_window: true,
+        };
+        let scene = || Scene {
+            solids: vec![solid()],
+            fibres: vec![],
+            caption: vec![],
+        };
+        let row = Row {
+            title: String::new(),
+            view: front(),
+            scenes: vec![scene()],
+        };
+        let window = Window::of_row(&row);
+        assert!((window.half_mm - 12.0).abs() < 0.05, "{}", window.half_mm);
+        let image = rasterise(&scene(), &front(), &window);
+        let covered = count(&image, |p| *p != BACKGROUND) as f64;
+        let radius_px = f64::from(PANEL_PX) * 10.0 / 24.0;
+        let disc = std::f64::consts::PI * radius_px * radius_px;
+        // The inscribed polyhedron's outline lies within 0.1 % of the radius at 4 levels.
+        assert!(
+            (covered / disc - 1.0).abs() < 0.01,
+            "{covered} pixels vs {disc:.0}"
+        );
+        let centre = image.get_pixel(PANEL_PX / 2, PANEL_PX / 2).0;
+        assert!(centre
+            .iter()
+            .zip(colour.0)
+            .all(|(&c, full)| c.abs_diff(full) <= 2));
+        let rim = image
+            .get_pixel(PANEL_PX / 2 + radius_px as u32 - 2, PANEL_PX / 2)
+            .0;
+        assert!(f64::from(rim[0]) < 0.5 * 200.0, "{rim:?}");
+    }
+
+    #[test]
+    fn the_nearer_surface_hides_the_farther_whatever_the_drawing_order() {
+        let cube = shapes::cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
+        let near = Rgb([0, 200, 0]);
+        let far = Rgb([0, 0, 200]);
+        for order in [[0.0, -20.0], [-20.0, 0.0]] {
+            let solids = order
+                .iter()
+                .map(|&z| {
+                    let colour = if z == 0.0 { near } else { far };
+                    cube_scene(&cube, Vector3::new(0.0, 0.0, z), colour)
+                })
+                .collect();
+            let scene = Scene {
+                solids,
+                fibres: vec![],
+                caption: vec![],
+            };
+            let row = Row {
+                title: String::new(),
+                view: front(),
+                scenes: vec![],
+            };
+            let window = Window {
+                centre: [0.0, 0.0],
+                half_mm: 10.0,
+            };
+            let image = rasterise(&scene, &row.view, &window);
+            // Shaded, each keeps its hue: the near cube green only, the far one blue only.
+            assert!(count(&image, |p| p.0[1] > 0) > 10_000, "{order:?}");
+            assert_eq!(count(&image, |p| p.0[2] > 0 && p.0[0] == 0), 0, "{order:?}");
+        }
+    }
+
+    #[test]
+    fn the_view_is_not_mirrored() {
+        // Seen from +z with y up, +x is to the right, as a camera on the +z axis sees it.
+        let view = front();
+        let window = Window {
+            centre: [0.0, 0.0],
+            half_mm: 10.0,
+        };
+        let right = window.pixel(&view.project(&Point3::new(5.0, 0.0, 0.0)));
+        let up = window.pixel(&view.project(&Point3::new(0.0, 5.0, 0.0)));
+        assert!(right[0] > f64::from(PANEL_PX) / 2.0);
+        assert!(up[1] < f64::from(PANEL_PX) / 2.0);
+    }
+
+    #[test]
+    fn fibres_are_coloured_by_tension_and_clipped_to_the_panel() {
+        assert_eq!(fibre_colour(0.0), RGBColor(140, 140, 140));
+        assert_eq!(fibre_colour(1e-9), RGBColor(255, 170, 0));
+        assert_eq!(fibre_colour(500.0), RGBColor(120, 0, 0));
+        let (a, b) = clip([-50.0, 150.0], [350.0, 150.0], 300.0).unwrap();
+        assert_eq!((a, b), ([0.0, 150.0], [300.0, 150.0]));
+        assert!(clip([-50.0, -10.0], [350.0, -10.0], 300.0).is_none());
+    }
+
+    #[test]
+    fn the_sheet_has_a_row_per_view_and_a_column_per_scene() {
+        let cube = shapes::cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
+        let scene = || Scene {
+            solids: vec![cube_scene(&cube, Vector3::zeros(), Rgb([200, 100, 50]))],
+            fibres: vec![Fibre {
+                ends: [Point3::new(-5.0, -5.0, 5.0), Point3::new(5.0, 5.0, 5.0)],
+                tension_n: 50.0,
+            }],
+            caption: vec!["a caption".into()],
+        };
+        let rows: Vec<Row> = (0..2)
+            .map(|_| Row {
+                title: "a view".into(),
+                view: front(),
+                scenes: (0..3).map(|_| scene()).collect(),
+            })
+            .collect();
+        let image = sheet(&rows);
+        assert_eq!(image.dimensions(), sheet_size(2, 3));
+        assert_eq!(sheet_size(2, 3), (900, 2 * (24 + 300) + 40));
+        let taut = fibre_colour(50.0);
+        let drawn = count(&image, |p| p.0 == [taut.0, taut.1, taut.2]);
+        assert!(drawn > 6 * 300, "{drawn} pixels of the fibre's colour");
+    }
+}
