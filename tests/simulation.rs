@@ -266,6 +266,77 @@ fn the_knee_pose_sheet_holds_each_rows_bone_still() {
     }
 }
 
+/// The left demo knee is the right one mirrored (sampled on its own voxel grid): read in the
+/// Grood–Suntay table's anatomical signs, it flexes as the right one does. Every stage's
+/// side convention is in this path — the frames, the model's flexion axis and cuts, the
+/// kinematics — and a sign wrong in any would turn a coordinate's curve over.
+#[test]
+fn the_left_knee_flexes_as_the_right_one_mirrored() {
+    let right = run();
+    let dir = common::temp_dir("simulation-left");
+    let specimen = kneeprep::phantom::knee(&kneeprep::phantom::PhantomOptions {
+        spacing_mm: 0.7,
+        side: kneeprep::config::Side::Left,
+        ..Default::default()
+    });
+    kneeprep::phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
+    let path = dir.join("specimen/pipeline.toml");
+    let pipeline = Pipeline::load(&path).unwrap();
+    let out = dir.join("out");
+    let ui = common::QUIET;
+    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
+    let left = kneeprep::pipeline::simulate::run(
+        &pipeline,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &ui,
+    )
+    .unwrap();
+    assert_eq!(left.rows.len(), right.simulation.rows.len());
+    let (mut angle, mut length) = (0.0_f64, 0.0_f64);
+    for (l, r) in left.rows.iter().zip(&right.simulation.rows) {
+        let (a, b) = (&l.coordinates, &r.coordinates);
+        for (x, y) in [
+            (a.flexion_rad, b.flexion_rad),
+            (a.varus_rad, b.varus_rad),
+            (a.internal_rad, b.internal_rad),
+        ] {
+            angle = angle.max((x - y).abs().to_degrees());
+        }
+        for (x, y) in [
+            (a.medial_mm, b.medial_mm),
+            (a.anterior_mm, b.anterior_mm),
+            (a.proximal_mm, b.proximal_mm),
+        ] {
+            length = length.max((x - y).abs());
+        }
+    }
+    // Measured: 0.244° and 0.692 mm, what the two voxel grids make of the same surfaces; a
+    // sign turned over would put a curve tens of degrees or millimetres off.
+    eprintln!("left vs right: {angle:.3}° {length:.3} mm");
+    assert!(angle < 0.5 && length < 1.2, "{angle:.3}°, {length:.3} mm");
+    let (header, left_forces) = csv(&out.join("ligament_forces.csv"));
+    let (right_header, right_forces) = csv(&right.out.join("ligament_forces.csv"));
+    assert_eq!(header, right_header);
+    for structure in ["ACL_N", "PCL_N", "LCL_N", "sMCL_N", "POL_N"] {
+        let k = header.iter().position(|h| h == structure).unwrap();
+        let peak = right_forces.iter().map(|r| r[k]).fold(0.0, f64::max);
+        let off = left_forces
+            .iter()
+            .zip(&right_forces)
+            .map(|(l, r)| (l[k] - r[k]).abs())
+            .fold(0.0, f64::max);
+        // Measured: 1 % (ACL) to 7.1 % (LCL, 6.7 N of 94.5 N) of the peak.
+        eprintln!("{structure}: {off:.2} N of a {peak:.1} N peak");
+        assert!(
+            off < 0.12 * peak,
+            "{structure}: {off:.2} N of a {peak:.1} N peak"
+        );
+    }
+}
+
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();
