@@ -206,8 +206,9 @@ fn every_plot_is_drawn_and_not_blank() {
 }
 
 /// `plots/knee_poses.png` shows the model at 0, 30, …, 120 and 130°, from the lateral side
-/// with the femur fixed and from the front with the tibia fixed: in each row the fixed bone
-/// is drawn in the same place in every column, and the moving one is not.
+/// with the femur fixed, from the front with the tibia fixed and the plateau from above: in
+/// each row the fixed bone is drawn in the same place in every column, and the moving one is
+/// not.
 #[test]
 fn the_knee_pose_sheet_holds_each_rows_bone_still() {
     use kneeprep::report::render::{panel_origin, sheet_size, PANEL_PX};
@@ -215,7 +216,7 @@ fn the_knee_pose_sheet_holds_each_rows_bone_still() {
     let image = image::open(r.out.join("plots/knee_poses.png"))
         .unwrap()
         .to_rgb8();
-    assert_eq!(image.dimensions(), sheet_size(2, 6));
+    assert_eq!(image.dimensions(), sheet_size(3, 6));
     // Bone is drawn beige (222, 210, 180) times its light: the fibres over it are orange,
     // red or grey, the cartilage blue, the menisci green.
     let bone = |p: &image::Rgb<u8>| {
@@ -253,6 +254,13 @@ fn the_knee_pose_sheet_holds_each_rows_bone_still() {
         // the lateral ones.
         let femur_moves = still(1, 0, column, 0..PANEL_PX, femur().1);
         let tibia_moves = still(0, 0, column, tibia().0, tibia().1);
+        // The plateau from above: the tibia's bone still, but for where the menisci, the
+        // meniscal attachments and the centres of pressure move over it (measured 0.92–0.95).
+        let plateau_still = still(2, 0, column, 0..PANEL_PX, 0..PANEL_PX);
+        assert!(
+            plateau_still > 0.8,
+            "column {column}: plateau {plateau_still:.3}"
+        );
         // Measured on the demo: 0.97–1.00 still (fibres crossing the femur), at most 0.001
         // moving.
         assert!(

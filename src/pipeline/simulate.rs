@@ -514,13 +514,16 @@ fn pose_sheet_angles(rows: &[FlexionRow]) -> Vec<usize> {
     picked
 }
 
-/// `plots/knee_poses.png`: the model at the angles of [`pose_sheet_angles`], seen from the
-/// lateral side with the femur fixed (the tibia swinging back under it) and from behind with
-/// the tibia fixed (the condyles on the plateau, the menisci's posterior horns, the cruciates
-/// and the capsule), every fibre drawn straight over the surfaces and coloured by its tension
-/// (see [`render`]). Each panel names the femur's rotation and the Grood–Suntay flexion,
-/// varus and internal rotation there. Views along FemCS axes at extension: lateral +Y,
-/// posterior −s·Z (s of the Grood–Suntay table), proximal −X up.
+/// `plots/knee_poses.png`: the model at the angles of [`pose_sheet_angles`] in three views
+/// (see [`render`]): from the lateral side with the femur fixed (the tibia swinging back
+/// under it), from the front with the tibia fixed (the condyles on the plateau, varus and
+/// valgus), and the plateau from above with the femur hidden (the menisci on the tibial
+/// cartilage, their attachments, and the medial and lateral tibiofemoral centres of pressure
+/// with their paths over the whole sweep). Every fibre is drawn straight over the surfaces and
+/// coloured by its tension. Each panel names the femur's rotation and the Grood–Suntay flexion,
+/// varus and internal rotation there. The femur is seen along FemCS (from lateral, +Y), the
+/// tibia along TibCS (from anterior, s·Z with s of the Grood–Suntay table, and from proximal,
+/// −X), proximal or anterior up.
 fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow]) -> RgbImage {
     let model = &system.model;
     let body_of = |kind: fn(&BodyKind) -> bool| {
@@ -532,24 +535,74 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
     };
     let femur = body_of(|k| matches!(k, BodyKind::Femur));
     let tibia = body_of(|k| matches!(k, BodyKind::Tibia));
-    let anterior = side_sign(model.side) * Vector3::z();
+    // The femur's views along FemCS, the tibia's along TibCS (its axes in the tibia's body
+    // frame, FemCS at extension): anterior s·Z, proximal −X.
+    let s = side_sign(model.side);
+    let tibcs = model.joints.femcs_from_tibcs().rotation;
+    let (tibial_anterior, tibial_proximal) = (tibcs * (s * Vector3::z()), tibcs * -Vector3::x());
+    struct SheetView {
+        title: &'static str,
+        frame: usize,
+        view: render::View,
+        /// The plateau view: no femur, the fibres not attached to it, the centres of pressure.
+        plateau: bool,
+    }
     let views = [
-        (
-            "seen from the lateral side, femur fixed",
-            femur,
-            Vector3::y(),
-        ),
-        ("seen from the front, tibia fixed", tibia, anterior),
+        SheetView {
+            title: "seen from the lateral side, femur fixed",
+            frame: femur,
+            view: render::View {
+                toward_viewer: Vector3::y(),
+                up: -Vector3::x(),
+            },
+            plateau: false,
+        },
+        SheetView {
+            title: "seen from the front, tibia fixed",
+            frame: tibia,
+            view: render::View {
+                toward_viewer: tibial_anterior,
+                up: tibial_proximal,
+            },
+            plateau: false,
+        },
+        SheetView {
+            title: "the plateau from above, femur hidden, tibia fixed: centres of pressure medial (navy) and lateral (magenta), with their paths from 0°",
+            frame: tibia,
+            view: render::View {
+                toward_viewer: tibial_proximal,
+                up: tibial_anterior,
+            },
+            plateau: true,
+        },
     ];
+    let on_femur = |fibre: usize| {
+        model.fibres[fibre]
+            .ends
+            .iter()
+            .any(|e| e.body == model.bodies[femur].name)
+    };
+    const TRACK_COLOURS: [Rgb<u8>; 2] = [Rgb([20, 40, 140]), Rgb([200, 0, 160])];
+    // Each plateau's centre of pressure at every row, in the tibia's frame.
+    let centres: Vec<[Option<nalgebra::Point3<f64>>; 2]> = rows
+        .iter()
+        .map(|row| {
+            let tibia_from_world = system.poses(&row.configuration)[tibia].inverse();
+            flexion::tibiofemoral_centres(system, row).map(|c| c.map(|c| tibia_from_world * c))
+        })
+        .collect();
     let picked = pose_sheet_angles(rows);
-    let scene = |row: &FlexionRow, frame: usize| {
+    let scene = |i: usize, v: &SheetView| {
+        let row = &rows[i];
         let poses = system.poses(&row.configuration);
-        let scene_from_world = poses[frame].inverse();
+        let scene_from_world = poses[v.frame].inverse();
         let solids = model
             .bodies
             .iter()
-            .zip(&poses)
-            .flat_map(|(body, pose)| {
+            .enumerate()
+            .filter(|&(b, _)| !(v.plateau && b == femur))
+            .flat_map(|(b, body)| {
+                let scene_from_body = scene_from_world * poses[b];
                 body.parts.iter().filter_map(move |part| {
                     let mesh = geometry.parts.get(&part.name)?;
                     let (colour, in_window) = match body.kind {
@@ -560,7 +613,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
                     };
                     Some(render::Solid {
                         mesh,
-                        scene_from_mesh: scene_from_world * pose,
+                        scene_from_mesh: scene_from_body,
                         colour,
                         in_window,
                     })
@@ -571,15 +624,28 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
             .fibre_ends(&row.configuration)
             .iter()
             .zip(&row.evaluation.fibre_tension_n)
-            .map(|(ends, &tension_n)| render::Fibre {
+            .enumerate()
+            .filter(|&(f, _)| !(v.plateau && on_femur(f)))
+            .map(|(_, (ends, &tension_n))| render::Fibre {
                 ends: ends.map(|p| scene_from_world * p),
                 tension_n,
             })
             .collect();
+        let tracks = match v.plateau {
+            false => vec![],
+            true => (0..2)
+                .map(|side| render::Track {
+                    path: centres.iter().filter_map(|c| c[side]).collect(),
+                    now: centres[i][side],
+                    colour: TRACK_COLOURS[side],
+                })
+                .collect(),
+        };
         let c = &row.coordinates;
         render::Scene {
             solids,
             fibres,
+            tracks,
             caption: vec![
                 format!("femur {:.0}°", row.flexion_deg),
                 format!(
@@ -593,13 +659,10 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
     };
     let sheet_rows: Vec<render::Row> = views
         .iter()
-        .map(|&(title, frame, toward_viewer)| render::Row {
-            title: title.into(),
-            view: render::View {
-                toward_viewer,
-                up: -Vector3::x(),
-            },
-            scenes: picked.iter().map(|&i| scene(&rows[i], frame)).collect(),
+        .map(|v| render::Row {
+            title: v.title.into(),
+            view: v.view,
+            scenes: picked.iter().map(|&i| scene(i, v)).collect(),
         })
         .collect();
     render::sheet(&sheet_rows)

@@ -38,10 +38,19 @@ pub struct Fibre {
     pub tension_n: f64,
 }
 
+/// A point's path over the sweep and where it is in this scene (scene frame, mm), drawn over
+/// the surfaces: the path thin, the point as a dot.
+pub struct Track {
+    pub path: Vec<Point3<f64>>,
+    pub now: Option<Point3<f64>>,
+    pub colour: Rgb<u8>,
+}
+
 /// One panel's content.
 pub struct Scene<'a> {
     pub solids: Vec<Solid<'a>>,
     pub fibres: Vec<Fibre>,
+    pub tracks: Vec<Track>,
     /// Lines of text in the panel's top-left corner.
     pub caption: Vec<String>,
 }
@@ -134,7 +143,8 @@ struct Window {
 }
 
 impl Window {
-    /// The square holding every in-window solid and fibre end of the row's scenes, 20 % wider.
+    /// The square holding every in-window solid, fibre end and track of the row's scenes, 20 %
+    /// wider.
     fn of_row(row: &Row) -> Self {
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
         let mut take = |p: &Point3<f64>| {
@@ -152,6 +162,9 @@ impl Window {
             }
             for fibre in &scene.fibres {
                 fibre.ends.iter().for_each(&mut take);
+            }
+            for track in &scene.tracks {
+                track.path.iter().for_each(&mut take);
             }
         }
         if !lo[0].is_finite() {
@@ -328,6 +341,12 @@ fn overlay(buffer: &mut [u8], size: (u32, u32), rows: &[Row], windows: &[Window]
         text(&row.title, (8, top + 4), 16, BLACK);
         for (c, scene) in row.scenes.iter().enumerate() {
             let (left, panel_top) = panel_origin(r, c);
+            let at = |p: [f64; 2]| {
+                (
+                    left as i32 + p[0].round() as i32,
+                    panel_top as i32 + p[1].round() as i32,
+                )
+            };
             let mut fibres: Vec<&Fibre> = scene.fibres.iter().collect();
             // Slack ones first, then by tension: the most loaded on top.
             fibres.sort_by(|a, b| a.tension_n.total_cmp(&b.tension_n));
@@ -336,16 +355,33 @@ fn overlay(buffer: &mut [u8], size: (u32, u32), rows: &[Row], windows: &[Window]
                 let Some((a, b)) = clip(a, b, f64::from(PANEL_PX)) else {
                     continue;
                 };
-                let at = |p: [f64; 2]| {
-                    (
-                        left as i32 + p[0].round() as i32,
-                        panel_top as i32 + p[1].round() as i32,
-                    )
-                };
                 let width = if fibre.tension_n > 0.0 { 2 } else { 1 };
                 let style = ShapeStyle::from(fibre_colour(fibre.tension_n)).stroke_width(width);
                 root.draw(&PathElement::new(vec![at(a), at(b)], style))
                     .expect("drawing into memory cannot fail");
+            }
+            for track in &scene.tracks {
+                let colour = RGBColor(track.colour.0[0], track.colour.0[1], track.colour.0[2]);
+                let pixels: Vec<[f64; 2]> = track
+                    .path
+                    .iter()
+                    .map(|p| window.pixel(&row.view.project(p)))
+                    .collect();
+                for pair in pixels.windows(2) {
+                    if let Some((a, b)) = clip(pair[0], pair[1], f64::from(PANEL_PX)) {
+                        root.draw(&PathElement::new(vec![at(a), at(b)], colour))
+                            .expect("drawing into memory cannot fail");
+                    }
+                }
+                if let Some(now) = &track.now {
+                    let p = window.pixel(&row.view.project(now));
+                    if clip(p, p, f64::from(PANEL_PX)).is_some() {
+                        root.draw(&Circle::new(at(p), 6, WHITE.filled()))
+                            .expect("drawing into memory cannot fail");
+                        root.draw(&Circle::new(at(p), 4, colour.filled()))
+                            .expect("drawing into memory cannot fail");
+                    }
+                }
             }
             for (i, line) in scene.caption.iter().enumerate() {
                 let at = (left as i32 + 6, panel_top as i32 + 4 + 16 * i as i32);
@@ -438,6 +474,7 @@ mod tests {
         let scene = || Scene {
             solids: vec![solid()],
             fibres: vec![],
+            tracks: vec![],
             caption: vec![],
         };
         let row = Row {
@@ -483,6 +520,7 @@ mod tests {
             let scene = Scene {
                 solids,
                 fibres: vec![],
+                tracks: vec![],
                 caption: vec![],
             };
             let row = Row {
@@ -534,6 +572,11 @@ mod tests {
                 ends: [Point3::new(-5.0, -5.0, 5.0), Point3::new(5.0, 5.0, 5.0)],
                 tension_n: 50.0,
             }],
+            tracks: vec![Track {
+                path: vec![Point3::new(-4.0, 0.0, 5.0), Point3::new(4.0, 0.0, 5.0)],
+                now: Some(Point3::new(4.0, 0.0, 5.0)),
+                colour: Rgb([20, 40, 140]),
+            }],
             caption: vec!["a caption".into()],
         };
         let rows: Vec<Row> = (0..2)
@@ -549,5 +592,8 @@ mod tests {
         let taut = fibre_colour(50.0);
         let drawn = count(&image, |p| p.0 == [taut.0, taut.1, taut.2]);
         assert!(drawn > 6 * 300, "{drawn} pixels of the fibre's colour");
+        let track = count(&image, |p| p.0 == [20, 40, 140]);
+        // Six dots of radius 4 (about 50 pixels each) and six paths of about 100 pixels.
+        assert!(track > 6 * 120, "{track} pixels of the track's colour");
     }
 }

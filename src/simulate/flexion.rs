@@ -18,6 +18,7 @@
 use super::statics::{self, StaticsOptions};
 use super::system::{Configuration, Evaluation, System, TibiaFreedom};
 use crate::frames::grood_suntay::{coordinates, JointCoordinates};
+use nalgebra::Point3;
 
 /// One output angle.
 #[derive(Debug, Clone)]
@@ -257,17 +258,11 @@ pub fn structure_forces(system: &System, evaluation: &Evaluation) -> Vec<(String
         .collect()
 }
 
-/// Where the femur bears on each tibial plateau at `row`: the centre of pressure of the medial
-/// and of the lateral tibiofemoral contacts (their pairs' centres weighted by force), in TibCS
-/// as (anterior, lateral) mm — anterior positive on either side, lateral along TibCS Y. A
-/// contact point moving posteriorly with flexion is the femur rolling back on that plateau;
-/// the lateral one rolling back farther than the medial is what turns the tibia internally.
-/// `None` for a plateau carrying no force.
-pub fn tibiofemoral_contact_points(system: &System, row: &FlexionRow) -> [Option<[f64; 2]>; 2] {
+/// The centres of pressure of the medial and of the lateral tibiofemoral contacts at `row`
+/// (their pairs' centres weighted by force), world frame (mm); `None` for a plateau carrying
+/// no force.
+pub fn tibiofemoral_centres(system: &System, row: &FlexionRow) -> [Option<Point3<f64>>; 2] {
     use crate::model::ContactKind;
-    let world_from_tibcs =
-        System::tibia_pose(&row.configuration.tibia) * system.model.joints.femcs_from_tibcs();
-    let anterior_sign = crate::frames::grood_suntay::side_sign(system.model.side);
     ["medial", "lateral"].map(|side| {
         let (mut weight, mut sum) = (0.0, nalgebra::Vector3::zeros());
         for (i, c) in system.model.contacts.iter().enumerate() {
@@ -280,8 +275,23 @@ pub fn tibiofemoral_contact_points(system: &System, row: &FlexionRow) -> [Option
                 sum += p.coords * f;
             }
         }
-        (weight > 0.0).then(|| {
-            let p = world_from_tibcs.inverse() * nalgebra::Point3::from(sum / weight);
+        (weight > 0.0).then(|| Point3::from(sum / weight))
+    })
+}
+
+/// Where the femur bears on each tibial plateau at `row` ([`tibiofemoral_centres`]) in TibCS
+/// as (anterior, lateral) mm — anterior positive on either side, lateral along TibCS Y. A
+/// contact point moving posteriorly with flexion is the femur rolling back on that plateau;
+/// the lateral one rolling back farther than the medial is what turns the tibia internally.
+/// `None` for a plateau carrying no force.
+pub fn tibiofemoral_contact_points(system: &System, row: &FlexionRow) -> [Option<[f64; 2]>; 2] {
+    let tibcs_from_world = (System::tibia_pose(&row.configuration.tibia)
+        * system.model.joints.femcs_from_tibcs())
+    .inverse();
+    let anterior_sign = crate::frames::grood_suntay::side_sign(system.model.side);
+    tibiofemoral_centres(system, row).map(|centre| {
+        centre.map(|c| {
+            let p = tibcs_from_world * c;
             [anterior_sign * p.z, p.y]
         })
     })
