@@ -57,6 +57,23 @@ enum Command {
         #[arg(long, requires = "then_simulate")]
         allow_uncalibrated: bool,
     },
+    /// Simulate a model that `kneeprep all` wrote — its `model.json` and `model/` as they are
+    /// (edit them to try a change): the contact assessment, the slack-length calibration and
+    /// passive flexion, with the run's `resolved.toml` options or another pipeline file's.
+    Simulate {
+        /// The run directory holding `model.json` and `model/`.
+        run: PathBuf,
+        /// Take `[simulate]` (and `[model]`'s through-bone check) from this pipeline file
+        /// instead of the run's `resolved.toml`; needs an `--out` of its own.
+        #[arg(long, requires = "out")]
+        pipeline: Option<PathBuf>,
+        /// Output directory [default: the run directory].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Go on when the calibration misses a target (outputs marked `_uncalibrated`).
+        #[arg(long)]
+        allow_uncalibrated: bool,
+    },
     /// Overlay two kinematics tables (run directories or kinematics CSVs, e.g. a measured
     /// trial from `kneeprep kinematics`) and give the RMS difference per coordinate.
     Compare {
@@ -215,6 +232,37 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 timings.extend(run.timings_s);
             }
             pipeline::report::write(&out_dir, &timings)?;
+        }
+        Command::Simulate {
+            run,
+            pipeline: other_pipeline,
+            out,
+            allow_uncalibrated,
+        } => {
+            let out_dir = out.unwrap_or_else(|| run.clone());
+            let pipeline_path = match other_pipeline {
+                Some(path) if pipeline::simulate::same_directory(&run, &out_dir) => {
+                    return Err(kneeprep::Error::Config(kneeprep::config::ConfigError {
+                        path: out_dir,
+                        message: format!(
+                            "--out is the run directory, expected another one: simulated with \
+                             {}, its outputs would sit beside a resolved.toml they were not made \
+                             with",
+                            path.display()
+                        ),
+                    }));
+                }
+                Some(path) => path,
+                None => run.join("resolved.toml"),
+            };
+            let sim = pipeline::simulate::run_saved(
+                &run,
+                &pipeline_path,
+                &out_dir,
+                allow_uncalibrated,
+                &ui,
+            )?;
+            pipeline::report::write(&out_dir, &sim.timings_s)?;
         }
         Command::Compare { a, b, out } => {
             let differences = pipeline::compare::run(&a, &b, &out)?;

@@ -224,3 +224,42 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// `kneeprep simulate` on a directory without a model, on a model whose part mesh is missing,
+/// and with another pipeline file but no output directory of its own: exit 2, the file named.
+#[test]
+fn simulate_needs_a_model_and_an_out_of_its_own_for_other_options() {
+    let dir = common::temp_dir("cli-simulate");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let run_arg = run.to_str().unwrap();
+    let (code, _, stderr) = common::kneeprep(&["simulate", run_arg]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("model.json") && stderr.contains("cannot read"),
+        "{stderr}"
+    );
+
+    std::fs::write(run.join("model.json"), "{\"bodies\": 3}").unwrap();
+    let (code, _, stderr) = common::kneeprep(&["simulate", run_arg]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("not a kneeprep model"), "{stderr}");
+
+    let other = dir.join("other.toml");
+    std::fs::write(&other, "").unwrap();
+    let (code, _, stderr) =
+        common::kneeprep(&["simulate", run_arg, "--pipeline", other.to_str().unwrap()]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--out"), "{stderr}");
+    let (code, _, stderr) = common::kneeprep(&[
+        "simulate",
+        run_arg,
+        "--pipeline",
+        other.to_str().unwrap(),
+        "--out",
+        run_arg,
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("expected another one"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -345,6 +345,88 @@ fn the_left_knee_flexes_as_the_right_one_mirrored() {
     }
 }
 
+/// `kneeprep simulate` on the run's `model.json` and `model/` gives `all --then-simulate`'s
+/// numbers bit for bit (both simulate what the files hold), and it reads the model as it is
+/// there: twice the ACL's stiffness in `model.json` and, calibrated to the same 37 N at
+/// extension, the ACL carries more in flexion.
+#[test]
+fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
+    let r = run();
+    let again = common::temp_dir("simulation-saved");
+    let saved = kneeprep::pipeline::simulate::run_saved(
+        &r.out,
+        &r.out.join("resolved.toml"),
+        &again,
+        false,
+        &common::QUIET,
+    )
+    .unwrap();
+    for file in [
+        "kinematics.csv",
+        "ligament_forces.csv",
+        "fiber_forces.csv",
+        "contact_forces.csv",
+        "convergence.csv",
+        "poses.csv",
+    ] {
+        assert_eq!(
+            std::fs::read(r.out.join(file)).unwrap(),
+            std::fs::read(again.join(file)).unwrap(),
+            "{file}"
+        );
+    }
+    assert!(again.join("resolved.toml").is_file());
+
+    let edited = common::temp_dir("simulation-edited");
+    let mut model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
+    for fibre in model["fibres"].as_array_mut().unwrap() {
+        if fibre["structure"] == "ACL" {
+            let k = fibre["stiffness_n_per_mm"].as_f64().unwrap();
+            fibre["stiffness_n_per_mm"] = serde_json::json!(2.0 * k);
+        }
+    }
+    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
+    std::fs::create_dir_all(edited.join("model")).unwrap();
+    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
+    }
+    let stiff = kneeprep::pipeline::simulate::run_saved(
+        &edited,
+        &r.out.join("resolved.toml"),
+        &edited,
+        false,
+        &common::QUIET,
+    )
+    .unwrap();
+    let acl = |sim: &SimulationRun, i: usize| {
+        sim.system
+            .model
+            .fibres
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| f.structure == "ACL")
+            .map(|(k, _)| sim.rows[i].evaluation.fibre_tension_n[k])
+            .sum::<f64>()
+    };
+    let group = |sim: &SimulationRun| {
+        sim.calibration
+            .groups
+            .iter()
+            .find(|g| g.group == "ACL")
+            .unwrap()
+            .achieved_n
+    };
+    assert!((group(&stiff) - 37.0).abs() <= 0.05 && (group(&saved) - 37.0).abs() <= 0.05);
+    eprintln!(
+        "ACL fibre tensions at 90°: {:.1} N, with twice the stiffness {:.1} N",
+        acl(&saved, 90),
+        acl(&stiff, 90)
+    );
+    assert!(acl(&stiff, 90) > 1.2 * acl(&saved, 90));
+}
+
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();
@@ -925,8 +1007,10 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     // "accepting" steps of 1e-15 mm at μ ≈ 1e15 N/mm to the iteration limit; 1690 since such a
     // step counts as no progress, 1936 with the contact force continuous as patches join, 1797
     // since μ stops at 1000 N/mm, 1850 with the banded linear solve, 1420 since a retriable
-    // solve gives up once it stalls and climbs μ by full steps alone: the count at the snap of
-    // the medial meniscus (119–120°) moves by tens with the last digits of the Newton steps.
+    // solve gives up once it stalls and climbs μ by full steps alone, 1270 with the meshes in
+    // the single precision of their STL files (the path within 0.09° and 0.016 mm of before):
+    // the count at the snap of the medial meniscus (119–120°) moves by tens with the last
+    // digits of the Newton steps.
     // The medial meniscus's snap at 119–120° is passed by halving the increment: the row says
     // which steps failed on the way and why.
     for row in &sim.rows {
@@ -963,7 +1047,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     );
 }
 
-/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.029° and 0.017 mm
+/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.038° and 0.014 mm
 /// at most (2026-12-15; 0.040° and 0.016 mm before stalled solves gave up early), where the snap of the medial meniscus at 119° had moved the path by
 /// 0.056 mm while joining contact patches made the force jump.
 fn halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(

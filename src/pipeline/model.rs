@@ -16,7 +16,8 @@ use crate::progress::Ui;
 /// Where the model's part meshes go, relative to the run directory.
 pub const PART_DIR: &str = "model";
 
-/// What the stage produced.
+/// What the stage produced. `model` and `geometry` are read back from the `model.json` and
+/// `model/` it wrote (the STL files in single precision): what `kneeprep simulate` reads.
 pub struct ModelStage {
     pub coords: CoordsStage,
     pub model: KneeModel,
@@ -77,6 +78,11 @@ pub fn run(
         model.fibres.len(),
         model.contacts.len()
     ));
+    // What is simulated is what was written: the model and its parts as the files hold them
+    // (the STL files in single precision), so that `kneeprep simulate` on this run gives the
+    // same numbers bit for bit.
+    let model = read(&out_dir.join("model.json"))?;
+    let geometry = read_geometry(&model, out_dir)?;
     Ok(ModelStage {
         coords,
         model,

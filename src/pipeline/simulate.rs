@@ -1,5 +1,6 @@
-//! `kneeprep all --then-simulate`: after the model, the contact assessment, the slack-length
-//! calibration and passive flexion (SPEC sections 6–7).
+//! `kneeprep all --then-simulate` (after the model) and `kneeprep simulate RUN` (a model an
+//! `all` run wrote): the contact assessment, the slack-length calibration and passive flexion
+//! (SPEC sections 6–7).
 //!
 //! Writes into the run directory: `assessment.json`; `slack_lengths.csv`
 //! (`fiber,structure,l_e_mm,l0_mm,percent_of_le`, l_e in the settled extension state) and
@@ -55,6 +56,36 @@ use crate::simulate::statics::StaticsOptions;
 use crate::simulate::system::System;
 use crate::simulate::through_bone::{self, BoneDepths, FibreInBone};
 use crate::simulate::{dynamics, options::Method};
+
+/// `kneeprep simulate`: the simulation of a model `kneeprep all` wrote into `run_dir`
+/// (`model.json` and its `model/` meshes, read as they are there, edited or not) with the
+/// `[simulate]` options and `[model]`'s through-bone check of the pipeline file at
+/// `pipeline_path`; the outputs go into `out_dir`, and when that is another directory, the
+/// pipeline as run (`resolved.toml`) too.
+pub fn run_saved(
+    run_dir: &Path,
+    pipeline_path: &Path,
+    out_dir: &Path,
+    allow_uncalibrated: bool,
+    ui: &Ui,
+) -> Result<SimulationRun, Error> {
+    let model = super::model::read(&run_dir.join("model.json"))?;
+    let geometry = super::model::read_geometry(&model, run_dir)?;
+    let pipeline = &Pipeline::load(pipeline_path)?;
+    if !same_directory(run_dir, out_dir) {
+        let path = out_dir.join("resolved.toml");
+        io::atomic::write_bytes(&path, pipeline.to_toml().as_bytes()).map_err(output(&path))?;
+    }
+    run(pipeline, &model, &geometry, out_dir, allow_uncalibrated, ui)
+}
+
+/// Whether two paths name one directory (an absent one is no other's).
+pub fn same_directory(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
 
 /// Why the simulation stopped.
 #[derive(Debug, thiserror::Error)]

@@ -494,7 +494,8 @@ pub fn solve_with_step(
             // first μ and tries the full step alone at the larger ones (a rung of μ then costs
             // one evaluation, not six): on lenhart2015 1420 evaluations instead of 1604 with
             // the stall rule alone, the path within 0.004° of it, and halving the increment
-            // moves it by 0.029° and 0.017 mm.
+            // moves it by 0.029° and 0.017 mm (0.038° and 0.014 mm with the meshes in the
+            // single precision of their STL files).
             let shortest = if retriable && attempt > 0 {
                 1.0
             } else {
