@@ -427,6 +427,58 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
     assert!(acl(&stiff, 90) > 1.2 * acl(&saved, 90));
 }
 
+/// A `model.json` edited out of range is refused where it is read, naming the field, its
+/// value and what was expected: never simulated into a silently wrong answer.
+#[test]
+fn an_edited_model_out_of_range_is_refused_naming_the_field() {
+    let r = run();
+    let dir = common::temp_dir("simulation-invalid");
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(Edit, &str); 6] = [
+        (
+            |m| m["fibres"][0]["stiffness_n_per_mm"] = (-5.0).into(),
+            "fibres[0] (sMCL_Prox_A).stiffness_n_per_mm is -5, expected a positive number",
+        ),
+        (
+            |m| m["loads"]["compression_n"] = (-10.0).into(),
+            "loads.compression_n is -10, expected zero or more",
+        ),
+        (
+            |m| m["contacts"][0]["params"]["stiffness"] = (-1.0).into(),
+            "contacts[0] (medial_tibiofemoral).params.stiffness is -1",
+        ),
+        (
+            |m| m["units"]["length"] = "m".into(),
+            "units.length is \"m\", expected \"mm\"",
+        ),
+        (
+            |m| m["joints"]["flexion_axis"] = serde_json::json!([0.0, 2.0, 0.0]),
+            "joints.flexion_axis is [0.0, 2.0, 0.0] (length 2), expected a unit vector",
+        ),
+        (
+            |m| m["fibres"][2]["ends"][1]["body"] = "fibula".into(),
+            "fibres[2] (sMCL_Prox_P).ends[1].body is \"fibula\", expected one of the model's bodies",
+        ),
+    ];
+    for (edit, expected) in cases {
+        let mut model = written.clone();
+        edit(&mut model);
+        let path = dir.join("model.json");
+        std::fs::write(&path, model.to_string()).unwrap();
+        let message = kneeprep::pipeline::model::read(&path)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains(path.to_str().unwrap()) && message.contains(expected),
+            "{message:?} should name the file and say {expected:?}"
+        );
+    }
+    // The model as written passes.
+    kneeprep::pipeline::model::read(&r.out.join("model.json")).unwrap();
+}
+
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();

@@ -835,19 +835,10 @@ pub fn build(
             target_n: *target,
         })
         .collect();
-    let units = [
-        ("length", "mm"),
-        ("force", "N"),
-        ("moment", "N·mm"),
-        ("mass", "kg"),
-        ("inertia", "kg·mm²"),
-        ("time", "s"),
-        ("angle", "rad"),
-        ("frame", "FemCS at full extension"),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v.to_string()))
-    .collect();
+    let units = super::validate::UNITS
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
     Ok((
         KneeModel {
             kneeprep_version: env!("CARGO_PKG_VERSION").into(),

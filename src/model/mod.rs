@@ -11,12 +11,14 @@
 //! - [`options`]: the `model` section of a pipeline file;
 //! - [`build`]: assembles the model from the coords stage's meshes, cuts and insertions;
 //! - [`wrapping`]: the sMCL wrapping spheres;
-//! - [`checks`]: fibre-through-bone and the initial penetration of every contact pair.
+//! - [`checks`]: fibre-through-bone and the initial penetration of every contact pair;
+//! - [`validate`]: a `model.json` as read — units, ranges and names.
 
 pub mod build;
 pub mod checks;
 pub mod ligaments;
 pub mod options;
+pub mod validate;
 pub mod wrapping;
 
 use std::collections::BTreeMap;

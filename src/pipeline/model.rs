@@ -116,7 +116,7 @@ pub fn write(
     Ok(())
 }
 
-/// Read a `model.json`.
+/// Read a `model.json` and check it ([`model::validate`]).
 pub fn read(path: &Path) -> Result<KneeModel, Error> {
     let fail = |message: String| {
         Error::Config(crate::config::ConfigError {
@@ -125,7 +125,10 @@ pub fn read(path: &Path) -> Result<KneeModel, Error> {
         })
     };
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
-    serde_json::from_slice(&bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))
+    let model: KneeModel =
+        serde_json::from_slice(&bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))?;
+    model::validate::validate(&model).map_err(fail)?;
+    Ok(model)
 }
 
 /// Read the part meshes a `model.json` names, relative to `run_dir`.

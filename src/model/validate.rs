@@ -1,0 +1,289 @@
+//! The model as `model.json` gives it, checked once where it is read ([`validate`]): the units
+//! the solver works in, every number finite and in its physical range, every body, part,
+//! fibre and group it names known. A model `kneeprep all` wrote passes; an edited one that
+//! does not is refused with the field, its value and what was expected — never simulated
+//! into a silently wrong answer (a negative stiffness pushes where a fibre pulls).
+
+use std::collections::BTreeSet;
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::{KneeModel, Motion, SlackRule};
+use crate::mechanics::ligament::FibreLaw;
+
+/// The units every number of a model is in; `model.json` states them under `units`.
+pub const UNITS: [(&str, &str); 8] = [
+    ("length", "mm"),
+    ("force", "N"),
+    ("moment", "N·mm"),
+    ("mass", "kg"),
+    ("inertia", "kg·mm²"),
+    ("time", "s"),
+    ("angle", "rad"),
+    ("frame", "FemCS at full extension"),
+];
+
+/// Tolerance on the length of a unit vector and the orthonormality of a rotation.
+const UNIT_TOLERANCE: f64 = 1e-6;
+
+/// The first thing wrong with `model`, as `<field> is <value>, expected <range>`.
+pub fn validate(model: &KneeModel) -> Result<(), String> {
+    for (key, unit) in UNITS {
+        let given = model.units.get(key).map(String::as_str);
+        if given != Some(unit) {
+            return Err(format!(
+                "units.{key} is {}, expected {unit:?}",
+                given.map_or("missing".into(), |g| format!("{g:?}"))
+            ));
+        }
+    }
+    let bodies: BTreeSet<&str> = model.bodies.iter().map(|b| b.name.as_str()).collect();
+    if bodies.len() != model.bodies.len() {
+        return Err("bodies: two bodies share a name, expected each name once".into());
+    }
+    let body = |field: &str, name: &str| {
+        bodies
+            .contains(name)
+            .then_some(())
+            .ok_or_else(|| format!("{field} is {name:?}, expected one of the model's bodies"))
+    };
+    for (i, b) in model.bodies.iter().enumerate() {
+        let at = format!("bodies[{i}] ({})", b.name);
+        positive(&format!("{at}.mass_kg"), b.mass_kg)?;
+        finite_all(&format!("{at}.centre_of_mass_mm"), &b.centre_of_mass_mm)?;
+        finite_all(
+            &format!("{at}.inertia_kg_mm2"),
+            b.inertia_kg_mm2.as_flattened(),
+        )?;
+        if let Motion::Planar { on, normal } = &b.motion {
+            body(&format!("{at}.motion.on"), on)?;
+            unit_vector(&format!("{at}.motion.normal"), normal)?;
+        }
+    }
+    let fibre_names: BTreeSet<&str> = model.fibres.iter().map(|f| f.name.as_str()).collect();
+    let groups: BTreeSet<&str> = model
+        .calibration_groups
+        .iter()
+        .map(|g| g.name.as_str())
+        .collect();
+    for (i, f) in model.fibres.iter().enumerate() {
+        let at = format!("fibres[{i}] ({})", f.name);
+        // A toe-only fibre's curve is its spline alone (its K, 0 in the model, is unused).
+        match f.law {
+            FibreLaw::ToeOnly => {
+                non_negative(&format!("{at}.stiffness_n_per_mm"), f.stiffness_n_per_mm)?;
+                if f.toe.is_none() {
+                    return Err(format!(
+                        "{at}.toe is missing, expected the spline of a toe-only fibre"
+                    ));
+                }
+            }
+            FibreLaw::ToeAndLinear | FibreLaw::Linear => {
+                positive(&format!("{at}.stiffness_n_per_mm"), f.stiffness_n_per_mm)?
+            }
+        }
+        checks(
+            &at,
+            &[
+                ("damping_n_s_per_mm", f.damping_n_s_per_mm, non_negative),
+                ("toe_elongation_mm", f.toe_elongation_mm, non_negative),
+                ("length_at_extension_mm", f.length_at_extension_mm, positive),
+                ("slack_length_mm", f.slack_length_mm, positive),
+            ],
+        )?;
+        if f.fibre_count == 0 {
+            return Err(format!("{at}.fibre_count is 0, expected at least 1"));
+        }
+        match &f.slack_rule {
+            SlackRule::PercentOfExtension { percent } => {
+                positive(&format!("{at}.slack_rule.percent"), *percent)?
+            }
+            SlackRule::Calibrated { group } if !groups.contains(group.as_str()) => {
+                return Err(format!(
+                    "{at}.slack_rule.group is {group:?}, expected one of calibration_groups"
+                ));
+            }
+            _ => {}
+        }
+        for (k, end) in f.ends.iter().enumerate() {
+            body(&format!("{at}.ends[{k}].body"), &end.body)?;
+            finite_all(&format!("{at}.ends[{k}].point_mm"), &end.point_mm)?;
+        }
+    }
+    for (i, s) in model.springs.iter().enumerate() {
+        let at = format!("springs[{i}] ({})", s.name);
+        checks(
+            &at,
+            &[
+                ("stiffness_n_per_mm", s.stiffness_n_per_mm, positive),
+                ("damping_n_s_per_mm", s.damping_n_s_per_mm, non_negative),
+                ("rest_length_mm", s.rest_length_mm, non_negative),
+            ],
+        )?;
+        for (k, end) in s.ends.iter().enumerate() {
+            body(&format!("{at}.ends[{k}].body"), &end.body)?;
+            finite_all(&format!("{at}.ends[{k}].point_mm"), &end.point_mm)?;
+        }
+    }
+    for (i, w) in model.wedge_joints.iter().enumerate() {
+        let at = format!("wedge_joints[{i}] ({})", w.name);
+        body(&format!("{at}.i"), &w.i)?;
+        body(&format!("{at}.j"), &w.j)?;
+        finite_all(&format!("{at}.origin_mm"), &w.origin_mm)?;
+        rotation(
+            &format!("{at}.circumferential, radial, axial"),
+            &Matrix3::from_columns(&[w.circumferential, w.radial, w.axial].map(Vector3::from)),
+        )?;
+        let k = &w.stiffness;
+        checks(
+            &format!("{at}.stiffness"),
+            &[
+                ("kxx_n_per_mm", k.kxx_n_per_mm, positive),
+                ("kyy_n_per_mm", k.kyy_n_per_mm, positive),
+                ("kzz_n_per_mm", k.kzz_n_per_mm, positive),
+                ("txx_n_mm_per_rad", k.txx_n_mm_per_rad, positive),
+                ("tyy_n_mm_per_rad", k.tyy_n_mm_per_rad, positive),
+                ("tzz_n_mm_per_rad", k.tzz_n_mm_per_rad, positive),
+                ("kxy_n_per_mm", k.kxy_n_per_mm, finite),
+                ("kyz_n_per_mm", k.kyz_n_per_mm, finite),
+                ("kxz_n_per_mm", k.kxz_n_per_mm, finite),
+            ],
+        )?;
+        non_negative(&format!("{at}.damping_s"), w.damping_s)?;
+    }
+    for (i, c) in model.contacts.iter().enumerate() {
+        let at = format!("contacts[{i}] ({})", c.name);
+        for (side, part) in [("a", &c.a), ("b", &c.b)] {
+            let field = format!("{at}.{side}");
+            body(&format!("{field}.body"), &part.body)?;
+            let owner = model.body(&part.body).expect("checked above");
+            if !owner.parts.iter().any(|p| p.name == part.part) {
+                return Err(format!(
+                    "{field}.part is {:?}, expected one of body {:?}'s parts",
+                    part.part, part.body
+                ));
+            }
+        }
+        let p = &c.params;
+        checks(
+            &format!("{at}.params"),
+            &[
+                ("stiffness", p.stiffness, positive),
+                ("exponent", p.exponent, positive),
+                (
+                    "max_damping_n_s_per_mm",
+                    p.max_damping_n_s_per_mm,
+                    non_negative,
+                ),
+                ("damping_depth_mm", p.damping_depth_mm, positive),
+                ("search_mm", p.search_mm, positive),
+            ],
+        )?;
+    }
+    unit_vector("joints.flexion_axis", &model.joints.flexion_axis)?;
+    finite_all(
+        "joints.flexion_axis_point_mm",
+        &model.joints.flexion_axis_point_mm,
+    )?;
+    let tibcs = &model.joints.femcs_from_tibcs;
+    finite_all("joints.femcs_from_tibcs", tibcs.as_flattened())?;
+    rotation(
+        "joints.femcs_from_tibcs",
+        &Matrix3::from_fn(|r, c| tibcs[r][c]),
+    )?;
+    let loads = &model.loads;
+    non_negative("loads.compression_n", loads.compression_n)?;
+    finite("loads.anterior_n", loads.anterior_n)?;
+    finite("loads.varus_n_mm", loads.varus_n_mm)?;
+    finite("loads.internal_n_mm", loads.internal_n_mm)?;
+    for (name, axis) in [
+        ("compression_direction", &loads.compression_direction),
+        ("anterior_direction", &loads.anterior_direction),
+        ("varus_axis", &loads.varus_axis),
+        ("internal_axis", &loads.internal_axis),
+    ] {
+        unit_vector(&format!("loads.{name}"), axis)?;
+    }
+    finite_all("loads.point_mm", &loads.point_mm)?;
+    for (i, g) in model.calibration_groups.iter().enumerate() {
+        let at = format!("calibration_groups[{i}] ({})", g.name);
+        non_negative(&format!("{at}.target_n"), g.target_n)?;
+        if let Some(f) = g.fibres.iter().find(|f| !fibre_names.contains(f.as_str())) {
+            return Err(format!(
+                "{at}.fibres names {f:?}, expected one of the model's fibres"
+            ));
+        }
+    }
+    non_negative("toe_strain", model.toe_strain)
+}
+
+/// A check of one number, given the field's name for the message.
+type Check = fn(&str, f64) -> Result<(), String>;
+
+/// `checks` of the fields `<at>.<name>`.
+fn checks(at: &str, fields: &[(&str, f64, Check)]) -> Result<(), String> {
+    fields
+        .iter()
+        .try_for_each(|(name, value, check)| check(&format!("{at}.{name}"), *value))
+}
+
+fn finite(field: &str, value: f64) -> Result<(), String> {
+    value
+        .is_finite()
+        .then_some(())
+        .ok_or_else(|| format!("{field} is {value}, expected a finite number"))
+}
+
+fn finite_all(field: &str, values: &[f64]) -> Result<(), String> {
+    values.iter().try_for_each(|&v| finite(field, v))
+}
+
+fn positive(field: &str, value: f64) -> Result<(), String> {
+    (value.is_finite() && value > 0.0)
+        .then_some(())
+        .ok_or_else(|| format!("{field} is {value}, expected a positive number"))
+}
+
+fn non_negative(field: &str, value: f64) -> Result<(), String> {
+    (value.is_finite() && value >= 0.0)
+        .then_some(())
+        .ok_or_else(|| format!("{field} is {value}, expected zero or more"))
+}
+
+fn unit_vector(field: &str, v: &[f64; 3]) -> Result<(), String> {
+    let norm = Vector3::from(*v).norm();
+    ((norm - 1.0).abs() <= UNIT_TOLERANCE)
+        .then_some(())
+        .ok_or_else(|| format!("{field} is {v:?} (length {norm}), expected a unit vector"))
+}
+
+/// Columns orthonormal and right-handed.
+fn rotation(field: &str, m: &Matrix3<f64>) -> Result<(), String> {
+    let off = (m.transpose() * m - Matrix3::identity()).abs().max();
+    (m.iter().all(|v| v.is_finite()) && off <= UNIT_TOLERANCE && m.determinant() > 0.0)
+        .then_some(())
+        .ok_or_else(|| format!("{field}: not a rotation (‖RᵀR − I‖max = {off:.1e}), expected orthonormal right-handed axes"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn field_checks_name_the_field_and_the_expected_range() {
+        assert_eq!(
+            positive("fibres[0] (ACL_1).stiffness_n_per_mm", -5.0).unwrap_err(),
+            "fibres[0] (ACL_1).stiffness_n_per_mm is -5, expected a positive number"
+        );
+        assert!(positive("x", 0.0).is_err() && positive("x", f64::NAN).is_err());
+        assert!(non_negative("x", 0.0).is_ok() && non_negative("x", -1e-9).is_err());
+        assert!(unit_vector("x", &[0.0, 1.0, 0.0]).is_ok());
+        assert!(unit_vector("x", &[0.0, 2.0, 0.0])
+            .unwrap_err()
+            .contains("expected a unit vector"));
+        assert!(rotation("r", &Matrix3::identity()).is_ok());
+        // A mirror is orthonormal but not a rotation.
+        assert!(rotation("r", &Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0))).is_err());
+        assert!(rotation("r", &(Matrix3::identity() * 1.01)).is_err());
+    }
+}
