@@ -479,6 +479,45 @@ fn an_edited_model_out_of_range_is_refused_naming_the_field() {
     kneeprep::pipeline::model::read(&r.out.join("model.json")).unwrap();
 }
 
+/// `plots/knee_flexion.gif` animates the same three views every 5°: 27 frames from 0 to 130°,
+/// each a column of the pose sheet, looping; from one frame to the next the femur moves in
+/// the front view.
+#[test]
+fn the_flexion_animation_has_a_frame_every_5_degrees() {
+    use image::AnimationDecoder;
+    use kneeprep::report::render::{panel_origin, sheet_size, PANEL_PX};
+    let r = run();
+    let file =
+        std::io::BufReader::new(std::fs::File::open(r.out.join("plots/knee_flexion.gif")).unwrap());
+    let frames: Vec<image::RgbaImage> = image::codecs::gif::GifDecoder::new(file)
+        .unwrap()
+        .into_frames()
+        .map(|f| f.unwrap().into_buffer())
+        .collect();
+    assert_eq!(frames.len(), 130 / 5 + 1);
+    let (width, height) = sheet_size(3, 1);
+    // The front view's top quarter: the femur, which moves against the fixed tibia.
+    let band = |f: &image::RgbaImage| -> Vec<[u8; 4]> {
+        let top = panel_origin(1, 0).1;
+        (top..top + PANEL_PX / 4)
+            .flat_map(|y| (0..PANEL_PX).map(move |x| (x, y)))
+            .map(|(x, y)| f.get_pixel(x, y).0)
+            .collect()
+    };
+    for pair in frames.windows(2) {
+        assert_eq!(pair[1].dimensions(), (width, height));
+        let changed = band(&pair[0])
+            .iter()
+            .zip(band(&pair[1]))
+            .filter(|(a, b)| **a != *b)
+            .count();
+        assert!(
+            changed > 200,
+            "{changed} pixels of the femur's band changed"
+        );
+    }
+}
+
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();

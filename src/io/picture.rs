@@ -176,6 +176,27 @@ fn put(image: &mut RgbImage, x: i64, y: i64, colour: Rgb<u8>) {
 }
 
 /// Encode `image` as PNG bytes.
+/// An endlessly looping GIF of `frames` (all of one size), `delay_ms` each; colours reduced
+/// to 256 per frame (NeuQuant, deterministic).
+pub fn gif(frames: &[RgbImage], delay_ms: u32) -> Vec<u8> {
+    use image::codecs::gif::{GifEncoder, Repeat};
+    let mut bytes = Vec::new();
+    {
+        let mut encoder = GifEncoder::new_with_speed(&mut bytes, 30);
+        encoder
+            .set_repeat(Repeat::Infinite)
+            .expect("GIF encoding to memory");
+        for frame in frames {
+            let rgba = image::DynamicImage::ImageRgb8(frame.clone()).into_rgba8();
+            let delay = image::Delay::from_numer_denom_ms(delay_ms, 1);
+            encoder
+                .encode_frame(image::Frame::from_parts(rgba, 0, 0, delay))
+                .expect("GIF encoding to memory");
+        }
+    }
+    bytes
+}
+
 pub fn png(image: &RgbImage) -> Vec<u8> {
     let mut bytes = std::io::Cursor::new(Vec::new());
     image

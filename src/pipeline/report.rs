@@ -18,7 +18,7 @@ fn pictures(dir: &Path, sub: &str) -> Vec<String> {
         .flatten()
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
-            name.ends_with(".png").then(|| format!("{sub}/{name}"))
+            (name.ends_with(".png") || name.ends_with(".gif")).then(|| format!("{sub}/{name}"))
         })
         .collect();
     found.sort();

@@ -287,12 +287,11 @@ pub fn run(
         out_dir,
         suffix,
     )?;
+    let (sheet, animation) = knee_pictures(&system, geometry, &rows);
     let poses_png = out_dir.join(format!("plots/knee_poses{suffix}.png"));
-    io::atomic::write_bytes(
-        &poses_png,
-        &io::picture::png(&knee_pose_sheet(&system, geometry, &rows)),
-    )
-    .map_err(output(&poses_png))?;
+    io::atomic::write_bytes(&poses_png, &io::picture::png(&sheet)).map_err(output(&poses_png))?;
+    let flexion_gif = out_dir.join(format!("plots/knee_flexion{suffix}.gif"));
+    io::atomic::write_bytes(&flexion_gif, &animation).map_err(output(&flexion_gif))?;
     timings_s.push(lap("outputs and pictures"));
     write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
     if let Some(summary) = retried_summary(&rows) {
@@ -531,13 +530,13 @@ fn write_plots(
     Ok(())
 }
 
-/// The femur rotations `plots/knee_poses` shows (deg): extension, every 30° and the last.
-fn pose_sheet_angles(rows: &[FlexionRow]) -> Vec<usize> {
+/// The rows at extension, every `step_deg` of the femur's rotation and the last.
+fn rows_every(rows: &[FlexionRow], step_deg: f64) -> Vec<usize> {
     let last = rows.len().saturating_sub(1);
     let mut picked: Vec<usize> = (0..rows.len())
         .filter(|&i| {
-            let deg = rows[i].flexion_deg;
-            (deg / 30.0 - (deg / 30.0).round()).abs() < 1e-9 && i != last
+            let steps = rows[i].flexion_deg / step_deg;
+            (steps - steps.round()).abs() < 1e-9 && i != last
         })
         .collect();
     picked.push(last);
@@ -545,8 +544,28 @@ fn pose_sheet_angles(rows: &[FlexionRow]) -> Vec<usize> {
     picked
 }
 
-/// `plots/knee_poses.png`: the model at the angles of [`pose_sheet_angles`] in three views
-/// (see [`render`]): from the lateral side with the femur fixed (the tibia swinging back
+/// `plots/knee_poses.png` (the model at extension, every 30° and the last angle, a column
+/// each) and `plots/knee_flexion.gif` (every 5°, a frame each, 0.15 s a frame).
+fn knee_pictures(
+    system: &System,
+    geometry: &ModelGeometry,
+    rows: &[FlexionRow],
+) -> (RgbImage, Vec<u8>) {
+    let normals: std::collections::BTreeMap<&str, Vec<Vector3<f64>>> = geometry
+        .parts
+        .iter()
+        .map(|(name, mesh)| (name.as_str(), render::vertex_normals(mesh)))
+        .collect();
+    let views = |step_deg| {
+        let picked = rows_every(rows, step_deg);
+        knee_pose_rows(system, geometry, &normals, rows, &picked)
+    };
+    let sheet = render::sheet(&views(30.0));
+    let frames = render::frames(&views(5.0));
+    (sheet, io::picture::gif(&frames, 150))
+}
+
+/// The model at `rows[picked]` in three views (see [`render`]): from the lateral side with the femur fixed (the tibia swinging back
 /// under it), from the front with the tibia fixed (the condyles on the plateau, varus and
 /// valgus), and the plateau from above with the femur hidden (the menisci on the tibial
 /// cartilage, their attachments, and the medial and lateral tibiofemoral centres of pressure
@@ -555,7 +574,13 @@ fn pose_sheet_angles(rows: &[FlexionRow]) -> Vec<usize> {
 /// varus and internal rotation there. The femur is seen along FemCS (from lateral, +Y), the
 /// tibia along TibCS (from anterior, s·Z with s of the Grood–Suntay table, and from proximal,
 /// −X), proximal or anterior up.
-fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow]) -> RgbImage {
+fn knee_pose_rows<'a>(
+    system: &System,
+    geometry: &'a ModelGeometry,
+    normals: &'a std::collections::BTreeMap<&str, Vec<Vector3<f64>>>,
+    rows: &[FlexionRow],
+    picked: &[usize],
+) -> Vec<render::Row<'a>> {
     let model = &system.model;
     let body_of = |kind: fn(&BodyKind) -> bool| {
         model
@@ -580,7 +605,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
     }
     let views = [
         SheetView {
-            title: "seen from the lateral side, femur fixed",
+            title: "lateral view, femur fixed",
             frame: femur,
             view: render::View {
                 toward_viewer: Vector3::y(),
@@ -589,7 +614,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
             plateau: false,
         },
         SheetView {
-            title: "seen from the front, tibia fixed",
+            title: "front view, tibia fixed",
             frame: tibia,
             view: render::View {
                 toward_viewer: tibial_anterior,
@@ -598,7 +623,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
             plateau: false,
         },
         SheetView {
-            title: "the plateau from above, femur hidden, tibia fixed: centres of pressure medial (navy) and lateral (magenta), with their paths from 0°",
+            title: "plateau from above, femur hidden",
             frame: tibia,
             view: render::View {
                 toward_viewer: tibial_proximal,
@@ -622,7 +647,6 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
             flexion::tibiofemoral_centres(system, row).map(|c| c.map(|c| tibia_from_world * c))
         })
         .collect();
-    let picked = pose_sheet_angles(rows);
     let scene = |i: usize, v: &SheetView| {
         let row = &rows[i];
         let poses = system.poses(&row.configuration);
@@ -636,6 +660,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
                 let scene_from_body = scene_from_world * poses[b];
                 body.parts.iter().filter_map(move |part| {
                     let mesh = geometry.parts.get(&part.name)?;
+                    let normals = normals.get(part.name.as_str())?;
                     let (colour, in_window) = match body.kind {
                         BodyKind::MeniscusWedge { .. } => (Rgb([100, 175, 100]), true),
                         BodyKind::SmclSphere { .. } => (Rgb([180, 110, 180]), false),
@@ -644,6 +669,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
                     };
                     Some(render::Solid {
                         mesh,
+                        normals,
                         scene_from_mesh: scene_from_body,
                         colour,
                         in_window,
@@ -666,6 +692,7 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
             false => vec![],
             true => (0..2)
                 .map(|side| render::Track {
+                    label: ["medial centre of pressure", "lateral"][side].into(),
                     path: centres.iter().filter_map(|c| c[side]).collect(),
                     now: centres[i][side],
                     colour: TRACK_COLOURS[side],
@@ -688,15 +715,14 @@ fn knee_pose_sheet(system: &System, geometry: &ModelGeometry, rows: &[FlexionRow
             ],
         }
     };
-    let sheet_rows: Vec<render::Row> = views
+    views
         .iter()
         .map(|v| render::Row {
             title: v.title.into(),
             view: v.view,
             scenes: picked.iter().map(|&i| scene(i, v)).collect(),
         })
-        .collect();
-    render::sheet(&sheet_rows)
+        .collect()
 }
 
 /// The panels of `plots/fibre_strains`: a title and the structures drawn in it — every

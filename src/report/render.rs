@@ -2,11 +2,12 @@
 //! per view and one column per pose, each a depth-buffered rendering of the bodies' triangle
 //! meshes with every fibre drawn over it as a straight line coloured by its tension.
 //!
-//! Rasterisation: each triangle, projected orthographically, fills the pixels whose centres
-//! lie inside it (edge functions; a pixel on an edge belongs to both triangles), the nearest
-//! surface to the viewer winning (a depth buffer). The light at a vertex follows the angle
+//! Rasterisation: each triangle facing the viewer, projected orthographically, fills the
+//! pixels whose centres lie inside it (edge functions; a pixel on an edge belongs to both
+//! triangles), the nearest surface to the viewer winning (a depth buffer). Every mesh is closed
+//! and outward, so the triangles facing away are hidden and passed by (half the work). The light at a vertex follows the angle
 //! between its area-weighted normal and the viewing direction (a light at the eye:
-//! 0.3 + 0.7 |n · v|, so either side of a surface reads the same) and is interpolated across
+//! 0.3 + 0.7 |n · v|) and is interpolated across
 //! each triangle (Gouraud shading), which hides the facets of a marching-cubes surface. Fibres are drawn on top of every surface: a
 //! straight fibre that passes through bone stays visible, as the model sees it. Captions are
 //! set with plotters in the built-in font.
@@ -19,12 +20,14 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use plotters::prelude::*;
 use rayon::prelude::*;
 
-use crate::mesh::adjacency::vertex_normals;
+pub use crate::mesh::adjacency::vertex_normals;
 use crate::mesh::TriMesh;
 
 /// A mesh in a scene: `scene_from_mesh` takes its vertices into the scene's frame.
 pub struct Solid<'a> {
     pub mesh: &'a TriMesh,
+    /// Its unit vertex normals (mesh frame; [`vertex_normals`], computed once per mesh).
+    pub normals: &'a [Vector3<f64>],
     pub scene_from_mesh: Isometry3<f64>,
     pub colour: Rgb<u8>,
     /// Whether the row's window must hold it (the articular tissues; the bones may run out of
@@ -41,6 +44,8 @@ pub struct Fibre {
 /// A point's path over the sweep and where it is in this scene (scene frame, mm), drawn over
 /// the surfaces: the path thin, the point as a dot.
 pub struct Track {
+    /// What the point is, for the legend.
+    pub label: String,
     pub path: Vec<Point3<f64>>,
     pub now: Option<Point3<f64>>,
     pub colour: Rgb<u8>,
@@ -103,27 +108,48 @@ pub fn sheet_size(rows: usize, columns: usize) -> (u32, u32) {
 }
 
 /// Draw the sheet: every row's scenes side by side under the row's title, and a legend of the
-/// fibres' colours. Panels render in parallel; the picture does not depend on the thread count.
+/// fibres' and tracks' colours. Panels render in parallel; the picture does not depend on the
+/// thread count.
 pub fn sheet(rows: &[Row]) -> RgbImage {
-    let columns = rows.iter().map(|r| r.scenes.len()).max().unwrap_or(0);
-    let (width, height) = sheet_size(rows.len(), columns);
     let windows: Vec<Window> = rows.iter().map(Window::of_row).collect();
-    let jobs: Vec<(usize, usize)> = rows
+    let panels: Vec<Vec<&Scene>> = rows.iter().map(|r| r.scenes.iter().collect()).collect();
+    compose(rows, &panels, &windows)
+}
+
+/// One picture per column of `rows`: that column of every row, one above the other (a
+/// [`sheet_size`]`(rows, 1)` sheet), each row's window the same in every picture — the frames
+/// of an animation.
+pub fn frames(rows: &[Row]) -> Vec<RgbImage> {
+    let windows: Vec<Window> = rows.iter().map(Window::of_row).collect();
+    let columns = rows.iter().map(|r| r.scenes.len()).min().unwrap_or(0);
+    (0..columns)
+        .map(|c| {
+            let panels: Vec<Vec<&Scene>> = rows.iter().map(|r| vec![&r.scenes[c]]).collect();
+            compose(rows, &panels, &windows)
+        })
+        .collect()
+}
+
+/// `panels[r]` drawn in row `r` with that row's title, view and window.
+fn compose(rows: &[Row], panels: &[Vec<&Scene>], windows: &[Window]) -> RgbImage {
+    let columns = panels.iter().map(Vec::len).max().unwrap_or(0);
+    let (width, height) = sheet_size(rows.len(), columns);
+    let jobs: Vec<(usize, usize)> = panels
         .iter()
         .enumerate()
-        .flat_map(|(r, row)| (0..row.scenes.len()).map(move |c| (r, c)))
+        .flat_map(|(r, scenes)| (0..scenes.len()).map(move |c| (r, c)))
         .collect();
-    let panels: Vec<RgbImage> = jobs
+    let rendered: Vec<RgbImage> = jobs
         .par_iter()
-        .map(|&(r, c)| rasterise(&rows[r].scenes[c], &rows[r].view, &windows[r]))
+        .map(|&(r, c)| rasterise(panels[r][c], &rows[r].view, &windows[r]))
         .collect();
     let mut image = RgbImage::from_pixel(width, height, BACKGROUND);
-    for (&(r, c), panel) in jobs.iter().zip(&panels) {
+    for (&(r, c), panel) in jobs.iter().zip(&rendered) {
         let (left, top) = panel_origin(r, c);
         image::imageops::replace(&mut image, panel, i64::from(left), i64::from(top));
     }
     let mut buffer = image.into_raw();
-    overlay(&mut buffer, (width, height), rows, &windows);
+    overlay(&mut buffer, (width, height), rows, panels, windows);
     RgbImage::from_raw(width, height, buffer).expect("a buffer of the sheet's size")
 }
 
@@ -204,7 +230,8 @@ fn rasterise(scene: &Scene, view: &View, window: &Window) -> RgbImage {
             .collect();
         let projected: Vec<[f64; 3]> = points.iter().map(|p| view.project(p)).collect();
         let pixels: Vec<[f64; 2]> = projected.iter().map(|q| window.pixel(q)).collect();
-        let light: Vec<f64> = vertex_normals(solid.mesh)
+        let light: Vec<f64> = solid
+            .normals
             .iter()
             .map(|n| {
                 0.3 + 0.7
@@ -239,11 +266,12 @@ struct Corner {
 }
 
 /// Fill the pixels of a triangle nearer than the depth buffer, its light interpolated
-/// between the corners (Gouraud).
+/// between the corners (Gouraud); nothing for a triangle facing away from the viewer.
 fn fill_triangle(image: &mut RgbImage, depth: &mut [f64], corners: [Corner; 3], colour: Rgb<u8>) {
     let [a, b, c] = corners.map(|k| k.pixel);
     let area = edge(a, b, c);
-    if area.abs() < 1e-12 {
+    // Counter-clockwise as the viewer sees it (clockwise in pixels, y down) is facing away.
+    if area > -1e-12 {
         return;
     }
     // The pixels (inclusive) whose centres the triangle's box along `axis` may hold.
@@ -327,8 +355,15 @@ fn clip(a: [f64; 2], b: [f64; 2], size: f64) -> Option<([f64; 2], [f64; 2])> {
     (t0 <= t1).then(|| (at(t0), at(t1)))
 }
 
-/// The fibres, captions, row titles and legend over the rendered panels (`buffer`: RGB rows).
-fn overlay(buffer: &mut [u8], size: (u32, u32), rows: &[Row], windows: &[Window]) {
+/// The fibres, tracks, captions, row titles and legend over the rendered panels (`buffer`:
+/// RGB rows; `panels` as in [`compose`]).
+fn overlay(
+    buffer: &mut [u8],
+    size: (u32, u32),
+    rows: &[Row],
+    panels: &[Vec<&Scene>],
+    windows: &[Window],
+) {
     super::plots::register_font();
     let root = BitMapBackend::with_buffer(buffer, size).into_drawing_area();
     let font = |px: u32| ("sans-serif", px).into_font();
@@ -336,10 +371,10 @@ fn overlay(buffer: &mut [u8], size: (u32, u32), rows: &[Row], windows: &[Window]
         root.draw(&Text::new(s.to_string(), at, font(px).color(&colour)))
             .expect("drawing into memory cannot fail");
     };
-    for (r, (row, window)) in rows.iter().zip(windows).enumerate() {
+    for (r, ((row, scenes), window)) in rows.iter().zip(panels).zip(windows).enumerate() {
         let top = ((TITLE_PX + PANEL_PX) * r as u32) as i32;
         text(&row.title, (8, top + 4), 16, BLACK);
-        for (c, scene) in row.scenes.iter().enumerate() {
+        for (c, scene) in scenes.iter().enumerate() {
             let (left, panel_top) = panel_origin(r, c);
             let at = |p: [f64; 2]| {
                 (
@@ -399,37 +434,46 @@ fn overlay(buffer: &mut [u8], size: (u32, u32), rows: &[Row], windows: &[Window]
             }
         }
     }
-    let top = size.1 as i32 - LEGEND_PX as i32 + 10;
-    text("fibre tension:", (8, top), 14, BLACK);
-    let (ramp_left, ramp_width) = (120, 200);
+    // Two lines that fit one panel's width: the fibres' colours, then the tracks'.
+    let top = size.1 as i32 - LEGEND_PX as i32 + 4;
+    text("fibres", (6, top), 13, BLACK);
+    let (ramp_left, ramp_width) = (50, 110);
     for i in 0..ramp_width {
         let tension = FULL_COLOUR_N * f64::from(i) / f64::from(ramp_width - 1);
         let x = ramp_left + i;
         root.draw(&Rectangle::new(
-            [(x, top + 2), (x + 1, top + 14)],
+            [(x, top + 2), (x + 1, top + 12)],
             fibre_colour(tension.max(1e-9)).filled(),
         ))
         .expect("drawing into memory cannot fail");
     }
-    text("0 N", (ramp_left - 2, top + 16), 11, BLACK);
     text(
-        &format!("≥ {FULL_COLOUR_N:.0} N"),
-        (ramp_left + ramp_width - 20, top + 16),
-        11,
+        &format!("0–{FULL_COLOUR_N:.0} N"),
+        (ramp_left + ramp_width + 5, top),
+        13,
         BLACK,
     );
-    let slack_left = ramp_left + ramp_width + 40;
+    let slack_left = ramp_left + ramp_width + 68;
     root.draw(&PathElement::new(
-        vec![(slack_left, top + 8), (slack_left + 30, top + 8)],
+        vec![(slack_left, top + 7), (slack_left + 20, top + 7)],
         ShapeStyle::from(fibre_colour(0.0)),
     ))
     .expect("drawing into memory cannot fail");
-    text(
-        "slack; every fibre is drawn over the surfaces, straight, as the model sees it",
-        (slack_left + 38, top),
-        14,
-        BLACK,
-    );
+    text("slack", (slack_left + 24, top), 13, BLACK);
+    let mut labels: Vec<(&str, Rgb<u8>)> = vec![];
+    for track in panels.iter().flatten().flat_map(|s| &s.tracks) {
+        if !labels.iter().any(|(l, _)| *l == track.label) {
+            labels.push((&track.label, track.colour));
+        }
+    }
+    let mut x = 6;
+    for (label, colour) in labels {
+        let colour = RGBColor(colour.0[0], colour.0[1], colour.0[2]);
+        root.draw(&Circle::new((x + 4, top + 25), 4, colour.filled()))
+            .expect("drawing into memory cannot fail");
+        text(label, (x + 12, top + 18), 13, BLACK);
+        x += 12 + 7 * label.chars().count() as i32 + 12;
+    }
     root.present().expect("drawing into memory cannot fail");
 }
 
@@ -438,9 +482,15 @@ mod tests {
     use super::*;
     use crate::mesh::shapes;
 
-    fn cube_scene(mesh: &TriMesh, at: Vector3<f64>, colour: Rgb<u8>) -> Solid<'_> {
+    fn cube_scene<'a>(
+        mesh: &'a TriMesh,
+        normals: &'a [Vector3<f64>],
+        at: Vector3<f64>,
+        colour: Rgb<u8>,
+    ) -> Solid<'a> {
         Solid {
             mesh,
+            normals,
             scene_from_mesh: Isometry3::translation(at.x, at.y, at.z),
             colour,
             in_window: true,
@@ -465,8 +515,10 @@ mod tests {
         // pixel at the centre faces the viewer (light 1), those at the rim are lit near 0.3.
         let sphere = shapes::icosphere(Point3::origin(), 10.0, 4);
         let colour = Rgb([200, 100, 50]);
+        let normals = vertex_normals(&sphere);
         let solid = || Solid {
             mesh: &sphere,
+            normals: &normals,
             scene_from_mesh: Isometry3::identity(),
             colour,
             in_window: true,
@@ -507,6 +559,7 @@ mod tests {
     #[test]
     fn the_nearer_surface_hides_the_farther_whatever_the_drawing_order() {
         let cube = shapes::cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
+        let normals = vertex_normals(&cube);
         let near = Rgb([0, 200, 0]);
         let far = Rgb([0, 0, 200]);
         for order in [[0.0, -20.0], [-20.0, 0.0]] {
@@ -514,7 +567,7 @@ mod tests {
                 .iter()
                 .map(|&z| {
                     let colour = if z == 0.0 { near } else { far };
-                    cube_scene(&cube, Vector3::new(0.0, 0.0, z), colour)
+                    cube_scene(&cube, &normals, Vector3::new(0.0, 0.0, z), colour)
                 })
                 .collect();
             let scene = Scene {
@@ -566,13 +619,20 @@ mod tests {
     #[test]
     fn the_sheet_has_a_row_per_view_and_a_column_per_scene() {
         let cube = shapes::cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
+        let normals = vertex_normals(&cube);
         let scene = || Scene {
-            solids: vec![cube_scene(&cube, Vector3::zeros(), Rgb([200, 100, 50]))],
+            solids: vec![cube_scene(
+                &cube,
+                &normals,
+                Vector3::zeros(),
+                Rgb([200, 100, 50]),
+            )],
             fibres: vec![Fibre {
                 ends: [Point3::new(-5.0, -5.0, 5.0), Point3::new(5.0, 5.0, 5.0)],
                 tension_n: 50.0,
             }],
             tracks: vec![Track {
+                label: "a point".into(),
                 path: vec![Point3::new(-4.0, 0.0, 5.0), Point3::new(4.0, 0.0, 5.0)],
                 now: Some(Point3::new(4.0, 0.0, 5.0)),
                 colour: Rgb([20, 40, 140]),
@@ -595,5 +655,21 @@ mod tests {
         let track = count(&image, |p| p.0 == [20, 40, 140]);
         // Six dots of radius 4 (about 50 pixels each) and six paths of about 100 pixels.
         assert!(track > 6 * 120, "{track} pixels of the track's colour");
+        // As frames: one picture per column, the rows one above the other.
+        let frames = frames(&rows);
+        assert_eq!(frames.len(), 3);
+        for frame in &frames {
+            assert_eq!(frame.dimensions(), sheet_size(2, 1));
+        }
+        // Each frame's panels are the sheet's own column, drawn at the same scale: the
+        // cube's pixels in the first frame's top panel are where the sheet has them.
+        let (left, top) = panel_origin(0, 1);
+        let same = (0..PANEL_PX)
+            .flat_map(|y| (0..PANEL_PX).map(move |x| (x, y)))
+            .filter(|&(x, y)| {
+                frames[1].get_pixel(x, y + TITLE_PX) == image.get_pixel(left + x, top + y)
+            })
+            .count();
+        assert!(same > 95 * (PANEL_PX * PANEL_PX) as usize / 100, "{same}");
     }
 }
