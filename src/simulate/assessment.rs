@@ -24,9 +24,10 @@ pub struct PairAssessment {
     pub force_before_n: f64,
     pub depth_after_mm: f64,
     pub force_after_n: f64,
-    /// Above the limit (by more than 0.05 N) after the assessment. A meniscal pair over it is
-    /// one the procedure could not resolve; a tibiofemoral pair may be, as it bears the
-    /// compression and the ligaments' pull at the settled state. Either is named in `actions`.
+    /// Above the limit (by more than 0.05 N) after the assessment. A meniscal pair or a bone
+    /// guard over it is one the procedure could not resolve; a tibiofemoral pair may be, as it
+    /// bears the compression and the ligaments' pull at the settled state. Each is named in
+    /// `actions`.
     pub over_limit: bool,
 }
 
@@ -151,7 +152,7 @@ pub fn assess(
         if !p.over_limit {
             continue;
         }
-        actions.push(if wedge_pair(c.kind) {
+        actions.push(if c.kind != ContactKind::Tibiofemoral {
             format!(
                 "{} still carries {:.2} N at the settled state, above the {force_limit_n} N limit",
                 p.pair, p.force_after_n
