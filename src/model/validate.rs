@@ -262,7 +262,12 @@ fn rotation(field: &str, m: &Matrix3<f64>) -> Result<(), String> {
     let off = (m.transpose() * m - Matrix3::identity()).abs().max();
     (m.iter().all(|v| v.is_finite()) && off <= UNIT_TOLERANCE && m.determinant() > 0.0)
         .then_some(())
-        .ok_or_else(|| format!("{field}: not a rotation (‖RᵀR − I‖max = {off:.1e}), expected orthonormal right-handed axes"))
+        .ok_or_else(|| {
+            format!(
+                "{field}: not a rotation (‖RᵀR − I‖max = {off:.1e}), expected orthonormal \
+                 right-handed axes"
+            )
+        })
 }
 
 #[cfg(test)]

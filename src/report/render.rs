@@ -1,19 +1,22 @@
 //! Pictures of the knee model in its simulated poses: a sheet of orthographic views, one row
-//! per view and one column per pose, each a depth-buffered rendering of the bodies' triangle
-//! meshes with every fibre drawn over it as a straight line coloured by its tension.
+//! per view and one column per pose ([`sheet`]), or one picture per pose with the views one
+//! above the other, the frames of an animation ([`frames`]). Each panel is a depth-buffered
+//! rendering of the bodies' triangle meshes with every fibre drawn over it as a straight line
+//! coloured by its tension, and tracked points (centres of pressure) with their paths.
 //!
 //! Rasterisation: each triangle facing the viewer, projected orthographically, fills the
 //! pixels whose centres lie inside it (edge functions; a pixel on an edge belongs to both
-//! triangles), the nearest surface to the viewer winning (a depth buffer). Every mesh is closed
-//! and outward, so the triangles facing away are hidden and passed by (half the work). The light at a vertex follows the angle
-//! between its area-weighted normal and the viewing direction (a light at the eye:
-//! 0.3 + 0.7 |n · v|) and is interpolated across
-//! each triangle (Gouraud shading), which hides the facets of a marching-cubes surface. Fibres are drawn on top of every surface: a
-//! straight fibre that passes through bone stays visible, as the model sees it. Captions are
-//! set with plotters in the built-in font.
+//! triangles), the nearest surface to the viewer winning (a depth buffer). Every mesh is
+//! closed and outward, so the triangles facing away are hidden and passed by (half the work).
+//! The light at a vertex follows the angle between its area-weighted normal and the viewing
+//! direction (a light at the eye: 0.3 + 0.7 |n · v|) and is interpolated across each
+//! triangle (Gouraud shading), which hides the facets of a marching-cubes surface. Fibres are
+//! drawn on top of every surface: a straight fibre that passes through bone stays visible, as
+//! the model sees it. Captions are set with plotters in the built-in font.
 //!
 //! Units: scenes are in millimetres; a row's scale (pixels per mm) and centre are the same in
-//! every column, so that what moves between columns moved in the frame the row names.
+//! every column and every frame, so that what moves between them moved in the frame the row
+//! names.
 
 use image::{Rgb, RgbImage};
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -216,7 +219,7 @@ impl Window {
     }
 }
 
-/// The scene's meshes in one panel, depth-buffered and flat-shaded.
+/// The scene's meshes in one panel, depth-buffered and Gouraud-shaded.
 fn rasterise(scene: &Scene, view: &View, window: &Window) -> RgbImage {
     let size = PANEL_PX as usize;
     let mut image = RgbImage::from_pixel(PANEL_PX, PANEL_PX, BACKGROUND);
@@ -270,7 +273,8 @@ struct Corner {
 fn fill_triangle(image: &mut RgbImage, depth: &mut [f64], corners: [Corner; 3], colour: Rgb<u8>) {
     let [a, b, c] = corners.map(|k| k.pixel);
     let area = edge(a, b, c);
-    // Counter-clockwise as the viewer sees it (clockwise in pixels, y down) is facing away.
+    // Facing the viewer, an outward triangle runs counter-clockwise as the viewer sees it,
+    // which with y down makes `edge` negative; zero or positive faces away.
     if area > -1e-12 {
         return;
     }
