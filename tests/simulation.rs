@@ -22,27 +22,30 @@ struct Run {
 /// The demo phantom through `all --then-simulate`, once for every test here.
 fn run() -> &'static Run {
     static RUN: OnceLock<Run> = OnceLock::new();
-    RUN.get_or_init(|| {
-        let (dir, path, pipeline) = common::demo_phantom("simulation");
-        let out = dir.join("out");
-        let ui = common::QUIET;
-        let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
-        let simulation = kneeprep::pipeline::simulate::run(
-            &pipeline,
-            &stage.model,
-            &stage.geometry,
-            &out,
-            false,
-            &ui,
-        )
-        .unwrap();
-        Run {
-            out,
-            pipeline,
-            stage,
-            simulation,
-        }
-    })
+    RUN.get_or_init(|| simulated_phantom("simulation", kneeprep::config::Side::Right))
+}
+
+/// The demo phantom of `side` through `all --then-simulate` in `<temp>/<name>/out`.
+fn simulated_phantom(name: &str, side: kneeprep::config::Side) -> Run {
+    let (dir, path, pipeline) = common::demo_phantom_of_side(name, side);
+    let out = dir.join("out");
+    let ui = common::QUIET;
+    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
+    let simulation = kneeprep::pipeline::simulate::run(
+        &pipeline,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &ui,
+    )
+    .unwrap();
+    Run {
+        out,
+        pipeline,
+        stage,
+        simulation,
+    }
 }
 
 fn csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
@@ -281,27 +284,8 @@ fn the_knee_pose_sheet_holds_each_rows_bone_still() {
 #[test]
 fn the_left_knee_flexes_as_the_right_one_mirrored() {
     let right = run();
-    let dir = common::temp_dir("simulation-left");
-    let specimen = kneeprep::phantom::knee(&kneeprep::phantom::PhantomOptions {
-        spacing_mm: 0.7,
-        side: kneeprep::config::Side::Left,
-        ..Default::default()
-    });
-    kneeprep::phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
-    let path = dir.join("specimen/pipeline.toml");
-    let pipeline = Pipeline::load(&path).unwrap();
-    let out = dir.join("out");
-    let ui = common::QUIET;
-    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
-    let left = kneeprep::pipeline::simulate::run(
-        &pipeline,
-        &stage.model,
-        &stage.geometry,
-        &out,
-        false,
-        &ui,
-    )
-    .unwrap();
+    let left_run = simulated_phantom("simulation-left", kneeprep::config::Side::Left);
+    let (out, left) = (&left_run.out, &left_run.simulation);
     assert_eq!(left.rows.len(), right.simulation.rows.len());
     let (mut angle, mut length) = (0.0_f64, 0.0_f64);
     for (l, r) in left.rows.iter().zip(&right.simulation.rows) {

@@ -486,7 +486,7 @@ mod tests {
     use super::*;
     use crate::mesh::shapes;
 
-    fn cube_scene<'a>(
+    fn solid_at<'a>(
         mesh: &'a TriMesh,
         normals: &'a [Vector3<f64>],
         at: Vector3<f64>,
@@ -498,6 +498,16 @@ mod tests {
             scene_from_mesh: Isometry3::translation(at.x, at.y, at.z),
             colour,
             in_window: true,
+        }
+    }
+
+    /// A scene of `solids` alone.
+    fn scene_of(solids: Vec<Solid<'_>>) -> Scene<'_> {
+        Scene {
+            solids,
+            fibres: vec![],
+            tracks: vec![],
+            caption: vec![],
         }
     }
 
@@ -520,19 +530,7 @@ mod tests {
         let sphere = shapes::icosphere(Point3::origin(), 10.0, 4);
         let colour = Rgb([200, 100, 50]);
         let normals = vertex_normals(&sphere);
-        let solid = || Solid {
-            mesh: &sphere,
-            normals: &normals,
-            scene_from_mesh: Isometry3::identity(),
-            colour,
-            in_window: true,
-        };
-        let scene = || Scene {
-            solids: vec![solid()],
-            fibres: vec![],
-            tracks: vec![],
-            caption: vec![],
-        };
+        let scene = || scene_of(vec![solid_at(&sphere, &normals, Vector3::zeros(), colour)]);
         let row = Row {
             title: String::new(),
             view: front(),
@@ -571,25 +569,14 @@ mod tests {
                 .iter()
                 .map(|&z| {
                     let colour = if z == 0.0 { near } else { far };
-                    cube_scene(&cube, &normals, Vector3::new(0.0, 0.0, z), colour)
+                    solid_at(&cube, &normals, Vector3::new(0.0, 0.0, z), colour)
                 })
                 .collect();
-            let scene = Scene {
-                solids,
-                fibres: vec![],
-                tracks: vec![],
-                caption: vec![],
-            };
-            let row = Row {
-                title: String::new(),
-                view: front(),
-                scenes: vec![],
-            };
             let window = Window {
                 centre: [0.0, 0.0],
                 half_mm: 10.0,
             };
-            let image = rasterise(&scene, &row.view, &window);
+            let image = rasterise(&scene_of(solids), &front(), &window);
             // Shaded, each keeps its hue: the near cube green only, the far one blue only.
             assert!(count(&image, |p| p.0[1] > 0) > 10_000, "{order:?}");
             assert_eq!(count(&image, |p| p.0[2] > 0 && p.0[0] == 0), 0, "{order:?}");
@@ -625,7 +612,7 @@ mod tests {
         let cube = shapes::cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
         let normals = vertex_normals(&cube);
         let scene = || Scene {
-            solids: vec![cube_scene(
+            solids: vec![solid_at(
                 &cube,
                 &normals,
                 Vector3::zeros(),

@@ -93,12 +93,21 @@ pub const QUIET: kneeprep::progress::Ui = kneeprep::progress::Ui {
     verbose: false,
 };
 
-/// The demo phantom at 0.7 mm written into a fresh `<temp>/<name>/specimen`: the run
-/// directory's parent, the pipeline file's path and the pipeline.
+/// The demo phantom (a right knee) at 0.7 mm written into a fresh `<temp>/<name>/specimen`:
+/// the run directory's parent, the pipeline file's path and the pipeline.
 pub fn demo_phantom(name: &str) -> (PathBuf, PathBuf, kneeprep::config::Pipeline) {
+    demo_phantom_of_side(name, kneeprep::config::Side::Right)
+}
+
+/// [`demo_phantom`] of either side (the left knee the right one mirrored).
+pub fn demo_phantom_of_side(
+    name: &str,
+    side: kneeprep::config::Side,
+) -> (PathBuf, PathBuf, kneeprep::config::Pipeline) {
     let dir = temp_dir(name);
     let specimen = kneeprep::phantom::knee(&kneeprep::phantom::PhantomOptions {
         spacing_mm: 0.7,
+        side,
         ..Default::default()
     });
     kneeprep::phantom::write_specimen(&dir.join("specimen"), "phantom", &specimen).unwrap();
