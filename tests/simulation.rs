@@ -309,6 +309,26 @@ fn the_left_knee_flexes_as_the_right_one_mirrored() {
     // sign turned over would put a curve tens of degrees or millimetres off.
     eprintln!("left vs right: {angle:.3}° {length:.3} mm");
     assert!(angle < 0.5 && length < 1.2, "{angle:.3}°, {length:.3} mm");
+    // The line the femur turned about, mirrored: FemCS Z is posterior on the right knee and
+    // anterior on the left, and the axis is taken along the flexion axis, +Y on the right, −Y
+    // on the left, so its mirror image keeps z and turns x and y over.
+    // Measured: within 1.02° of tilt (90–120°) and 0.021 of every component; turning a
+    // component over would be off by 0.07–0.4. An interval's axis is a difference of poses,
+    // so the two voxel grids' 0.244° move it more than they move the path.
+    let pairs = left
+        .sanity
+        .flexion_axes
+        .iter()
+        .zip(&right.simulation.sanity.flexion_axes);
+    assert_eq!(left.sanity.flexion_axes.len(), 6);
+    for (l, r) in pairs {
+        eprintln!(
+            "axis {}–{}°: left {l:?}\n right {r:?}",
+            l.from_deg, l.to_deg
+        );
+        assert!((l.tilt_deg - r.tilt_deg).abs() < 1.5 && (l.turn_deg - r.turn_deg).abs() < 0.5);
+        assert!((l.x + r.x).abs() < 0.03 && (l.y + r.y).abs() < 0.03 && (l.z - r.z).abs() < 0.03);
+    }
     let (header, left_forces) = csv(&out.join("ligament_forces.csv"));
     let (right_header, right_forces) = csv(&right.out.join("ligament_forces.csv"));
     assert_eq!(header, right_header);
@@ -753,6 +773,56 @@ fn physiological_checks() {
         "{:?}",
         r.stage.model.warnings
     );
+}
+
+/// The line the femur turned about on the tibia (`sanity.json`'s `flexion_axes`): 0–90°
+/// first, then every 30° to 130°, each turning by about its interval, and near extension —
+/// where the femur's and the tibia's frames still agree — tilted from FemCS Y towards the
+/// long axis by what the Grood–Suntay internal rotation reads there: on a right knee a turn φ
+/// about an axis with FemCS X component n_x turns the tibia internally by about φ n_x.
+/// Measured: over 0–30° φ n_x is 3.25° and the internal rotation rises 3.45°; 0–90° turns
+/// 91.2° about an axis 8.1° from Y.
+#[test]
+fn the_knee_flexes_about_a_line_near_the_flexion_axis() {
+    let r = run();
+    let axes = &r.simulation.sanity.flexion_axes;
+    let spans: Vec<(f64, f64)> = axes.iter().map(|a| (a.from_deg, a.to_deg)).collect();
+    assert_eq!(
+        spans,
+        [
+            (0.0, 90.0),
+            (0.0, 30.0),
+            (30.0, 60.0),
+            (60.0, 90.0),
+            (90.0, 120.0),
+            (120.0, 130.0)
+        ]
+    );
+    for a in axes {
+        eprintln!("{a:?}");
+        assert!((a.turn_deg - (a.to_deg - a.from_deg)).abs() < 2.0, "{a:?}");
+        assert!(a.tilt_deg < 20.0, "{a:?}");
+        assert!(((a.x * a.x + a.y * a.y + a.z * a.z).sqrt() - 1.0).abs() < 1e-12);
+        assert!(
+            (a.y.acos().to_degrees() - a.tilt_deg).abs() < 1e-9,
+            "right knee: along +Y"
+        );
+    }
+    let rows = &r.simulation.rows;
+    let internal = |deg: f64| {
+        let row = rows.iter().find(|row| row.flexion_deg == deg).unwrap();
+        row.coordinates.internal_rad.to_degrees()
+    };
+    let early = &axes[1];
+    let from_axis = early.turn_deg * early.x;
+    let read = internal(30.0) - internal(0.0);
+    eprintln!("0–30°: {from_axis:.2}° from the axis, {read:.2}° read");
+    assert!(
+        (from_axis - read).abs() < 0.5,
+        "{from_axis:.2}° vs {read:.2}°"
+    );
+    let json = std::fs::read_to_string(r.out.join("sanity.json")).unwrap();
+    assert!(json.contains("\"flexion_axes\""));
 }
 
 /// The fibres' straight lines against the bones at every output angle (`sanity.json`): on the

@@ -3,6 +3,7 @@
 
 pub mod femur;
 pub mod grood_suntay;
+pub mod helical_axis;
 pub mod imaged_pose;
 pub mod landmarks;
 pub mod tibia;

@@ -26,7 +26,8 @@
 //!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
 //!   anterior positive on either side; empty while a plateau carries no force);
 //! - `poses.csv`: `time` (s) and every body's pose as `<body>_T11 … <body>_T44` (mm);
-//! - `sanity.json`: the physiological checks of the run, measured;
+//! - `sanity.json`: the physiological checks of the run, measured, and the lines the femur
+//!   turned about on the tibia ([`flexion::FlexionAxis`]);
 //! - `plots/`: the CSVs drawn (PNG and SVG), and `knee_poses.png`, the model in its poses
 //!   (see [`knee_pose_sheet`]).
 //!
@@ -1047,6 +1048,10 @@ pub struct Sanity {
     /// (`[model] through_bone_tolerance_mm`, the model's limit at extension).
     pub fibres_in_bone: Vec<FibreInBone>,
     pub fibre_in_bone_tolerance_mm: f64,
+    /// The line the femur turned about on the tibia ([`flexion::FlexionAxis`]) from extension
+    /// to 90° of femur rotation, then over every 30° to the last angle: how far the knee's own
+    /// flexion axis lies from FemCS Y, against which the rotations above are read.
+    pub flexion_axes: Vec<flexion::FlexionAxis>,
 }
 
 /// Measure the sanity checks on `rows`, with the fibres' `bone_depths` there and the
@@ -1142,7 +1147,29 @@ pub fn sanity(
             through_bone_tolerance_mm,
         ),
         fibre_in_bone_tolerance_mm: through_bone_tolerance_mm,
+        flexion_axes: flexion_axes(system, rows),
     }
+}
+
+/// [`Sanity::flexion_axes`]: 0–90° (when the run gets there), then 0–30°, 30–60°, … and the
+/// last interval to the last row.
+fn flexion_axes(system: &System, rows: &[FlexionRow]) -> Vec<flexion::FlexionAxis> {
+    let row_at = |deg: f64| rows.iter().find(|r| (r.flexion_deg - deg).abs() < 1e-9);
+    let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
+        return vec![];
+    };
+    let mut ends: Vec<&FlexionRow> = std::iter::successors(Some(first.flexion_deg), |d| {
+        Some(d + 30.0).filter(|next| *next < last.flexion_deg)
+    })
+    .filter_map(row_at)
+    .collect();
+    ends.push(last);
+    let whole = row_at(first.flexion_deg + 90.0).map(|at_90| (first, at_90));
+    whole
+        .into_iter()
+        .chain(ends.windows(2).map(|w| (w[0], w[1])))
+        .filter_map(|(a, b)| flexion::flexion_axis(system, a, b))
+        .collect()
 }
 
 #[cfg(test)]

@@ -18,7 +18,9 @@
 use super::statics::{self, StaticsOptions};
 use super::system::{Configuration, Evaluation, System, TibiaFreedom};
 use crate::frames::grood_suntay::{coordinates, JointCoordinates};
+use crate::frames::helical_axis::finite_helical_axis;
 use nalgebra::Point3;
+use serde::Serialize;
 
 /// One output angle.
 #[derive(Debug, Clone)]
@@ -107,6 +109,57 @@ pub fn joint_coordinates(system: &System, c: &Configuration) -> JointCoordinates
     let world_from_femcs = system.femur_pose(c.flexion_rad);
     let world_from_tibcs = System::tibia_pose(&c.tibia) * femcs_from_tibcs;
     coordinates(&world_from_femcs, &world_from_tibcs, system.model.side)
+}
+
+/// The line the femur turned about on the tibia between two rows: the finite helical axis
+/// ([`finite_helical_axis`]) of its displacement relative to the tibia, in FemCS (the femur's
+/// frame) at `from`, its direction taken along the model's flexion axis (FemCS ±Y), so that a
+/// flexing turn is positive. With no other motion it is that axis itself, the one the femur is
+/// driven about; the tibia's free turns tilt it, and its tilt is how far the line the knee
+/// flexes about lies from the frame's flexion axis, against which the Grood–Suntay rotations
+/// are read.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlexionAxis {
+    /// Femur rotations the interval runs between (deg).
+    pub from_deg: f64,
+    pub to_deg: f64,
+    /// The turn about the axis (deg; positive flexes).
+    pub turn_deg: f64,
+    /// Its angle from the flexion axis (deg).
+    pub tilt_deg: f64,
+    /// Its unit direction in FemCS.
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    /// Where it passes: its point nearest the FemCS origin, the TEA midpoint (mm, FemCS X
+    /// and Z), and the femur's slide along it (mm).
+    pub point_x_mm: f64,
+    pub point_z_mm: f64,
+    pub slide_mm: f64,
+}
+
+/// [`FlexionAxis`] from row `from` to row `to`; `None` when the femur did not turn on the tibia.
+pub fn flexion_axis(system: &System, from: &FlexionRow, to: &FlexionRow) -> Option<FlexionAxis> {
+    let tibia_from_femur = |r: &FlexionRow| {
+        System::tibia_pose(&r.configuration.tibia).inverse()
+            * system.femur_pose(r.configuration.flexion_rad)
+    };
+    let displacement = tibia_from_femur(from).inverse() * tibia_from_femur(to);
+    let axis = finite_helical_axis(&displacement)?;
+    let flexion_axis = nalgebra::Vector3::from(system.model.joints.flexion_axis);
+    let (n, turn, slide) = axis.oriented_along(&flexion_axis);
+    Some(FlexionAxis {
+        from_deg: from.flexion_deg,
+        to_deg: to.flexion_deg,
+        turn_deg: turn.to_degrees(),
+        tilt_deg: n.angle(&flexion_axis).to_degrees(),
+        x: n.x,
+        y: n.y,
+        z: n.z,
+        point_x_mm: axis.point_mm.x,
+        point_z_mm: axis.point_mm.z,
+        slide_mm: slide,
+    })
 }
 
 /// How a sweep runs: the run's `[simulate]` options and the equilibrium solver's.
