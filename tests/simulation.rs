@@ -1187,9 +1187,39 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
     passive_flexion_tracks_the_measured_passive_trial(&out);
     fibres_lengthen_as_along_the_measured_passive_trial(&out);
+    flexes_about_the_source_models_knee_axis(&out, &sim);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
     );
+}
+
+/// The line the simulated knee flexes about over 0–90° (`sanity.json`'s first
+/// `flexion_axes`) against two axes: FemCS Y, the protocol's flexion axis from this knee's
+/// landmarks, and the knee flexion axis of the OpenSim model the knee comes from
+/// (femur_distal_r Z, about which the dataset's knee coordinates measure flexion; the label
+/// map's R). Measured: 16.4° from FemCS Y, 5.7° from the OpenSim axis, the two 11.2° apart
+/// — the Grood–Suntay rotation and varus read that tilt.
+fn flexes_about_the_source_models_knee_axis(run: &std::path::Path, sim: &SimulationRun) {
+    let frames: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("frames.json")).unwrap()).unwrap();
+    // FemCS axes in scanner coordinates; the label map's R axis written in FemCS.
+    let axis = |name: &str| frames["femur"][name][0].as_f64().unwrap();
+    let r_in_femcs = nalgebra::Vector3::new(axis("x"), axis("y"), axis("z"));
+    let flexed = &sim.sanity.flexion_axes[0];
+    assert_eq!((flexed.from_deg, flexed.to_deg), (0.0, 90.0));
+    let line = nalgebra::Vector3::new(flexed.x, flexed.y, flexed.z);
+    let between = |a: &nalgebra::Vector3<f64>, b: &nalgebra::Vector3<f64>| {
+        a.dot(b).abs().min(1.0).acos().to_degrees()
+    };
+    let from_source = between(&line, &r_in_femcs);
+    let frames_apart = between(&nalgebra::Vector3::y(), &r_in_femcs);
+    eprintln!(
+        "lenhart2015 flexes 0–90° about a line {:.1}° from FemCS Y and {from_source:.1}° from \
+         the OpenSim model's knee axis, which lies {frames_apart:.1}° from FemCS Y",
+        flexed.tilt_deg
+    );
+    assert!(from_source < 8.0, "{from_source:.1}°");
+    assert!(flexed.tilt_deg > 12.0 && frames_apart > 9.0);
 }
 
 /// The whole 0–130° sweep again in half the increment (0.25°): measured 0.038° and 0.014 mm
