@@ -431,6 +431,74 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
     assert!(acl(&stiff, 90) > 1.2 * acl(&saved, 90));
 }
 
+/// A slack length fixed in `model.json` (`"slack_rule": {"rule": "fixed"}`, its group taken
+/// out of `calibration_groups`) is the one `kneeprep simulate` uses: here the ACL's fibres at
+/// 110 % of their length at extension, slack there — the other groups still meet their
+/// targets, and `slack_lengths.csv` gives back the lengths written.
+#[test]
+fn a_fixed_slack_length_is_kept_and_its_group_not_calibrated() {
+    let r = run();
+    let edited = common::temp_dir("simulation-fixed-slack");
+    let mut model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
+    let mut written = std::collections::BTreeMap::new();
+    for fibre in model["fibres"].as_array_mut().unwrap() {
+        if fibre["structure"] == "ACL" {
+            let l0 = 1.1 * fibre["length_at_extension_mm"].as_f64().unwrap();
+            fibre["slack_rule"] = serde_json::json!({"rule": "fixed"});
+            fibre["slack_length_mm"] = serde_json::json!(l0);
+            written.insert(fibre["name"].as_str().unwrap().to_string(), l0);
+        }
+    }
+    model["calibration_groups"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|g| g["name"] != "ACL");
+    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
+    std::fs::create_dir_all(edited.join("model")).unwrap();
+    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
+    }
+    let fixed = kneeprep::pipeline::simulate::run_saved(
+        &edited,
+        &r.out.join("resolved.toml"),
+        &edited,
+        false,
+        &common::QUIET,
+    )
+    .unwrap();
+    assert!(fixed.calibration.converged);
+    assert!(fixed.calibration.groups.iter().all(|g| g.group != "ACL"));
+    assert_eq!(
+        fixed.calibration.groups.len() + 1,
+        r.simulation.calibration.groups.len()
+    );
+    for g in &fixed.calibration.groups {
+        assert!((g.achieved_n - g.target_n).abs() <= 0.05, "{g:?}");
+    }
+    let table = std::fs::read_to_string(edited.join("slack_lengths.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = table.lines().map(|l| l.split(',').collect()).collect();
+    let l0_column = rows[0].iter().position(|h| *h == "l0_mm").unwrap();
+    for (name, l0) in &written {
+        let row = rows.iter().find(|row| row[0] == name).unwrap();
+        let read: f64 = row[l0_column].parse().unwrap();
+        assert!((read - l0).abs() < 1e-3, "{name}: {read} vs {l0}");
+        let k = fixed
+            .system
+            .model
+            .fibres
+            .iter()
+            .position(|f| &f.name == name)
+            .unwrap();
+        assert_eq!(fixed.system.model.fibres[k].slack_length_mm, *l0, "{name}");
+        assert_eq!(
+            fixed.rows[0].evaluation.fibre_tension_n[k], 0.0,
+            "{name} slack at 0°"
+        );
+    }
+}
+
 /// A `model.json` edited out of range is refused where it is read, naming the field, its
 /// value and what was expected: never simulated into a silently wrong answer.
 #[test]
@@ -440,7 +508,7 @@ fn an_edited_model_out_of_range_is_refused_naming_the_field() {
     let written: serde_json::Value =
         serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
     type Edit = fn(&mut serde_json::Value);
-    let cases: [(Edit, &str); 6] = [
+    let cases: [(Edit, &str); 8] = [
         (
             |m| m["fibres"][0]["stiffness_n_per_mm"] = (-5.0).into(),
             "fibres[0] (sMCL_Prox_A).stiffness_n_per_mm is -5, expected a positive number",
@@ -464,6 +532,19 @@ fn an_edited_model_out_of_range_is_refused_naming_the_field() {
         (
             |m| m["fibres"][2]["ends"][1]["body"] = "fibula".into(),
             "fibres[2] (sMCL_Prox_P).ends[1].body is \"fibula\", expected one of the model's bodies",
+        ),
+        (
+            |m| m["fibres"][12]["slack_rule"] = serde_json::json!({"rule": "fixed"}),
+            "calibration_groups[0] (ACL).fibres names \"ACL_1\", whose slack_rule is {\"rule\":\"fixed\"}",
+        ),
+        (
+            |m| {
+                m["calibration_groups"][0]["fibres"]
+                    .as_array_mut()
+                    .unwrap()
+                    .remove(0);
+            },
+            "fibres[12] (ACL_1).slack_rule.group is \"ACL\", whose fibres do not list \"ACL_1\"",
         ),
     ];
     for (edit, expected) in cases {

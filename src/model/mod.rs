@@ -117,6 +117,9 @@ pub enum SlackRule {
     PercentOfExtension { percent: f64 },
     /// l₀ = l_e, re-measured after the contact assessment (meniscal attachments).
     AtExtension,
+    /// l₀ = `slack_length_mm` as written: a length from elsewhere (another model of the knee,
+    /// a measurement), set by editing `model.json` for `kneeprep simulate`. Never calibrated.
+    Fixed,
 }
 
 /// A toe-region spline and where its shape came from.

@@ -103,6 +103,18 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
                     "{at}.slack_rule.group is {group:?}, expected one of calibration_groups"
                 ));
             }
+            SlackRule::Calibrated { group }
+                if !model
+                    .calibration_groups
+                    .iter()
+                    .any(|g| &g.name == group && g.fibres.contains(&f.name)) =>
+            {
+                return Err(format!(
+                    "{at}.slack_rule.group is {group:?}, whose fibres do not list {:?}: expected \
+                     the group to list the fibre it calibrates",
+                    f.name
+                ));
+            }
             _ => {}
         }
         for (k, end) in f.ends.iter().enumerate() {
@@ -211,6 +223,24 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
         if let Some(f) = g.fibres.iter().find(|f| !fibre_names.contains(f.as_str())) {
             return Err(format!(
                 "{at}.fibres names {f:?}, expected one of the model's fibres"
+            ));
+        }
+        // The calibration sets every fibre a group lists: one whose rule says otherwise would
+        // lose the length its rule gives it.
+        let calibrated_here = SlackRule::Calibrated {
+            group: g.name.clone(),
+        };
+        if let Some(f) = model
+            .fibres
+            .iter()
+            .find(|f| g.fibres.contains(&f.name) && f.slack_rule != calibrated_here)
+        {
+            return Err(format!(
+                "{at}.fibres names {:?}, whose slack_rule is {}: expected only fibres calibrated \
+                 in {:?} (take a fibre out of the group to give it another rule)",
+                f.name,
+                serde_json::to_string(&f.slack_rule).unwrap_or_default(),
+                g.name
             ));
         }
     }
