@@ -349,6 +349,24 @@ fn the_left_knee_flexes_as_the_right_one_mirrored() {
     }
 }
 
+/// `kneeprep simulate` in `edited` on run `r`'s meshes with `model` as its `model.json`.
+fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value) -> SimulationRun {
+    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
+    std::fs::create_dir_all(edited.join("model")).unwrap();
+    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
+    }
+    kneeprep::pipeline::simulate::run_saved(
+        edited,
+        &r.out.join("resolved.toml"),
+        edited,
+        false,
+        &common::QUIET,
+    )
+    .unwrap()
+}
+
 /// `kneeprep simulate` on the run's `model.json` and `model/` gives `all --then-simulate`'s
 /// numbers bit for bit (both simulate what the files hold), and it reads the model as it is
 /// there: twice the ACL's stiffness in `model.json` and, calibrated to the same 37 N at
@@ -390,20 +408,7 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
             fibre["stiffness_n_per_mm"] = serde_json::json!(2.0 * k);
         }
     }
-    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
-    std::fs::create_dir_all(edited.join("model")).unwrap();
-    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
-    }
-    let stiff = kneeprep::pipeline::simulate::run_saved(
-        &edited,
-        &r.out.join("resolved.toml"),
-        &edited,
-        false,
-        &common::QUIET,
-    )
-    .unwrap();
+    let stiff = simulate_edited(r, &edited, &model);
     let acl = |sim: &SimulationRun, i: usize| {
         sim.system
             .model
@@ -454,20 +459,7 @@ fn a_fixed_slack_length_is_kept_and_its_group_not_calibrated() {
         .as_array_mut()
         .unwrap()
         .retain(|g| g["name"] != "ACL");
-    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
-    std::fs::create_dir_all(edited.join("model")).unwrap();
-    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
-    }
-    let fixed = kneeprep::pipeline::simulate::run_saved(
-        &edited,
-        &r.out.join("resolved.toml"),
-        &edited,
-        false,
-        &common::QUIET,
-    )
-    .unwrap();
+    let fixed = simulate_edited(r, &edited, &model);
     assert!(fixed.calibration.converged);
     assert!(fixed.calibration.groups.iter().all(|g| g.group != "ACL"));
     assert_eq!(
