@@ -208,10 +208,10 @@ pub fn calibrate(
             met: (f - g.target_n).abs() <= options.tolerance_n,
         })
         .collect();
+    // A fold from +0: with every group fixed, `sum` would start from −0 and write "-0.0".
     let objective = results
         .iter()
-        .map(|r| (r.achieved_n - r.target_n).powi(4))
-        .sum();
+        .fold(0.0, |sum, r| sum + (r.achieved_n - r.target_n).powi(4));
     let largest = results
         .iter()
         .map(|r| (r.achieved_n - r.target_n).abs())
