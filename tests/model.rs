@@ -285,6 +285,55 @@ fn pipeline_overrides_are_marked_and_used() {
     assert!((f - 56.0 * opl.toe_elongation_mm / 2.0).abs() < 1e-9);
 }
 
+/// `[model.fixed_slack_length_mm]`: the fibres given keep their l₀, and a group fixed whole
+/// leaves the calibration; a group fixed in part, or a name not in the catalogue, is refused.
+#[test]
+fn fixed_slack_lengths_are_kept_and_leave_their_group() {
+    let (_, run) = phantom_run();
+    let fibres = run.coords.fibres_femcs.clone().unwrap();
+    let acl = ["ACL_1", "ACL_2", "ACL_3", "ACL_4", "ACL_5", "ACL_6"];
+    let mut options = ModelOptions::default();
+    for (i, name) in acl.iter().enumerate() {
+        options
+            .fixed_slack_length_mm
+            .insert(name.to_string(), 30.0 + i as f64);
+    }
+    options.fixed_slack_length_mm.insert("PCL_5".into(), 33.0);
+    let (m, _) = model::build(&input(run, &fibres), &options).unwrap();
+    for (name, l0) in &options.fixed_slack_length_mm {
+        let f = m.fibres.iter().find(|f| &f.name == name).unwrap();
+        assert_eq!(f.slack_rule, SlackRule::Fixed, "{name}");
+        assert_eq!(f.slack_length_mm, *l0, "{name}");
+    }
+    let groups: Vec<&str> = m
+        .calibration_groups
+        .iter()
+        .map(|g| g.name.as_str())
+        .collect();
+    assert_eq!(groups.len(), 9);
+    assert!(
+        !groups.contains(&"ACL") && groups.contains(&"PCL_PM"),
+        "{groups:?}"
+    );
+    model::validate::validate(&m).unwrap();
+
+    options.fixed_slack_length_mm.remove("ACL_6");
+    let err = model::build(&input(run, &fibres), &options)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("calibration group ACL but not ACL_6")
+            && err.contains("expected every fibre of the group or none"),
+        "{err}"
+    );
+    let mut options = ModelOptions::default();
+    options.fixed_slack_length_mm.insert("ACL_9".into(), 30.0);
+    let err = model::build(&input(run, &fibres), &options)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("ACL_9") && err.contains("fibre name"), "{err}");
+}
+
 #[test]
 fn bad_model_options_and_missing_insertions_are_clear_errors() {
     let (_, run) = phantom_run();

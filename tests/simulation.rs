@@ -1261,6 +1261,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     passive_flexion_tracks_the_measured_passive_trial(&out);
     fibres_lengthen_as_along_the_measured_passive_trial(&out);
     flexes_about_the_source_models_knee_axis(&out, &sim);
+    with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &sim);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
     );
@@ -1293,6 +1294,91 @@ fn flexes_about_the_source_models_knee_axis(run: &std::path::Path, sim: &Simulat
     );
     assert!(from_source < 8.0, "{from_source:.1}°");
     assert!(flexed.tilt_deg > 12.0 && frames_apart > 9.0);
+}
+
+/// The cruciates with the slack lengths of the OpenSim model the knee comes from (JAM
+/// lenhart2015, `knee_model_groundtruth.json`, for the fibre each insertion was taken from),
+/// fixed by `[model.fixed_slack_length_mm]`, the other eight groups calibrated: the ACL and
+/// PCL carry far less in flexion than with the protocol's extension targets, and the path
+/// hardly moves. Measured: ACL 3.9 N at extension, 22.2 N at 90° (protocol targets:
+/// 101.2 N); PCL 90.2 N at 90° (203.0 N); internal rotation by 90° −13.1° (−15.1°).
+fn with_the_source_models_cruciate_slack_lengths(
+    pipeline: &Pipeline,
+    path: &std::path::Path,
+    calibrated: &SimulationRun,
+) {
+    let knee = common::shared_data().unwrap().join("knees/lenhart2015");
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(knee.join("model/knee_model_groundtruth.json")).unwrap(),
+    )
+    .unwrap();
+    let jam_slack_mm = |name: &str| {
+        truth["lenhart2015"]["ligaments"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["name"] == name)
+            .map(|l| 1000.0 * l["slack_length_m"].as_f64().unwrap())
+            .unwrap()
+    };
+    let mut fixed = pipeline.clone();
+    for line in std::fs::read_to_string(knee.join("insertions.csv"))
+        .unwrap()
+        .lines()
+    {
+        let fields: Vec<&str> = line.split(',').collect();
+        let (fibre, source) = (fields[0], fields[5]);
+        let Some(jam) = source.strip_prefix("smith2019:") else {
+            continue;
+        };
+        let jam = jam.split_whitespace().next().unwrap();
+        if fibre.starts_with("ACL_") || fibre.starts_with("PCL_") {
+            fixed
+                .model
+                .fixed_slack_length_mm
+                .entry(fibre.to_string())
+                .or_insert_with(|| jam_slack_mm(jam));
+        }
+    }
+    assert_eq!(fixed.model.fixed_slack_length_mm.len(), 13);
+    let out = common::temp_dir("simulation-lenhart-jam-slack");
+    let stage = kneeprep::pipeline::model::run(&fixed, path, &out, &common::QUIET).unwrap();
+    let sim = kneeprep::pipeline::simulate::run(
+        &fixed,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &common::QUIET,
+    )
+    .unwrap();
+    assert!(sim.calibration.converged && sim.calibration.groups.len() == 8);
+    let force = |run: &SimulationRun, structure: &str, deg: usize| {
+        flexion::structure_forces(&run.system, &run.rows[deg].evaluation)
+            .into_iter()
+            .find(|(n, _)| n == structure)
+            .unwrap()
+            .1
+    };
+    let internal = |run: &SimulationRun| {
+        (run.rows[90].coordinates.internal_rad - run.rows[0].coordinates.internal_rad).to_degrees()
+    };
+    eprintln!(
+        "lenhart2015 with JAM's cruciate slack lengths: ACL {:.1} N at 0°, {:.1} N at 90° \
+         ({:.1} N calibrated); PCL {:.1} N at 90° ({:.1} N); internal rotation by 90° {:.1}° ({:.1}°)",
+        force(&sim, "ACL", 0),
+        force(&sim, "ACL", 90),
+        force(calibrated, "ACL", 90),
+        force(&sim, "PCL", 90),
+        force(calibrated, "PCL", 90),
+        internal(&sim),
+        internal(calibrated)
+    );
+    assert!(
+        force(&sim, "ACL", 0) < 10.0 && force(&sim, "ACL", 90) < 0.5 * force(calibrated, "ACL", 90)
+    );
+    assert!(force(&sim, "PCL", 90) < 0.6 * force(calibrated, "PCL", 90));
+    assert!((internal(&sim) - internal(calibrated)).abs() < 4.0);
 }
 
 /// The whole 0–130° sweep again in half the increment (0.25°): measured 0.038° and 0.014 mm

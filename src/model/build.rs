@@ -141,7 +141,43 @@ const TARGETS: [(&str, &str, Option<&str>, f64); 10] = [
     ("PCL_PM", "PCL", Some("PM"), 10.0),
 ];
 
-fn slack_rule(spec: &super::ligaments::FibreSpec) -> SlackRule {
+/// A fibre's rule: fixed where `[model.fixed_slack_length_mm]` gives its l₀, else the
+/// protocol's ([`protocol_slack_rule`]).
+fn slack_rule(spec: &super::ligaments::FibreSpec, options: &ModelOptions) -> SlackRule {
+    if options.fixed_slack_length_mm.contains_key(spec.name) {
+        SlackRule::Fixed
+    } else {
+        protocol_slack_rule(spec)
+    }
+}
+
+/// A calibration group's target is the resultant of all its fibres, so a group is fixed
+/// whole or not at all; the message names the group and the fibres left out.
+fn check_fixed_groups(options: &ModelOptions) -> Result<(), ModelError> {
+    for (group, ..) in TARGETS {
+        let members: Vec<&str> = super::ligaments::FIBRES
+            .iter()
+            .filter(|s| {
+                matches!(protocol_slack_rule(s), SlackRule::Calibrated { group: g } if g == group)
+            })
+            .map(|s| s.name)
+            .collect();
+        let (given, missing): (Vec<&str>, Vec<&str>) = members
+            .into_iter()
+            .partition(|name| options.fixed_slack_length_mm.contains_key(*name));
+        if !given.is_empty() && !missing.is_empty() {
+            return Err(ModelError::Options(format!(
+                "fixed_slack_length_mm fixes {} of calibration group {group} but not {}: \
+                 expected every fibre of the group or none",
+                given.join(", "),
+                missing.join(", ")
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn protocol_slack_rule(spec: &super::ligaments::FibreSpec) -> SlackRule {
     if spec.bodies[0].ends_with("meniscus") {
         return SlackRule::AtExtension;
     }
@@ -167,6 +203,7 @@ pub fn build(
     options
         .validate()
         .map_err(|m| ModelError::Options(m.trim_start_matches("[model] ").to_string()))?;
+    check_fixed_groups(options)?;
     let part = |name: &str, needed_for: &str| {
         input
             .parts
@@ -584,9 +621,10 @@ pub fn build(
                 )
             }
         };
-        let rule = slack_rule(spec);
+        let rule = slack_rule(spec, options);
         let slack = match &rule {
             SlackRule::PercentOfExtension { percent } => length * percent / 100.0,
+            SlackRule::Fixed => options.fixed_slack_length_mm[spec.name],
             _ => length,
         };
         let (deepest, bone) = checks::deepest_in_bone(
@@ -834,6 +872,7 @@ pub fn build(
                 .collect(),
             target_n: *target,
         })
+        .filter(|g| !g.fibres.is_empty())
         .collect();
     let units = super::validate::UNITS
         .into_iter()

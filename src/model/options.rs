@@ -131,6 +131,11 @@ pub struct ModelOptions {
     pub through_bone_tolerance_mm: f64,
     /// Overrides of K (N/mm), by fibre name or structure. Default none: Table 1.
     pub stiffness_n_per_mm: BTreeMap<String, f64>,
+    /// Slack lengths l₀ fixed by fibre name (mm), e.g. from another model of the knee or a
+    /// measurement: those fibres keep them (`SlackRule::Fixed`) and are never calibrated; a
+    /// calibration group is fixed whole or not at all, and a fixed one leaves the
+    /// calibration. Default none: the protocol's rules (SPEC section 6).
+    pub fixed_slack_length_mm: BTreeMap<String, f64>,
     /// Toe shapes by spline source (ACL, PCL, LCL, ALL, POL, sMCL). Default: all
     /// [`ToeShape::blankevoort1991`].
     pub toe: BTreeMap<String, ToeShape>,
@@ -155,6 +160,7 @@ impl Default for ModelOptions {
             initial_force_limit_n: 10.0,
             through_bone_tolerance_mm: 0.5,
             stiffness_n_per_mm: BTreeMap::new(),
+            fixed_slack_length_mm: BTreeMap::new(),
             toe: TOE_SOURCES
                 .iter()
                 .map(|s| (s.to_string(), ToeShape::blankevoort1991()))
@@ -228,6 +234,17 @@ impl ModelOptions {
                 ));
             }
             positive(&format!("stiffness_n_per_mm.{key}"), *k)?;
+        }
+        for (key, l0) in &self.fixed_slack_length_mm {
+            if !crate::model::ligaments::FIBRES
+                .iter()
+                .any(|f| f.name == key)
+            {
+                return Err(format!(
+                    "[model.fixed_slack_length_mm] {key}: expected a fibre name of the catalogue"
+                ));
+            }
+            positive(&format!("fixed_slack_length_mm.{key}"), *l0)?;
         }
         for (key, shape) in &self.toe {
             if !TOE_SOURCES.contains(&key.as_str()) {
