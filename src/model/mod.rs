@@ -118,7 +118,8 @@ pub enum SlackRule {
     /// l₀ = l_e, re-measured after the contact assessment (meniscal attachments).
     AtExtension,
     /// l₀ = `slack_length_mm` as written: a length from elsewhere (another model of the knee,
-    /// a measurement), set by editing `model.json` for `kneeprep simulate`. Never calibrated.
+    /// a measurement), from `[model.fixed_slack_length_mm]` or an edited `model.json`. Never
+    /// calibrated nor re-measured.
     Fixed,
 }
 

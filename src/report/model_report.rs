@@ -73,7 +73,7 @@ pub fn markdown(model: &KneeModel) -> String {
             SlackRule::Calibrated { group } => format!("calibrated ({group})"),
             SlackRule::PercentOfExtension { percent } => format!("{percent} % of l_e"),
             SlackRule::AtExtension => "l_e after assessment".into(),
-            SlackRule::Fixed => "fixed in model.json".into(),
+            SlackRule::Fixed => "fixed".into(),
         };
         let toe = f.toe.as_ref().map_or("–".into(), |t| {
             format!("{} ({})", t.shape_of, source(t.shape_source))
