@@ -103,8 +103,12 @@ pub enum SimulationError {
     Calibration(String),
     #[error("slack-length calibration missed its targets within ±{bound} % ({groups}); see calibration.json, or pass --allow-uncalibrated")]
     Uncalibrated { bound: f64, groups: String },
-    #[error(transparent)]
-    Flexion(#[from] flexion::FlexionError),
+    #[error("{source}{hint}")]
+    Flexion {
+        source: flexion::FlexionError,
+        /// What may carry the sweep past the angle; empty when there is nothing to suggest.
+        hint: String,
+    },
 }
 
 /// What the run produced.
@@ -239,7 +243,12 @@ pub fn run(
         Method::QuasiStatic => flexion::sweep(&system, &start, &sweep, &progress),
         Method::Dynamic => dynamics::sweep(&system, &start, &sweep, &options.dynamic, &progress),
     }
-    .map_err(|e| Error::Simulation(e.into()))?;
+    .map_err(|source| {
+        Error::Simulation(SimulationError::Flexion {
+            source,
+            hint: stop_hint(options),
+        })
+    })?;
     bar.finish_and_clear();
     timings_s.push(lap("passive flexion"));
     let bone_depths =
@@ -311,6 +320,21 @@ pub fn run(
         sanity,
         timings_s,
     })
+}
+
+/// What to try when a sweep stops, for its error message. A quasi-static sweep stops where no
+/// equilibrium lies near the last one, as where a meniscus snaps through; damping the wedges
+/// more, or integrating the motion, carries it past (both did on lenhart2015 with another
+/// flexion axis, which had stopped at 119.9°). Nothing for the dynamic method.
+fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
+    match options.method {
+        Method::QuasiStatic => format!(
+            ". If something snaps through there, more damping of the wedges ([simulate] \
+             wedge_damping_n_s_per_mm, {} now) or method = \"dynamic\" may carry the sweep past",
+            options.wedge_damping_n_s_per_mm
+        ),
+        Method::Dynamic => String::new(),
+    }
 }
 
 /// The steps of the sweep that did not converge and were retried, in a sentence for the
@@ -1174,8 +1198,24 @@ fn flexion_axes(system: &System, rows: &[FlexionRow]) -> Vec<flexion::FlexionAxi
 
 #[cfg(test)]
 mod tests {
-    use super::STRAIN_PANELS;
+    use super::{stop_hint, STRAIN_PANELS};
     use crate::model::ligaments::FIBRES;
+    use crate::simulate::options::{Method, SimulateOptions};
+
+    #[test]
+    fn a_stopped_quasi_static_sweep_suggests_damping_or_dynamics() {
+        let options = SimulateOptions::default();
+        let hint = stop_hint(&options);
+        assert!(
+            hint.contains("wedge_damping_n_s_per_mm, 3 now") && hint.contains("\"dynamic\""),
+            "{hint}"
+        );
+        let dynamic = SimulateOptions {
+            method: Method::Dynamic,
+            ..options
+        };
+        assert_eq!(stop_hint(&dynamic), "");
+    }
 
     #[test]
     fn every_structure_has_a_strain_panel() {
