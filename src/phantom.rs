@@ -357,6 +357,9 @@ pub struct Truth {
     /// Femoral cartilage split plane: point and normal (the notch's mid-plane).
     pub cartilage_split_point_mm: [f64; 3],
     pub cartilage_split_normal: [f64; 3],
+    /// The centres of the medial and the lateral condyle's sphere, which their cartilage
+    /// shells share (scanner mm): `flexion_axis = "condyle_spheres"` should find them.
+    pub condyle_centres_mm: [[f64; 3]; 2],
 }
 
 /// A frame's origin and axes in scanner mm.
@@ -558,6 +561,7 @@ pub fn knee(options: &PhantomOptions) -> Specimen {
             .coords
             .into(),
         cartilage_split_normal: s(Vector3::x()).into(),
+        condyle_centres_mm: [cm, cl].map(|c| to_scanner(c).coords.into()),
     };
     let rules = insertion_rules(&d);
     let label_of = |body: Tissue| standard_labels()[&body] as u8;

@@ -136,6 +136,22 @@ fn lenhart2015_frames_and_equivariance() {
     );
     assert!(c.flexion_deg.abs() < 8.0 && c.varus_deg.abs() < 8.0);
     assert_eq!(imaged_pose::implausible(&c), None);
+    // The condyle spheres' axis (`flexion_axis = "condyle_spheres"`) is the knee axis of the
+    // OpenSim model this knee comes from, the label map's R: measured 0.31°, the TEA 11.16°.
+    let spheres = kneeprep::frames::condyle_axis::condyle_spheres(
+        smoothed(Tissue::FemoralCartilage),
+        &femur,
+        pipeline.specimen.side,
+    )
+    .unwrap();
+    let (medial, lateral) = spheres.centres();
+    let r = Vector3::x();
+    eprintln!(
+        "condyle spheres: {spheres:?}; their axis {:.2}° from R, the TEA {:.2}°",
+        angle_deg(&(lateral - medial), &r),
+        angle_deg(&femur.y, &r)
+    );
+    assert!(angle_deg(&(lateral - medial), &r) < 1.5 && angle_deg(&femur.y, &r) > 9.0);
     // Landmarks found automatically agree with those the data gives (found there by the
     // same kind of method; measured 0.6–1.1 mm).
     eprintln!("given vs found: {:?}", stage.given_vs_found_mm);

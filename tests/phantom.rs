@@ -298,6 +298,75 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
     }
 }
 
+/// `[frames.femur] flexion_axis = "condyle_spheres"` on the phantom, whose condyles are
+/// spheres with their cartilage a concentric shell: each fitted centre lies on truth's, its
+/// radius the shell's outer one (the articular face), FemCS Y runs from the medial centre to
+/// the lateral one and the origin is midway, on a right and a left knee. Measured: centres
+/// within 0.16 mm of truth's, Y within 0.06° of truth's line, radii the outer 23.5 / 22 mm
+/// within 0.1 mm.
+#[test]
+fn the_condyle_spheres_axis_runs_through_the_phantoms_condyle_centres() {
+    for side in [Side::Right, Side::Left] {
+        let name = format!("phantom-condyle-spheres-{side:?}");
+        let dir = common::temp_dir(&name);
+        let specimen = phantom::knee(&PhantomOptions {
+            spacing_mm: 0.7,
+            side,
+            ..Default::default()
+        });
+        phantom::write_specimen(&dir.join("specimen"), &name, &specimen).unwrap();
+        let path = dir.join("specimen/pipeline.toml");
+        let mut pipeline = Pipeline::load(&path).unwrap();
+        pipeline.frames.femur.flexion_axis = kneeprep::frames::femur::FlexionAxis::CondyleSpheres;
+        let out = dir.join("out");
+        let stage = coords::run(&pipeline, &path, &out, &common::QUIET).unwrap();
+        let truth: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join("specimen/truth.json")).unwrap(),
+        )
+        .unwrap();
+        let frames: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("frames.json")).unwrap())
+                .unwrap();
+        let dims = &truth["dimensions"];
+        let cartilage = dims["femoral_cartilage"].as_f64().unwrap();
+        let mut centres = vec![];
+        for (k, (condyle, radius)) in [
+            ("medial", "medial_condyle_radius"),
+            ("lateral", "lateral_condyle_radius"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let fitted = &frames["condyle_spheres"][condyle];
+            let centre = v3(&fitted["centre_mm"]);
+            let off = (centre - v3(&truth["condyle_centres_mm"][k])).norm();
+            let (r, fitted_r) = (
+                dims[radius].as_f64().unwrap(),
+                fitted["radius_mm"].as_f64().unwrap(),
+            );
+            eprintln!("{side:?} {condyle}: centre {off:.3} mm from truth, radius {fitted_r:.2} mm");
+            assert!(off < 0.5, "{side:?} {condyle}: {off} mm");
+            assert!(
+                (fitted_r - (r + cartilage)).abs() < 0.5,
+                "{side:?} {condyle}: {fitted_r} mm"
+            );
+            centres.push(centre);
+        }
+        let y_true = centres[1] - centres[0];
+        let y_off = stage.femur.y.angle(&y_true).to_degrees();
+        let midway = (stage.femur.origin.coords - (centres[0] + centres[1]) / 2.0).norm();
+        eprintln!("{side:?}: Y {y_off:.3}° from the centres' line");
+        assert!(
+            y_off < 1e-6 && midway < 1e-6,
+            "{side:?}: {y_off}°, {midway} mm"
+        );
+        let truth_line = v3(&truth["condyle_centres_mm"][1]) - v3(&truth["condyle_centres_mm"][0]);
+        let from_truth = stage.femur.y.angle(&truth_line).to_degrees();
+        eprintln!("{side:?}: Y {from_truth:.3}° from truth's line");
+        assert!(from_truth < 0.5, "{side:?}: {from_truth}°");
+    }
+}
+
 #[test]
 fn same_seed_same_bytes() {
     let dir = common::temp_dir("phantom-bytes");

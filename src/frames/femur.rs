@@ -2,7 +2,9 @@
 //! lateral epicondyle; X along the long axis, from the centre of the most proximal available
 //! femoral cross-section (cut perpendicular to the shaft) to the TEA midpoint, so pointing
 //! distally; Z = X × Y (posterior on a right knee, anterior on a left); origin at the TEA
-//! midpoint. Y is kept exactly (it is the flexion axis); X is made perpendicular to it.
+//! midpoint. Y is kept exactly (it is the flexion axis); X is made perpendicular to it. With
+//! `flexion_axis = "condyle_spheres"` the two points Y joins are the condyles' sphere
+//! centres ([`super::condyle_axis`]) instead of the TEA's landmarks.
 //!
 //! The shaft axis is the line through the centroids of sections 1 mm apart over the proximal
 //! `shaft_fraction` of the femur (section centroids, unlike the surface points of a short
@@ -33,6 +35,8 @@ pub enum FemurFrameError {
         "no femoral cross-section found {0:.1} mm from the proximal end; is the femur cut off?"
     )]
     NoSection(f64),
+    #[error("[frames.femur] flexion_axis = \"condyle_spheres\": {0}")]
+    CondyleSpheres(String),
 }
 
 /// Options for FemCS.
@@ -45,6 +49,21 @@ pub struct FemurFrameOptions {
     pub proximal_section_inset_mm: f64,
     /// Long-axis definition. Default `"protocol"`.
     pub long_axis: LongAxis,
+    /// Flexion-axis (Y) definition. Default `"tea"`.
+    pub flexion_axis: FlexionAxis,
+}
+
+/// How FemCS Y, the axis the femur is flexed about, is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlexionAxis {
+    /// The protocol's transepicondylar axis, medial sulcus → lateral epicondyle.
+    #[default]
+    Tea,
+    /// Through the centres of spheres fitted to each condyle's posterior femoral cartilage
+    /// ([`super::condyle_axis`]), medial → lateral; the origin at their midpoint. Needs the
+    /// femoral cartilage.
+    CondyleSpheres,
 }
 
 impl Default for FemurFrameOptions {
@@ -53,6 +72,7 @@ impl Default for FemurFrameOptions {
             shaft_fraction: 0.25,
             proximal_section_inset_mm: 1.0,
             long_axis: LongAxis::Protocol,
+            flexion_axis: FlexionAxis::Tea,
         }
     }
 }

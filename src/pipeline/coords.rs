@@ -27,7 +27,8 @@ use serde::Serialize;
 use crate::config::Pipeline;
 use crate::cut;
 use crate::error::{output, Error};
-use crate::frames::femur::{femur_frame, FemurDiagnostics};
+use crate::frames::condyle_axis::{self, CondyleSpheres};
+use crate::frames::femur::{femur_frame, FemurDiagnostics, FemurFrameError, FlexionAxis};
 use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
 use crate::frames::landmarks::{self, FoundLandmarks};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
@@ -83,6 +84,8 @@ struct FramesJson<'a> {
     femur_from_scanner: [[f64; 4]; 4],
     tibia_from_scanner: [[f64; 4]; 4],
     femur_diagnostics: &'a FemurDiagnostics,
+    /// With `flexion_axis = "condyle_spheres"`, the spheres FemCS Y runs through.
+    condyle_spheres: Option<CondyleSpheres>,
     tibia_diagnostics: &'a TibiaDiagnostics,
     landmarks: LandmarksJson<'a>,
     /// The Grood–Suntay coordinates of the knee as imaged ([`imaged_pose`]).
@@ -188,13 +191,37 @@ pub fn run(
         landmarks_used["medial_sulcus"],
         landmarks_used["lateral_epicondyle"],
     );
-    let (femur, femur_diagnostics) = femur_frame(
-        smoothed(Tissue::Femur)?,
-        medial_sulcus,
-        lateral_epicondyle,
-        &pipeline.frames.femur,
-    )
-    .map_err(|e| Error::Frame(e.into()))?;
+    let femur_frame_through = |medial: Point3<f64>, lateral: Point3<f64>| {
+        femur_frame(
+            smoothed(Tissue::Femur)?,
+            medial,
+            lateral,
+            &pipeline.frames.femur,
+        )
+        .map_err(|e| Error::Frame(e.into()))
+    };
+    let (tea_frame, tea_diagnostics) = femur_frame_through(medial_sulcus, lateral_epicondyle)?;
+    let (femur, femur_diagnostics, condyle_spheres) = match pipeline.frames.femur.flexion_axis {
+        FlexionAxis::Tea => (tea_frame, tea_diagnostics, None),
+        FlexionAxis::CondyleSpheres => {
+            let cartilage = meshes
+                .smoothed_mesh(Tissue::FemoralCartilage)
+                .ok_or_else(|| {
+                    input_error(
+                        pipeline_path.to_path_buf(),
+                        "[frames.femur] flexion_axis = \"condyle_spheres\" needs the femoral \
+                         cartilage: expected femoral_cartilage in [input]"
+                            .into(),
+                    )
+                })?;
+            let spheres =
+                condyle_axis::condyle_spheres(cartilage, &tea_frame, pipeline.specimen.side)
+                    .map_err(|m| Error::Frame(FemurFrameError::CondyleSpheres(m).into()))?;
+            let (medial, lateral) = spheres.centres();
+            let (frame, diagnostics) = femur_frame_through(medial, lateral)?;
+            (frame, diagnostics, Some(spheres))
+        }
+    };
     let (tibia, tibia_diagnostics) =
         tibia_frame(smoothed(Tissue::Tibia)?, &femur, &pipeline.frames.tibia)
             .map_err(|e| Error::Frame(e.into()))?;
@@ -212,6 +239,7 @@ pub fn run(
         femur_from_scanner: femur.frame_from_scanner_rows(),
         tibia_from_scanner: tibia.frame_from_scanner_rows(),
         femur_diagnostics: &femur_diagnostics,
+        condyle_spheres,
         tibia_diagnostics: &tibia_diagnostics,
         landmarks: LandmarksJson {
             used: landmarks_used
