@@ -80,6 +80,8 @@ impl Default for FemurFrameOptions {
 /// What was measured on the way, for `frames.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct FemurDiagnostics {
+    /// The midpoint of the two points Y joins and their distance (mm): the TEA's landmarks,
+    /// or with `flexion_axis = "condyle_spheres"` the spheres' centres.
     pub tea_midpoint_mm: [f64; 3],
     pub tea_length_mm: f64,
     pub shaft_axis: [f64; 3],
