@@ -41,6 +41,7 @@ pub struct CondyleSphere {
     pub centre_mm: [f64; 3],
     pub radius_mm: f64,
     pub rms_residual_mm: f64,
+    /// The cartilage vertices the sphere was fitted to.
     pub points: usize,
 }
 
@@ -101,10 +102,23 @@ pub fn condyle_spheres(
         };
     let mut round = 0;
     let mut spheres: Option<(Sphere, Sphere)> = None;
+    let described = |points: &[Point3<f64>], condyle: &str| {
+        fit_condyle(points, condyle).map(|s| {
+            let described = CondyleSphere {
+                centre_mm: s.centre.coords.into(),
+                radius_mm: s.radius,
+                rms_residual_mm: s.rms_residual_mm,
+                points: points.len(),
+            };
+            (s, described)
+        })
+    };
     let (medial, lateral) = loop {
         let around = spheres.as_ref();
-        let medial = fit_condyle(&on(true, around.map(|s| &s.0), &sorted), "medial")?;
-        let lateral = fit_condyle(&on(false, around.map(|s| &s.1), &sorted), "lateral")?;
+        let (medial, medial_described) =
+            described(&on(true, around.map(|s| &s.0), &sorted), "medial")?;
+        let (lateral, lateral_described) =
+            described(&on(false, around.map(|s| &s.1), &sorted), "lateral")?;
         let off = |p: &Point3<f64>, s: &Sphere| ((p - s.centre).norm() - s.radius).abs();
         let resorted: Vec<(Point3<f64>, Vector3<f64>, bool)> = sorted
             .iter()
@@ -117,29 +131,19 @@ pub fn condyle_spheres(
         });
         round += 1;
         if (resorted == sorted && moved < 1e-6) || round > MAX_ROUNDS {
-            break (medial, lateral);
+            break (medial_described, lateral_described);
         }
         sorted = resorted;
         spheres = Some((medial, lateral));
     };
-    let articular = |s: &Sphere, medial: bool| on(medial, Some(s), &sorted).len();
-    let described = |s: Sphere, medial: bool| CondyleSphere {
-        centre_mm: s.centre.coords.into(),
-        radius_mm: s.radius,
-        rms_residual_mm: s.rms_residual_mm,
-        points: articular(&s, medial),
-    };
-    Ok(CondyleSpheres {
-        medial: described(medial, true),
-        lateral: described(lateral, false),
-    })
+    Ok(CondyleSpheres { medial, lateral })
 }
 
 /// The sphere of one condyle's vertices; the message names the condyle.
 fn fit_condyle(points: &[Point3<f64>], condyle: &str) -> Result<Sphere, String> {
     if points.len() < MIN_POINTS {
         return Err(format!(
-            "the {condyle} condyle has {} femoral cartilage vertices posterior of the TEA, \
+            "the {condyle} condyle has {} posterior femoral cartilage vertices to fit, \
              expected at least {MIN_POINTS}",
             points.len()
         ));
