@@ -1262,6 +1262,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     fibres_lengthen_as_along_the_measured_passive_trial(&out);
     flexes_about_the_source_models_knee_axis(&out, &sim);
     with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &sim);
+    with_the_condyle_spheres_axis(&pipeline, &path, &sim);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
     );
@@ -1379,6 +1380,52 @@ fn with_the_source_models_cruciate_slack_lengths(
     );
     assert!(force(&sim, "PCL", 90) < 0.6 * force(calibrated, "PCL", 90));
     assert!((internal(&sim) - internal(calibrated)).abs() < 4.0);
+}
+
+/// FemCS Y through the condyles' sphere centres (`[frames.femur] flexion_axis =
+/// "condyle_spheres"`), with the wedges damped twice as much (6 N·s/mm: at 3 the sweep stops
+/// at the medial meniscus's snap at 119.9°): the knee flexes about a line much nearer FemCS Y,
+/// and reads far less internal rotation and varus from extension to 90° than through the
+/// TEA. Measured: 6.0° (16.4° through the TEA), −7.6° and +4.0° (−15.1° and +18.4°).
+fn with_the_condyle_spheres_axis(
+    pipeline: &Pipeline,
+    path: &std::path::Path,
+    through_tea: &SimulationRun,
+) {
+    let mut spheres = pipeline.clone();
+    spheres.frames.femur.flexion_axis = kneeprep::frames::femur::FlexionAxis::CondyleSpheres;
+    spheres.simulate.wedge_damping_n_s_per_mm = 6.0;
+    let out = common::temp_dir("simulation-lenhart-condyle-spheres");
+    let stage = kneeprep::pipeline::model::run(&spheres, path, &out, &common::QUIET).unwrap();
+    let sim = kneeprep::pipeline::simulate::run(
+        &spheres,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &common::QUIET,
+    )
+    .unwrap();
+    assert_eq!(sim.rows.len(), 131);
+    let change = |run: &SimulationRun| {
+        let (a, b) = (&run.rows[0].coordinates, &run.rows[90].coordinates);
+        (
+            (b.internal_rad - a.internal_rad).to_degrees(),
+            (b.varus_rad - a.varus_rad).to_degrees(),
+        )
+    };
+    let (tilt, tea_tilt) = (
+        sim.sanity.flexion_axes[0].tilt_deg,
+        through_tea.sanity.flexion_axes[0].tilt_deg,
+    );
+    let ((internal, varus), (tea_internal, tea_varus)) = (change(&sim), change(through_tea));
+    eprintln!(
+        "lenhart2015 with the condyle spheres' axis: flexes about a line {tilt:.1}° from FemCS Y \
+         ({tea_tilt:.1}° through the TEA); by 90° internal {internal:+.1}° ({tea_internal:+.1}°), \
+         varus {varus:+.1}° ({tea_varus:+.1}°)"
+    );
+    assert!(tilt < 0.5 * tea_tilt, "{tilt:.1}° vs {tea_tilt:.1}°");
+    assert!(internal.abs() < 0.7 * tea_internal.abs() && varus.abs() < 0.5 * tea_varus.abs());
 }
 
 /// The whole 0–130° sweep again in half the increment (0.25°): measured 0.038° and 0.014 mm
