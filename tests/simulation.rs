@@ -1297,6 +1297,21 @@ fn flexes_about_the_source_models_knee_axis(run: &std::path::Path, sim: &Simulat
     assert!(flexed.tilt_deg > 12.0 && frames_apart > 9.0);
 }
 
+/// `all --then-simulate` of `pipeline` (read from `path`) into `<temp>/<name>`.
+fn all_then_simulate(pipeline: &Pipeline, path: &std::path::Path, name: &str) -> SimulationRun {
+    let out = common::temp_dir(name);
+    let stage = kneeprep::pipeline::model::run(pipeline, path, &out, &common::QUIET).unwrap();
+    kneeprep::pipeline::simulate::run(
+        pipeline,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &common::QUIET,
+    )
+    .unwrap()
+}
+
 /// The cruciates with the slack lengths of the OpenSim model the knee comes from (JAM
 /// lenhart2015, `knee_model_groundtruth.json`, for the fibre each insertion was taken from),
 /// fixed by `[model.fixed_slack_length_mm]`, the other eight groups calibrated: the ACL and
@@ -1342,17 +1357,7 @@ fn with_the_source_models_cruciate_slack_lengths(
         }
     }
     assert_eq!(fixed.model.fixed_slack_length_mm.len(), 13);
-    let out = common::temp_dir("simulation-lenhart-jam-slack");
-    let stage = kneeprep::pipeline::model::run(&fixed, path, &out, &common::QUIET).unwrap();
-    let sim = kneeprep::pipeline::simulate::run(
-        &fixed,
-        &stage.model,
-        &stage.geometry,
-        &out,
-        false,
-        &common::QUIET,
-    )
-    .unwrap();
+    let sim = all_then_simulate(&fixed, path, "simulation-lenhart-jam-slack");
     assert!(sim.calibration.converged && sim.calibration.groups.len() == 8);
     let force = |run: &SimulationRun, structure: &str, deg: usize| {
         flexion::structure_forces(&run.system, &run.rows[deg].evaluation)
@@ -1395,17 +1400,7 @@ fn with_the_condyle_spheres_axis(
     let mut spheres = pipeline.clone();
     spheres.frames.femur.flexion_axis = kneeprep::frames::femur::FlexionAxis::CondyleSpheres;
     spheres.simulate.wedge_damping_n_s_per_mm = 6.0;
-    let out = common::temp_dir("simulation-lenhart-condyle-spheres");
-    let stage = kneeprep::pipeline::model::run(&spheres, path, &out, &common::QUIET).unwrap();
-    let sim = kneeprep::pipeline::simulate::run(
-        &spheres,
-        &stage.model,
-        &stage.geometry,
-        &out,
-        false,
-        &common::QUIET,
-    )
-    .unwrap();
+    let sim = all_then_simulate(&spheres, path, "simulation-lenhart-condyle-spheres");
     assert_eq!(sim.rows.len(), 131);
     let change = |run: &SimulationRun| {
         let (a, b) = (&run.rows[0].coordinates, &run.rows[90].coordinates);
