@@ -25,21 +25,30 @@ fn run() -> &'static Run {
     RUN.get_or_init(|| simulated_phantom("simulation", kneeprep::config::Side::Right))
 }
 
+/// `all --then-simulate` of `pipeline` (read from `path`) into `out`, quietly.
+fn all_then_simulate(
+    pipeline: &Pipeline,
+    path: &std::path::Path,
+    out: &std::path::Path,
+) -> (ModelStage, SimulationRun) {
+    let stage = kneeprep::pipeline::model::run(pipeline, path, out, &common::QUIET).unwrap();
+    let simulation = kneeprep::pipeline::simulate::run(
+        pipeline,
+        &stage.model,
+        &stage.geometry,
+        out,
+        false,
+        &common::QUIET,
+    )
+    .unwrap();
+    (stage, simulation)
+}
+
 /// The demo phantom of `side` through `all --then-simulate` in `<temp>/<name>/out`.
 fn simulated_phantom(name: &str, side: kneeprep::config::Side) -> Run {
     let (dir, path, pipeline) = common::demo_phantom_of_side(name, side);
     let out = dir.join("out");
-    let ui = common::QUIET;
-    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
-    let simulation = kneeprep::pipeline::simulate::run(
-        &pipeline,
-        &stage.model,
-        &stage.geometry,
-        &out,
-        false,
-        &ui,
-    )
-    .unwrap();
+    let (stage, simulation) = all_then_simulate(&pipeline, &path, &out);
     Run {
         out,
         pipeline,
@@ -854,7 +863,7 @@ fn physiological_checks() {
 /// long axis by what the Grood–Suntay internal rotation reads there: on a right knee a turn φ
 /// about an axis with FemCS X component n_x turns the tibia internally by about φ n_x.
 /// Measured: over 0–30° φ n_x is 3.25° and the internal rotation rises 3.45°; 0–90° turns
-/// 91.2° about an axis 8.1° from Y.
+/// 91.2° about an axis 8.2° from Y.
 #[test]
 fn the_knee_flexes_about_a_line_near_the_flexion_axis() {
     let r = run();
@@ -1297,21 +1306,6 @@ fn flexes_about_the_source_models_knee_axis(run: &std::path::Path, sim: &Simulat
     assert!(flexed.tilt_deg > 12.0 && frames_apart > 9.0);
 }
 
-/// `all --then-simulate` of `pipeline` (read from `path`) into `<temp>/<name>`.
-fn all_then_simulate(pipeline: &Pipeline, path: &std::path::Path, name: &str) -> SimulationRun {
-    let out = common::temp_dir(name);
-    let stage = kneeprep::pipeline::model::run(pipeline, path, &out, &common::QUIET).unwrap();
-    kneeprep::pipeline::simulate::run(
-        pipeline,
-        &stage.model,
-        &stage.geometry,
-        &out,
-        false,
-        &common::QUIET,
-    )
-    .unwrap()
-}
-
 /// The cruciates with the slack lengths of the OpenSim model the knee comes from (JAM
 /// lenhart2015, `knee_model_groundtruth.json`, for the fibre each insertion was taken from),
 /// fixed by `[model.fixed_slack_length_mm]`, the other eight groups calibrated: the ACL and
@@ -1357,7 +1351,11 @@ fn with_the_source_models_cruciate_slack_lengths(
         }
     }
     assert_eq!(fixed.model.fixed_slack_length_mm.len(), 13);
-    let sim = all_then_simulate(&fixed, path, "simulation-lenhart-jam-slack");
+    let (_, sim) = all_then_simulate(
+        &fixed,
+        path,
+        &common::temp_dir("simulation-lenhart-jam-slack"),
+    );
     assert!(sim.calibration.converged && sim.calibration.groups.len() == 8);
     let force = |run: &SimulationRun, structure: &str, deg: usize| {
         flexion::structure_forces(&run.system, &run.rows[deg].evaluation)
@@ -1400,7 +1398,11 @@ fn with_the_condyle_spheres_axis(
     let mut spheres = pipeline.clone();
     spheres.frames.femur.flexion_axis = kneeprep::frames::femur::FlexionAxis::CondyleSpheres;
     spheres.simulate.wedge_damping_n_s_per_mm = 6.0;
-    let sim = all_then_simulate(&spheres, path, "simulation-lenhart-condyle-spheres");
+    let (_, sim) = all_then_simulate(
+        &spheres,
+        path,
+        &common::temp_dir("simulation-lenhart-condyle-spheres"),
+    );
     assert_eq!(sim.rows.len(), 131);
     let change = |run: &SimulationRun| {
         let (a, b) = (&run.rows[0].coordinates, &run.rows[90].coordinates);

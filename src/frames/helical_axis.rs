@@ -89,7 +89,7 @@ mod tests {
             assert!((axis.direction - direction).norm() < 1e-12, "{angle}");
             assert!((axis.angle_rad - angle).abs() < 1e-12, "{angle}");
             assert!((axis.slide_mm - 2.5).abs() < 1e-9, "{angle}");
-            // The point's error grows as cot(φ/2) for tiny turns: 1e-9 mm at 1e-3 rad.
+            // The point's rounding error grows as cot(φ/2) for tiny turns.
             assert!((axis.point_mm - nearest).norm() < 1e-8, "{angle}");
         }
     }
