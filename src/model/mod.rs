@@ -9,7 +9,7 @@
 //!
 //! - [`ligaments`]: the protocol's catalogue of 45 fibres and the insertions check;
 //! - [`options`]: the `model` section of a pipeline file;
-//! - [`build`]: assembles the model from the coords stage's meshes, cuts and insertions;
+//! - [`build()`]: assembles the model from the coords stage's meshes, cuts and insertions;
 //! - [`wrapping`]: the sMCL wrapping spheres;
 //! - [`checks`]: fibre-through-bone and the initial penetration of every contact pair;
 //! - [`validate`]: a `model.json` as read — units, ranges and names.

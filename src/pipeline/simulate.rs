@@ -29,7 +29,7 @@
 //! - `sanity.json`: the physiological checks of the run, measured, and the lines the femur
 //!   turned about on the tibia ([`flexion::FlexionAxis`]);
 //! - `plots/`: the CSVs drawn (PNG and SVG), and `knee_poses.png`, the model in its poses
-//!   (see [`knee_pose_sheet`]).
+//!   (see [`crate::report::render::sheet`]).
 //!
 //! A calibration that misses a target stops the run (after `calibration.json` is written)
 //! unless `--allow-uncalibrated`, which marks every output file's name with `_uncalibrated`.

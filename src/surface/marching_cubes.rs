@@ -5,7 +5,7 @@
 //! on a face whose corners alternate inside/outside, the inside corners are kept apart. Two
 //! cubes sharing a face therefore always cut it the same way, so the surface is watertight and
 //! 2-manifold by construction (inside is 6-connected, matching the face-connected components
-//! of [`super::components`]).
+//! of [`super::wrap::components`]).
 //!
 //! Orientation: each face is walked counter-clockwise about its outward normal; an
 //! isoline segment runs from the edge where the walk enters the inside to the edge where it
