@@ -993,6 +993,132 @@ fn each_plateau_bears_the_femur_on_its_cartilage() {
     }
 }
 
+/// The golden outputs of this run (the demo phantom at 0.7 mm, right knee), in
+/// `fixtures/golden/phantom_0p7mm/`: what a change to any stage does to the answers shows here
+/// first. Regenerate them with `KNEEPREP_BLESS=1 cargo test --release --test simulation golden`
+/// and say in the commit why the numbers moved.
+const GOLDEN_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/golden/phantom_0p7mm");
+
+/// How far a golden column may be off: `absolute + relative × |golden|`.
+#[derive(Clone, Copy)]
+struct Tolerance {
+    absolute: f64,
+    relative: f64,
+}
+
+/// Per column of a golden CSV, from its header name. Kinematics to a fifth of the convergence
+/// check's bound (halving the increment moves the path < 0.1° and 0.05 mm) so that a real
+/// change of the path fails it; forces to 1 % or 0.05 N, a tenth of the calibration's target
+/// tolerance near zero; slack lengths to their printed precision; the prescribed angles exactly.
+fn golden_tolerance(file: &str, column: &str) -> Tolerance {
+    let (absolute, relative) = match (file, column) {
+        ("kinematics.csv", "femur_rotation_deg") => (1e-6, 0.0),
+        ("kinematics.csv", c) if c.ends_with("_deg") => (0.02, 0.0),
+        (_, "flexion_deg") => (1e-6, 0.0),
+        ("kinematics.csv", _) => (0.01, 0.0),
+        ("slack_lengths.csv", "percent_of_le") => (2e-4, 0.0),
+        ("slack_lengths.csv", _) => (2e-6, 0.0),
+        (_, _) => (0.05, 0.01),
+    };
+    Tolerance { absolute, relative }
+}
+
+/// The worst column of `file` against its golden copy: (column, row, value, golden), after
+/// checking header, row count and text fields exactly.
+fn golden_difference(file: &str, got: &str, golden: &str) -> Option<(String, usize, f64, f64)> {
+    let rows = |text: &str| -> Vec<Vec<String>> {
+        text.lines()
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect()
+    };
+    let (got, golden) = (rows(got), rows(golden));
+    assert_eq!(got[0], golden[0], "{file}: the header changed");
+    assert_eq!(got.len(), golden.len(), "{file}: the row count changed");
+    let mut worst: Option<(f64, (String, usize, f64, f64))> = None;
+    for (r, (row, expected)) in got.iter().zip(&golden).enumerate().skip(1) {
+        assert_eq!(row.len(), expected.len(), "{file} row {r}");
+        for ((column, v), e) in golden[0].iter().zip(row).zip(expected) {
+            let (Ok(v), Ok(e)) = (v.parse::<f64>(), e.parse::<f64>()) else {
+                assert_eq!(v, e, "{file} row {r}, {column}");
+                continue;
+            };
+            let t = golden_tolerance(file, column);
+            let excess = (v - e).abs() / (t.absolute + t.relative * e.abs());
+            if excess > 1.0 && worst.as_ref().is_none_or(|(x, _)| excess > *x) {
+                worst = Some((excess, (column.clone(), r, v, e)));
+            }
+        }
+    }
+    worst.map(|(_, w)| w)
+}
+
+#[test]
+fn the_demo_phantom_gives_its_golden_outputs() {
+    let r = run();
+    let files = [
+        "kinematics.csv",
+        "ligament_forces.csv",
+        "contact_forces.csv",
+        "slack_lengths.csv",
+    ];
+    let golden_dir = std::path::Path::new(GOLDEN_DIR);
+    if std::env::var("KNEEPREP_BLESS").as_deref() == Ok("1") {
+        std::fs::create_dir_all(golden_dir).unwrap();
+        for file in files {
+            std::fs::copy(r.out.join(file), golden_dir.join(file)).unwrap();
+        }
+        eprintln!("blessed: {}", golden_dir.display());
+        return;
+    }
+    let failures: Vec<String> = files
+        .iter()
+        .filter_map(|file| {
+            let got = std::fs::read_to_string(r.out.join(file)).unwrap();
+            let golden = std::fs::read_to_string(golden_dir.join(file))
+                .unwrap_or_else(|e| panic!("{}: {e}", golden_dir.join(file).display()));
+            golden_difference(file, &got, &golden).map(|(column, row, v, e)| {
+                format!("{file}: {column} at data row {row} is {v}, golden {e}")
+            })
+        })
+        .collect();
+    assert!(
+        failures.is_empty(),
+        "outputs moved beyond the golden tolerances (KNEEPREP_BLESS=1 to accept):\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn a_golden_comparison_fails_on_a_moved_value_and_a_new_column() {
+    let golden = "flexion_deg,internal_deg,anterior_mm\n0,1.000000,2.000000\n1,1.500000,2.500000\n";
+    assert!(golden_difference("kinematics.csv", golden, golden).is_none());
+    let within = golden.replace("1.500000", "1.515000");
+    assert!(golden_difference("kinematics.csv", &within, golden).is_none());
+    let moved = golden.replace("2.500000", "2.520000");
+    let (column, row, value, expected) =
+        golden_difference("kinematics.csv", &moved, golden).unwrap();
+    assert_eq!(
+        (column.as_str(), row, value, expected),
+        ("anterior_mm", 2, 2.52, 2.5)
+    );
+    let forces = "flexion_deg,ACL_N\n0,100.000000\n";
+    assert!(golden_difference(
+        "ligament_forces.csv",
+        &forces.replace("100.0", "100.9"),
+        forces
+    )
+    .is_none());
+    assert!(golden_difference(
+        "ligament_forces.csv",
+        &forces.replace("100.0", "101.2"),
+        forces
+    )
+    .is_some());
+    let renamed = golden.replace("anterior_mm", "posterior_mm");
+    let header = std::panic::catch_unwind(|| golden_difference("kinematics.csv", &renamed, golden));
+    assert!(header.is_err(), "a changed header must fail");
+}
+
 /// Rebuild the calibrated system of the run for the solver-level tests.
 fn calibrated_system() -> (System, kneeprep::simulate::system::Configuration) {
     let r = run();
