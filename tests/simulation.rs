@@ -993,11 +993,16 @@ fn each_plateau_bears_the_femur_on_its_cartilage() {
     }
 }
 
-/// The golden outputs of this run (the demo phantom at 0.7 mm, right knee), in
-/// `fixtures/golden/phantom_0p7mm/`: what a change to any stage does to the answers shows here
-/// first. Regenerate them with `KNEEPREP_BLESS=1 cargo test --release --test simulation golden`
-/// and say in the commit why the numbers moved.
-const GOLDEN_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/golden/phantom_0p7mm");
+/// Golden outputs, in `fixtures/golden/<name>/`: what a change to any stage does to the
+/// answers shows here first. Regenerate them with
+/// `KNEEPREP_BLESS=1 cargo test --release --test simulation golden` (the demo phantom) or
+/// `… lenhart2015` and say in the commit why the numbers moved.
+const GOLDEN_FILES: [&str; 4] = [
+    "kinematics.csv",
+    "ligament_forces.csv",
+    "contact_forces.csv",
+    "slack_lengths.csv",
+];
 
 /// How far a golden column may be off: `absolute + relative × |golden|`.
 #[derive(Clone, Copy)]
@@ -1052,28 +1057,24 @@ fn golden_difference(file: &str, got: &str, golden: &str) -> Option<(String, usi
     worst.map(|(_, w)| w)
 }
 
-#[test]
-fn the_demo_phantom_gives_its_golden_outputs() {
-    let r = run();
-    let files = [
-        "kinematics.csv",
-        "ligament_forces.csv",
-        "contact_forces.csv",
-        "slack_lengths.csv",
-    ];
-    let golden_dir = std::path::Path::new(GOLDEN_DIR);
+/// A run's outputs in `out` against `fixtures/golden/<name>/`, or, with `KNEEPREP_BLESS=1`,
+/// copied there.
+fn holds_to_its_golden_outputs(out: &std::path::Path, name: &str) {
+    let golden_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/golden")
+        .join(name);
     if std::env::var("KNEEPREP_BLESS").as_deref() == Ok("1") {
-        std::fs::create_dir_all(golden_dir).unwrap();
-        for file in files {
-            std::fs::copy(r.out.join(file), golden_dir.join(file)).unwrap();
+        std::fs::create_dir_all(&golden_dir).unwrap();
+        for file in GOLDEN_FILES {
+            std::fs::copy(out.join(file), golden_dir.join(file)).unwrap();
         }
         eprintln!("blessed: {}", golden_dir.display());
         return;
     }
-    let failures: Vec<String> = files
+    let failures: Vec<String> = GOLDEN_FILES
         .iter()
         .filter_map(|file| {
-            let got = std::fs::read_to_string(r.out.join(file)).unwrap();
+            let got = std::fs::read_to_string(out.join(file)).unwrap();
             let golden = std::fs::read_to_string(golden_dir.join(file))
                 .unwrap_or_else(|e| panic!("{}: {e}", golden_dir.join(file).display()));
             golden_difference(file, &got, &golden).map(|(column, row, v, e)| {
@@ -1083,9 +1084,15 @@ fn the_demo_phantom_gives_its_golden_outputs() {
         .collect();
     assert!(
         failures.is_empty(),
-        "outputs moved beyond the golden tolerances (KNEEPREP_BLESS=1 to accept):\n{}",
+        "{name}: outputs moved beyond the golden tolerances (KNEEPREP_BLESS=1 to accept):\n{}",
         failures.join("\n")
     );
+}
+
+/// The demo phantom at 0.7 mm, right knee, as this file's other tests run it.
+#[test]
+fn the_demo_phantom_gives_its_golden_outputs() {
+    holds_to_its_golden_outputs(&run().out, "phantom_0p7mm");
 }
 
 #[test]
@@ -1395,6 +1402,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
     passive_flexion_tracks_the_measured_passive_trial(&out);
     fibres_lengthen_as_along_the_measured_passive_trial(&out);
+    holds_to_its_golden_outputs(&out, "lenhart2015");
     flexes_about_the_source_models_knee_axis(&out, &sim);
     with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &sim);
     with_the_condyle_spheres_axis(&pipeline, &path, &sim);
