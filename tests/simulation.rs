@@ -1405,7 +1405,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     holds_to_its_golden_outputs(&out, "lenhart2015");
     flexes_about_the_source_models_knee_axis(&out, &sim);
     with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &sim);
-    with_the_condyle_spheres_axis(&pipeline, &path, &sim);
+    with_the_condyle_spheres_axis(&pipeline, &sim);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
     );
@@ -1524,17 +1524,21 @@ fn with_the_source_models_cruciate_slack_lengths(
 /// at the medial meniscus's snap at 119.9°): the knee flexes about a line much nearer FemCS Y,
 /// and reads far less internal rotation and varus from extension to 90° than through the
 /// TEA. Measured: 6.0° (16.4° through the TEA), −7.6° and +4.0° (−15.1° and +18.4°).
-fn with_the_condyle_spheres_axis(
-    pipeline: &Pipeline,
-    path: &std::path::Path,
-    through_tea: &SimulationRun,
-) {
-    let mut spheres = pipeline.clone();
-    spheres.frames.femur.flexion_axis = kneeprep::frames::femur::FlexionAxis::CondyleSpheres;
-    spheres.simulate.wedge_damping_n_s_per_mm = 6.0;
+fn with_the_condyle_spheres_axis(pipeline: &Pipeline, through_tea: &SimulationRun) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("pipelines/lenhart2015_condyle_spheres.toml");
+    let spheres = Pipeline::load(&path).unwrap();
+    let mut expected = pipeline.clone();
+    expected.specimen.name = "lenhart2015_condyle_spheres".into();
+    expected.frames.femur.flexion_axis = kneeprep::frames::femur::FlexionAxis::CondyleSpheres;
+    expected.simulate.wedge_damping_n_s_per_mm = 6.0;
+    assert!(
+        spheres == expected,
+        "it differs from lenhart2015.toml in its name, flexion axis and wedge damping alone"
+    );
     let (_, sim) = all_then_simulate(
         &spheres,
-        path,
+        &path,
         &common::temp_dir("simulation-lenhart-condyle-spheres"),
     );
     assert_eq!(sim.rows.len(), 131);
