@@ -19,6 +19,10 @@ struct Cli {
     /// convergence).
     #[arg(long, global = true, conflicts_with = "quiet")]
     verbose: bool,
+    /// Worker threads [default: one per core, or RAYON_NUM_THREADS]. The results are the
+    /// same, bit for bit, whatever the count.
+    #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
+    threads: Option<u16>,
     #[command(subcommand)]
     command: Command,
 }
@@ -171,10 +175,22 @@ fn check_spacing(spacing_mm: f64) -> Result<(), kneeprep::Error> {
 }
 
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
+    if let Some(threads) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.into())
+            .build_global()
+            .map_err(|e| {
+                kneeprep::Error::Config(kneeprep::config::ConfigError {
+                    path: "--threads".into(),
+                    message: format!("{threads} threads: {e}"),
+                })
+            })?;
+    }
     let ui = Ui {
         quiet: cli.quiet,
         verbose: cli.verbose,
     };
+    ui.detail(&format!("worker threads: {}", rayon::current_num_threads()));
     match cli.command {
         Command::SegmentToMesh {
             pipeline: path,

@@ -263,3 +263,80 @@ fn simulate_needs_a_model_and_an_out_of_its_own_for_other_options() {
     assert!(stderr.contains("expected another one"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// `--threads 1` and `--threads 2` write the same bytes: every file of an `all` run on a
+/// coarse phantom, but for the timings (`mesh_report.json`'s `timings_s`, `report.html`).
+/// `--threads 0` is refused, and `--verbose` says how many there are.
+#[test]
+fn the_thread_count_changes_no_output() {
+    let dir = common::temp_dir("cli-threads");
+    let specimen = dir.join("specimen");
+    let (code, _, stderr) = common::kneeprep(&[
+        "--quiet",
+        "phantom",
+        "--out",
+        specimen.to_str().unwrap(),
+        "--spacing-mm",
+        "1.0",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let pipeline = specimen.join("pipeline.toml");
+    let run_with = |threads: &str| {
+        let out = dir.join(format!("threads-{threads}"));
+        let (code, _, stderr) = common::kneeprep(&[
+            "--quiet",
+            "--threads",
+            threads,
+            "all",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        (code, stderr, out)
+    };
+    let (code, stderr, _) = run_with("0");
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--threads"), "{stderr}");
+    for threads in ["1", "3"] {
+        let labels = specimen.join("labels.nii.gz");
+        let (code, _, stderr) = common::kneeprep(&[
+            "--verbose",
+            "--threads",
+            threads,
+            "nifti-info",
+            labels.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        assert!(
+            stderr.contains(&format!("worker threads: {threads}\n")),
+            "{stderr}"
+        );
+    }
+    let (code, stderr, one) = run_with("1");
+    assert_eq!(code, 0, "{stderr}");
+    let (code, stderr, two) = run_with("2");
+    assert_eq!(code, 0, "{stderr}");
+    let files = walk(&one);
+    assert_eq!(files.len(), walk(&two).len());
+    assert!(files.len() > 30, "{} files", files.len());
+    for file in files {
+        let relative = file.strip_prefix(&one).unwrap();
+        let (a, b) = (
+            std::fs::read(&file).unwrap(),
+            std::fs::read(two.join(relative)).unwrap(),
+        );
+        match relative.to_str().unwrap() {
+            "report.html" => {}
+            "mesh_report.json" => {
+                let untimed = |bytes: &[u8]| {
+                    let mut v: serde_json::Value = serde_json::from_slice(bytes).unwrap();
+                    v.as_object_mut().unwrap().remove("timings_s").unwrap();
+                    v
+                };
+                assert_eq!(untimed(&a), untimed(&b), "mesh_report.json");
+            }
+            name => assert!(a == b, "{name} differs between 1 and 2 threads"),
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
