@@ -281,31 +281,33 @@ fn the_thread_count_changes_no_output() {
     ]);
     assert_eq!(code, 0, "{stderr}");
     let pipeline = specimen.join("pipeline.toml");
+    let with_threads = |threads: &str, args: &[&str]| {
+        let (code, _, stderr) = common::kneeprep(&[&["--threads", threads], args].concat());
+        (code, stderr)
+    };
     let run_with = |threads: &str| {
         let out = dir.join(format!("threads-{threads}"));
-        let (code, _, stderr) = common::kneeprep(&[
-            "--quiet",
-            "--threads",
+        let (code, stderr) = with_threads(
             threads,
-            "all",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+            &[
+                "--quiet",
+                "all",
+                pipeline.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
         (code, stderr, out)
     };
     let (code, stderr, _) = run_with("0");
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("--threads"), "{stderr}");
+    let labels = specimen.join("labels.nii.gz");
     for threads in ["1", "3"] {
-        let labels = specimen.join("labels.nii.gz");
-        let (code, _, stderr) = common::kneeprep(&[
-            "--verbose",
-            "--threads",
+        let (code, stderr) = with_threads(
             threads,
-            "nifti-info",
-            labels.to_str().unwrap(),
-        ]);
+            &["--verbose", "nifti-info", labels.to_str().unwrap()],
+        );
         assert_eq!(code, 0, "{stderr}");
         assert!(
             stderr.contains(&format!("worker threads: {threads}\n")),
