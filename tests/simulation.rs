@@ -848,6 +848,33 @@ fn physiological_checks() {
         s.capsule_above_31_n, 0.0,
         "MPC and LPC carry nothing above 30°"
     );
+    // The demo phantom's findings, judged (the README says why three are not met): they
+    // open sanity.json.
+    let judged: Vec<(&str, bool)> = s.checks.iter().map(|c| (c.check.as_str(), c.met)).collect();
+    assert_eq!(
+        judged,
+        [
+            ("cartilage penetration", true),
+            ("fibres through bone", false),
+            ("tibial internal rotation with flexion", false),
+            ("ACL force", false),
+            ("PCL force", true),
+            ("posterior capsule (MPC, LPC) above 30°", true),
+            ("slack-length calibration", true),
+        ]
+    );
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.out.join("sanity.json")).unwrap()).unwrap();
+    assert_eq!(
+        written
+            .as_object()
+            .unwrap()
+            .keys()
+            .next()
+            .map(String::as_str),
+        Some("checks")
+    );
+    assert_eq!(written["checks"][2]["met"], false);
     // No fibre passes through bone at extension (the model's check); along the sweep, see
     // the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion.
     assert!(
@@ -1399,6 +1426,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     );
     eprintln!("{}", serde_json::to_string_pretty(&sim.sanity).unwrap());
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
+    assert!(sim.sanity.checks[0].met && sim.sanity.checks[6].met);
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
     passive_flexion_tracks_the_measured_passive_trial(&out);
     fibres_lengthen_as_along_the_measured_passive_trial(&out);

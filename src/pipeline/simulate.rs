@@ -26,8 +26,9 @@
 //!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
 //!   anterior positive on either side; empty while a plateau carries no force);
 //! - `poses.csv`: `time` (s) and every body's pose as `<body>_T11 … <body>_T44` (mm);
-//! - `sanity.json`: the physiological checks of the run, measured, and the lines the femur
-//!   turned about on the tibia ([`flexion::FlexionAxis`]);
+//! - `sanity.json`: the physiological checks of the run, judged and measured
+//!   ([`sanity::Sanity`]), and the lines the femur turned about on the tibia
+//!   ([`flexion::FlexionAxis`]);
 //! - `plots/`: the CSVs drawn (PNG and SVG), and `knee_poses.png`, the model in its poses
 //!   (see [`crate::report::render::sheet`]).
 //!
@@ -53,9 +54,10 @@ use crate::report::render;
 use crate::simulate::assessment::{self, Assessment};
 use crate::simulate::calibration::{self, Calibration};
 use crate::simulate::flexion::{self, FlexionRow};
+use crate::simulate::sanity::{self, Sanity};
 use crate::simulate::statics::StaticsOptions;
 use crate::simulate::system::System;
-use crate::simulate::through_bone::{self, BoneDepths, FibreInBone};
+use crate::simulate::through_bone::{self, BoneDepths};
 use crate::simulate::{dynamics, options::Method};
 
 /// `kneeprep simulate`: the simulation of a model `kneeprep all` wrote into `run_dir`
@@ -253,11 +255,12 @@ pub fn run(
     timings_s.push(lap("passive flexion"));
     let bone_depths =
         through_bone::bone_depths(&system, geometry, &rows, pipeline.model.insertion_skip_mm());
-    let sanity = sanity(
+    let sanity = sanity::measure(
         &system,
         &rows,
         &bone_depths,
         pipeline.model.through_bone_tolerance_mm,
+        &calibration,
     );
     timings_s.push(lap("sanity checks"));
     for (name, seconds) in &timings_s {
@@ -307,6 +310,7 @@ pub fn run(
     if let Some(summary) = retried_summary(&rows) {
         ui.note(&summary);
     }
+    ui.note(&checks_summary(&sanity.checks));
     ui.note(&format!(
         "passive flexion to {}° written to {}",
         options.flexion_max_deg,
@@ -320,6 +324,26 @@ pub fn run(
         sanity,
         timings_s,
     })
+}
+
+/// The physiological checks in a line or three for the terminal: how many were met, and
+/// what each one not met measured.
+fn checks_summary(checks: &[sanity::Check]) -> String {
+    let missed: Vec<String> = checks
+        .iter()
+        .filter(|c| !c.met)
+        .map(|c| format!("  {}: {} (expected {})", c.check, c.measured, c.expected))
+        .collect();
+    let met = checks.len() - missed.len();
+    let mut line = format!(
+        "physiological checks: {met} of {} met (sanity.json)",
+        checks.len()
+    );
+    if !missed.is_empty() {
+        line.push_str("; not met:\n");
+        line.push_str(&missed.join("\n"));
+    }
+    line
 }
 
 /// What to try when a sweep stops, for its error message. A quasi-static sweep stops where no
@@ -1042,163 +1066,9 @@ fn retried_step(e: &flexion::FlexionError) -> String {
     )
 }
 
-/// The physiological checks of a run (SPEC section 7; issue "The solver"), measured.
-#[derive(Debug, Clone, Serialize)]
-pub struct Sanity {
-    /// Deepest cartilage–cartilage penetration over the run (mm); the limit is 1.5.
-    pub max_cartilage_penetration_mm: f64,
-    pub max_cartilage_penetration_at_deg: f64,
-    /// Tibial internal rotation at 90° of femur rotation minus that at extension (deg), and
-    /// whether it rises over the first 90° (at least as often as it falls, by 1° windows).
-    pub internal_rotation_change_0_90_deg: f64,
-    pub internal_rotation_rises_0_90: bool,
-    /// Where the ACL force peaks (deg) and its value there and at the end (N).
-    pub acl_peak_at_deg: f64,
-    pub acl_peak_n: f64,
-    pub acl_end_n: f64,
-    /// PCL force at 30° and at the end (N).
-    pub pcl_at_30_n: f64,
-    pub pcl_end_n: f64,
-    /// Largest MPC or LPC fibre force above 31° (N).
-    pub capsule_above_31_n: f64,
-    /// How far the medial and the lateral tibiofemoral centre of pressure moved anteriorly on
-    /// the tibia from extension to 90° (mm, TibCS; negative: the femur rolled back); `None`
-    /// when that plateau carries no force at either angle. Internal rotation with flexion
-    /// needs the lateral one to roll back farther.
-    pub medial_contact_anterior_change_0_90_mm: Option<f64>,
-    pub lateral_contact_anterior_change_0_90_mm: Option<f64>,
-    /// Every fibre whose straight line enters bone at some output angle, the deepest first:
-    /// how deep, where, and from which angle it is deeper than `fibre_in_bone_tolerance_mm`
-    /// (`[model] through_bone_tolerance_mm`, the model's limit at extension).
-    pub fibres_in_bone: Vec<FibreInBone>,
-    pub fibre_in_bone_tolerance_mm: f64,
-    /// The line the femur turned about on the tibia ([`flexion::FlexionAxis`]) from extension
-    /// to 90° of femur rotation, then over every 30° to the last angle: how far the knee's own
-    /// flexion axis lies from FemCS Y, against which the rotations above are read.
-    pub flexion_axes: Vec<flexion::FlexionAxis>,
-}
-
-/// Measure the sanity checks on `rows`, with the fibres' `bone_depths` there and the
-/// model's `through_bone_tolerance_mm` ([`through_bone::fibres_in_bone`]).
-pub fn sanity(
-    system: &System,
-    rows: &[FlexionRow],
-    bone_depths: &BoneDepths,
-    through_bone_tolerance_mm: f64,
-) -> Sanity {
-    let model = &system.model;
-    let cartilage: Vec<usize> = model
-        .contacts
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.kind == crate::model::ContactKind::Tibiofemoral)
-        .map(|(i, _)| i)
-        .collect();
-    let (mut deepest, mut deepest_at) = (0.0, 0.0);
-    for r in rows {
-        for &i in &cartilage {
-            if r.evaluation.contact_depth_mm[i] > deepest {
-                deepest = r.evaluation.contact_depth_mm[i];
-                deepest_at = r.flexion_deg;
-            }
-        }
-    }
-    let structure = |r: &FlexionRow, name: &str| {
-        flexion::structure_forces(system, &r.evaluation)
-            .into_iter()
-            .find(|(n, _)| n == name)
-            .map_or(0.0, |(_, f)| f)
-    };
-    let internal: Vec<(f64, f64)> = rows
-        .iter()
-        .map(|r| (r.flexion_deg, r.coordinates.internal_rad.to_degrees()))
-        .collect();
-    let near = |deg: f64| {
-        rows.iter()
-            .min_by(|a, b| {
-                (a.flexion_deg - deg)
-                    .abs()
-                    .total_cmp(&(b.flexion_deg - deg).abs())
-            })
-            .expect("rows")
-    };
-    let first_90: Vec<&(f64, f64)> = internal.iter().filter(|(d, _)| *d <= 90.0).collect();
-    let rises = first_90.windows(2).filter(|w| w[1].1 > w[0].1).count();
-    let falls = first_90.windows(2).filter(|w| w[1].1 < w[0].1).count();
-    let acl: Vec<(f64, f64)> = rows
-        .iter()
-        .map(|r| (r.flexion_deg, structure(r, "ACL")))
-        .collect();
-    let (acl_peak_at, acl_peak) = acl
-        .iter()
-        .copied()
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .expect("rows");
-    let capsule: Vec<usize> = model
-        .fibres
-        .iter()
-        .enumerate()
-        .filter(|(_, f)| f.capsule)
-        .map(|(i, _)| i)
-        .collect();
-    let capsule_above = rows
-        .iter()
-        .filter(|r| r.flexion_deg > 31.0)
-        .flat_map(|r| capsule.iter().map(|&i| r.evaluation.fibre_tension_n[i]))
-        .fold(0.0, f64::max);
-    let last = rows.last().expect("rows");
-    let [start, at_90] =
-        [&rows[0], near(90.0)].map(|r| flexion::tibiofemoral_contact_points(system, r));
-    let anterior_change = |side: usize| Some(at_90[side]?[0] - start[side]?[0]);
-    Sanity {
-        max_cartilage_penetration_mm: deepest,
-        max_cartilage_penetration_at_deg: deepest_at,
-        internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
-            - rows[0].coordinates.internal_rad.to_degrees(),
-        internal_rotation_rises_0_90: rises >= falls,
-        acl_peak_at_deg: acl_peak_at,
-        acl_peak_n: acl_peak,
-        acl_end_n: acl.last().map_or(0.0, |a| a.1),
-        pcl_at_30_n: structure(near(30.0), "PCL"),
-        pcl_end_n: structure(last, "PCL"),
-        capsule_above_31_n: capsule_above,
-        medial_contact_anterior_change_0_90_mm: anterior_change(0),
-        lateral_contact_anterior_change_0_90_mm: anterior_change(1),
-        fibres_in_bone: through_bone::fibres_in_bone(
-            bone_depths,
-            system,
-            rows,
-            through_bone_tolerance_mm,
-        ),
-        fibre_in_bone_tolerance_mm: through_bone_tolerance_mm,
-        flexion_axes: flexion_axes(system, rows),
-    }
-}
-
-/// [`Sanity::flexion_axes`]: 0–90° (when the run gets there), then 0–30°, 30–60°, … and the
-/// last interval to the last row.
-fn flexion_axes(system: &System, rows: &[FlexionRow]) -> Vec<flexion::FlexionAxis> {
-    let row_at = |deg: f64| rows.iter().find(|r| (r.flexion_deg - deg).abs() < 1e-9);
-    let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
-        return vec![];
-    };
-    let mut ends: Vec<&FlexionRow> = std::iter::successors(Some(first.flexion_deg), |d| {
-        Some(d + 30.0).filter(|next| *next < last.flexion_deg)
-    })
-    .filter_map(row_at)
-    .collect();
-    ends.push(last);
-    let whole = row_at(first.flexion_deg + 90.0).map(|at_90| (first, at_90));
-    whole
-        .into_iter()
-        .chain(ends.windows(2).map(|w| (w[0], w[1])))
-        .filter_map(|(a, b)| flexion::flexion_axis(system, a, b))
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
-    use super::{stop_hint, STRAIN_PANELS};
+    use super::{checks_summary, stop_hint, STRAIN_PANELS};
     use crate::model::ligaments::FIBRES;
     use crate::simulate::options::{Method, SimulateOptions};
 
@@ -1215,6 +1085,25 @@ mod tests {
             ..options
         };
         assert_eq!(stop_hint(&dynamic), "");
+    }
+
+    #[test]
+    fn the_terminal_names_each_check_not_met() {
+        let check = |name: &str, met: bool| crate::simulate::sanity::Check {
+            check: name.into(),
+            expected: "rises".into(),
+            measured: "-10.5°".into(),
+            met,
+        };
+        assert_eq!(
+            checks_summary(&[check("PCL force", true)]),
+            "physiological checks: 1 of 1 met (sanity.json)"
+        );
+        assert_eq!(
+            checks_summary(&[check("PCL force", true), check("rotation", false)]),
+            "physiological checks: 1 of 2 met (sanity.json); not met:\n  rotation: -10.5° \
+             (expected rises)"
+        );
     }
 
     #[test]

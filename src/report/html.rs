@@ -206,11 +206,34 @@ pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#
         let _ = writeln!(w, "</table>");
     }
     if let Some(sanity) = run.sanity.as_ref().and_then(Value::as_object) {
+        let checks = sanity.get("checks").and_then(Value::as_array);
+        if let Some(checks) = checks {
+            let met = checks.iter().filter(|c| c["met"] == true).count();
+            let _ = writeln!(
+                w,
+                "<h2>Physiological checks</h2><p>{met} of {} met.</p><table><tr><th>check</th>\
+                 <th>expected</th><th>measured</th><th>met</th></tr>",
+                checks.len()
+            );
+            for c in checks {
+                let met = c["met"] == true;
+                let _ = writeln!(
+                    w,
+                    "<tr><td>{}</td><td>{}</td><td>{}</td><td{}>{}</td></tr>",
+                    escape(c["check"].as_str().unwrap_or_default()),
+                    escape(c["expected"].as_str().unwrap_or_default()),
+                    escape(c["measured"].as_str().unwrap_or_default()),
+                    if met { "" } else { " class=\"warn\"" },
+                    if met { "yes" } else { "no" }
+                );
+            }
+            let _ = writeln!(w, "</table>");
+        }
         let _ = writeln!(
             w,
             "<h2>Physiological checks (measured)</h2><table><tr><th>check</th><th>value</th></tr>"
         );
-        for (k, v) in sanity {
+        for (k, v) in sanity.iter().filter(|(k, _)| k.as_str() != "checks") {
             let cell = match v.as_array() {
                 Some(rows) => table_of(rows),
                 None => number(v, 3),
@@ -255,6 +278,10 @@ mod tests {
             model: None,
             calibration: None,
             sanity: Some(serde_json::json!({
+                "checks": [
+                    {"check": "PCL force", "expected": "higher", "measured": "75 N", "met": true},
+                    {"check": "ACL force", "expected": "< 30°", "measured": "130°", "met": false},
+                ],
                 "fibres_in_bone": [{"fibre": "PCL_4", "depth_mm": 3.9293}],
                 "nothing_found": [],
             })),
@@ -263,6 +290,13 @@ mod tests {
             pictures: vec!["plots/kinematics.png".into()],
         });
         assert!(page.contains("&lt;knee&gt;"));
+        assert!(page.contains("<p>1 of 2 met.</p>"));
+        assert!(page.contains("<td>&lt; 30°</td><td>130°</td><td class=\"warn\">no</td>"));
+        assert!(page.contains("<td>75 N</td><td>yes</td>"));
+        assert!(
+            !page.contains("<td>checks</td>"),
+            "the checks have their own table"
+        );
         assert!(page.contains("none"), "an empty list of findings");
         assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
         assert!(page.contains("<td>3.93</td>"));

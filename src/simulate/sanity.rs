@@ -1,0 +1,494 @@
+//! The physiological checks of a passive-flexion run (issue "The solver", SPEC section 7),
+//! measured on its rows and judged: the knee stays intact (cartilage penetration ≤ 1.5 mm, no
+//! fibre through bone), the tibia rotates internally over the first 90° (the screw-home
+//! coupling of natural knees), the ACL is tightest near extension and the PCL in deep
+//! flexion, the posterior capsule is off above 30°, and the calibration met its targets
+//! within ±0.05 N. A check not met is a finding about the model, not an error: the run's
+//! outputs stand, and the checks say where the knee differs from a natural one.
+
+use serde::Serialize;
+
+use crate::simulate::calibration::Calibration;
+use crate::simulate::flexion::{self, FlexionRow};
+use crate::simulate::system::System;
+use crate::simulate::through_bone::{self, BoneDepths, FibreInBone};
+
+/// Largest calibration error a met target may have (N), the issue's ±0.05 N.
+pub const CALIBRATION_TOLERANCE_N: f64 = 0.05;
+
+/// Deepest cartilage–cartilage penetration an intact knee may show (mm).
+pub const CARTILAGE_PENETRATION_LIMIT_MM: f64 = 1.5;
+
+/// How far from extension the ACL force may peak and still count as "near extension" (deg).
+pub const ACL_PEAK_WITHIN_DEG: f64 = 30.0;
+
+/// One physiological check of a run: what is checked, what a natural knee (or the protocol)
+/// expects, what the run measured, and whether that meets the expectation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Check {
+    pub check: String,
+    pub expected: String,
+    pub measured: String,
+    pub met: bool,
+}
+
+/// The angles a run spans and how its internal rotation went over the first 90°, for the
+/// checks' wording.
+struct Span {
+    first_deg: f64,
+    at_90_deg: f64,
+    last_deg: f64,
+    /// Of the `internal_steps` output steps over the first 90°, how many rotated internally.
+    internal_rises: usize,
+    internal_steps: usize,
+}
+
+fn check(check: &str, expected: String, measured: String, met: bool) -> Check {
+    Check {
+        check: check.into(),
+        expected,
+        measured,
+        met,
+    }
+}
+
+/// The issue's checks, judged on the measured `sanity`.
+fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check> {
+    let s = sanity;
+    let beyond: Vec<&FibreInBone> = s
+        .fibres_in_bone
+        .iter()
+        .filter(|f| f.beyond_tolerance_from_deg.is_some())
+        .collect();
+    let through_bone = match beyond.first() {
+        None => "none".to_string(),
+        Some(deepest) => format!(
+            "{} fibre{}, the deepest {} {:.2} mm in the {} at {:.0}°",
+            beyond.len(),
+            if beyond.len() == 1 { "" } else { "s" },
+            deepest.fibre,
+            deepest.depth_mm,
+            deepest.bone,
+            deepest.at_deg
+        ),
+    };
+    let missed: Vec<&str> = calibration
+        .groups
+        .iter()
+        .filter(|g| (g.achieved_n - g.target_n).abs() > CALIBRATION_TOLERANCE_N)
+        .map(|g| g.group.as_str())
+        .collect();
+    let calibrated = if missed.is_empty() {
+        format!(
+            "largest error {:.4} N over {} groups",
+            calibration.largest_error_n,
+            calibration.groups.len()
+        )
+    } else {
+        format!(
+            "largest error {:.3} N; missed: {}",
+            calibration.largest_error_n,
+            missed.join(", ")
+        )
+    };
+    let (first, at_90, last) = (span.first_deg, span.at_90_deg, span.last_deg);
+    vec![
+        check(
+            "cartilage penetration",
+            format!("at most {CARTILAGE_PENETRATION_LIMIT_MM} mm"),
+            format!(
+                "{:.2} mm at {:.0}°",
+                s.max_cartilage_penetration_mm, s.max_cartilage_penetration_at_deg
+            ),
+            s.max_cartilage_penetration_mm <= CARTILAGE_PENETRATION_LIMIT_MM,
+        ),
+        check(
+            "fibres through bone",
+            format!(
+                "no fibre deeper in bone than {} mm",
+                s.fibre_in_bone_tolerance_mm
+            ),
+            through_bone,
+            beyond.is_empty(),
+        ),
+        check(
+            "tibial internal rotation with flexion",
+            format!(
+                "rises from {first:.0}° to {at_90:.0}° (screw-home), in at least as many output steps as it falls"
+            ),
+            format!(
+                "{:+.1}° ({}), rising in {} of {} steps",
+                s.internal_rotation_change_0_90_deg,
+                if s.internal_rotation_change_0_90_deg > 0.0 {
+                    "internal"
+                } else {
+                    "external"
+                },
+                span.internal_rises,
+                span.internal_steps
+            ),
+            s.internal_rotation_rises_0_90 && s.internal_rotation_change_0_90_deg > 0.0,
+        ),
+        check(
+            "ACL force",
+            format!(
+                "highest within {ACL_PEAK_WITHIN_DEG:.0}° of extension, then falling"
+            ),
+            format!(
+                "peak {:.1} N at {:.0}°, {:.1} N at {last:.0}°",
+                s.acl_peak_n, s.acl_peak_at_deg, s.acl_end_n
+            ),
+            s.acl_peak_at_deg <= first + ACL_PEAK_WITHIN_DEG && s.acl_end_n < s.acl_peak_n,
+        ),
+        check(
+            "PCL force",
+            format!("higher at {last:.0}° than at 30°"),
+            format!("{:.1} N at 30°, {:.1} N at {last:.0}°", s.pcl_at_30_n, s.pcl_end_n),
+            s.pcl_end_n > s.pcl_at_30_n,
+        ),
+        check(
+            "posterior capsule (MPC, LPC) above 30°",
+            "no force above 31° (switched off at 30°)".into(),
+            format!("largest fibre force {:.3} N", s.capsule_above_31_n),
+            s.capsule_above_31_n == 0.0,
+        ),
+        check(
+            "slack-length calibration",
+            format!("every target within ±{CALIBRATION_TOLERANCE_N} N"),
+            calibrated,
+            missed.is_empty(),
+        ),
+    ]
+}
+
+/// The physiological checks of a run (SPEC section 7; issue "The solver"), measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct Sanity {
+    /// Each check judged: what a natural knee does and whether this run did ([`Check`]).
+    pub checks: Vec<Check>,
+    /// Deepest cartilage–cartilage penetration over the run (mm); the limit is 1.5.
+    pub max_cartilage_penetration_mm: f64,
+    pub max_cartilage_penetration_at_deg: f64,
+    /// Tibial internal rotation at 90° of femur rotation minus that at extension (deg), and
+    /// whether it rises over the first 90° (at least as often as it falls, by 1° windows).
+    pub internal_rotation_change_0_90_deg: f64,
+    pub internal_rotation_rises_0_90: bool,
+    /// Where the ACL force peaks (deg) and its value there and at the end (N).
+    pub acl_peak_at_deg: f64,
+    pub acl_peak_n: f64,
+    pub acl_end_n: f64,
+    /// PCL force at 30° and at the end (N).
+    pub pcl_at_30_n: f64,
+    pub pcl_end_n: f64,
+    /// Largest MPC or LPC fibre force above 31° (N).
+    pub capsule_above_31_n: f64,
+    /// How far the medial and the lateral tibiofemoral centre of pressure moved anteriorly on
+    /// the tibia from extension to 90° (mm, TibCS; negative: the femur rolled back); `None`
+    /// when that plateau carries no force at either angle. Internal rotation with flexion
+    /// needs the lateral one to roll back farther.
+    pub medial_contact_anterior_change_0_90_mm: Option<f64>,
+    pub lateral_contact_anterior_change_0_90_mm: Option<f64>,
+    /// Every fibre whose straight line enters bone at some output angle, the deepest first:
+    /// how deep, where, and from which angle it is deeper than `fibre_in_bone_tolerance_mm`
+    /// (`[model] through_bone_tolerance_mm`, the model's limit at extension).
+    pub fibres_in_bone: Vec<FibreInBone>,
+    pub fibre_in_bone_tolerance_mm: f64,
+    /// The line the femur turned about on the tibia ([`flexion::FlexionAxis`]) from extension
+    /// to 90° of femur rotation, then over every 30° to the last angle: how far the knee's own
+    /// flexion axis lies from FemCS Y, against which the rotations above are read.
+    pub flexion_axes: Vec<flexion::FlexionAxis>,
+}
+
+/// Measure the sanity checks on `rows`, with the fibres' `bone_depths` there and the
+/// model's `through_bone_tolerance_mm` ([`through_bone::fibres_in_bone`]), and judge them
+/// with the `calibration` the sweep started from.
+pub fn measure(
+    system: &System,
+    rows: &[FlexionRow],
+    bone_depths: &BoneDepths,
+    through_bone_tolerance_mm: f64,
+    calibration: &Calibration,
+) -> Sanity {
+    let model = &system.model;
+    let cartilage: Vec<usize> = model
+        .contacts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.kind == crate::model::ContactKind::Tibiofemoral)
+        .map(|(i, _)| i)
+        .collect();
+    let (mut deepest, mut deepest_at) = (0.0, 0.0);
+    for r in rows {
+        for &i in &cartilage {
+            if r.evaluation.contact_depth_mm[i] > deepest {
+                deepest = r.evaluation.contact_depth_mm[i];
+                deepest_at = r.flexion_deg;
+            }
+        }
+    }
+    let structure = |r: &FlexionRow, name: &str| {
+        flexion::structure_forces(system, &r.evaluation)
+            .into_iter()
+            .find(|(n, _)| n == name)
+            .map_or(0.0, |(_, f)| f)
+    };
+    let internal: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.flexion_deg, r.coordinates.internal_rad.to_degrees()))
+        .collect();
+    let near = |deg: f64| {
+        rows.iter()
+            .min_by(|a, b| {
+                (a.flexion_deg - deg)
+                    .abs()
+                    .total_cmp(&(b.flexion_deg - deg).abs())
+            })
+            .expect("rows")
+    };
+    let first_90: Vec<&(f64, f64)> = internal.iter().filter(|(d, _)| *d <= 90.0).collect();
+    let rises = first_90.windows(2).filter(|w| w[1].1 > w[0].1).count();
+    let falls = first_90.windows(2).filter(|w| w[1].1 < w[0].1).count();
+    let acl: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.flexion_deg, structure(r, "ACL")))
+        .collect();
+    let (acl_peak_at, acl_peak) = acl
+        .iter()
+        .copied()
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("rows");
+    let capsule: Vec<usize> = model
+        .fibres
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.capsule)
+        .map(|(i, _)| i)
+        .collect();
+    let capsule_above = rows
+        .iter()
+        .filter(|r| r.flexion_deg > 31.0)
+        .flat_map(|r| capsule.iter().map(|&i| r.evaluation.fibre_tension_n[i]))
+        .fold(0.0, f64::max);
+    let last = rows.last().expect("rows");
+    let [start, at_90] =
+        [&rows[0], near(90.0)].map(|r| flexion::tibiofemoral_contact_points(system, r));
+    let anterior_change = |side: usize| Some(at_90[side]?[0] - start[side]?[0]);
+    let mut sanity = Sanity {
+        checks: vec![],
+        max_cartilage_penetration_mm: deepest,
+        max_cartilage_penetration_at_deg: deepest_at,
+        internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
+            - rows[0].coordinates.internal_rad.to_degrees(),
+        internal_rotation_rises_0_90: rises >= falls,
+        acl_peak_at_deg: acl_peak_at,
+        acl_peak_n: acl_peak,
+        acl_end_n: acl.last().map_or(0.0, |a| a.1),
+        pcl_at_30_n: structure(near(30.0), "PCL"),
+        pcl_end_n: structure(last, "PCL"),
+        capsule_above_31_n: capsule_above,
+        medial_contact_anterior_change_0_90_mm: anterior_change(0),
+        lateral_contact_anterior_change_0_90_mm: anterior_change(1),
+        fibres_in_bone: through_bone::fibres_in_bone(
+            bone_depths,
+            system,
+            rows,
+            through_bone_tolerance_mm,
+        ),
+        fibre_in_bone_tolerance_mm: through_bone_tolerance_mm,
+        flexion_axes: flexion_axes(system, rows),
+    };
+    let ends = Span {
+        first_deg: rows[0].flexion_deg,
+        at_90_deg: near(90.0).flexion_deg,
+        last_deg: last.flexion_deg,
+        internal_rises: rises,
+        internal_steps: first_90.len().saturating_sub(1),
+    };
+    sanity.checks = checks(&sanity, &ends, calibration);
+    sanity
+}
+
+/// [`Sanity::flexion_axes`]: 0–90° (when the run gets there), then 0–30°, 30–60°, … and the
+/// last interval to the last row.
+fn flexion_axes(system: &System, rows: &[FlexionRow]) -> Vec<flexion::FlexionAxis> {
+    let row_at = |deg: f64| rows.iter().find(|r| (r.flexion_deg - deg).abs() < 1e-9);
+    let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
+        return vec![];
+    };
+    let mut ends: Vec<&FlexionRow> = std::iter::successors(Some(first.flexion_deg), |d| {
+        Some(d + 30.0).filter(|next| *next < last.flexion_deg)
+    })
+    .filter_map(row_at)
+    .collect();
+    ends.push(last);
+    let whole = row_at(first.flexion_deg + 90.0).map(|at_90| (first, at_90));
+    whole
+        .into_iter()
+        .chain(ends.windows(2).map(|w| (w[0], w[1])))
+        .filter_map(|(a, b)| flexion::flexion_axis(system, a, b))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::calibration::GroupResult;
+
+    fn measured() -> Sanity {
+        Sanity {
+            checks: vec![],
+            max_cartilage_penetration_mm: 1.5,
+            max_cartilage_penetration_at_deg: 129.0,
+            internal_rotation_change_0_90_deg: 12.0,
+            internal_rotation_rises_0_90: true,
+            acl_peak_at_deg: 30.0,
+            acl_peak_n: 40.0,
+            acl_end_n: 5.0,
+            pcl_at_30_n: 20.0,
+            pcl_end_n: 60.0,
+            capsule_above_31_n: 0.0,
+            medial_contact_anterior_change_0_90_mm: None,
+            lateral_contact_anterior_change_0_90_mm: None,
+            fibres_in_bone: vec![],
+            fibre_in_bone_tolerance_mm: 0.5,
+            flexion_axes: vec![],
+        }
+    }
+
+    fn calibration(errors_n: &[f64]) -> Calibration {
+        Calibration {
+            groups: errors_n
+                .iter()
+                .enumerate()
+                .map(|(i, e)| GroupResult {
+                    group: format!("G{i}"),
+                    fibres: vec![],
+                    target_n: 10.0,
+                    achieved_n: 10.0 + e,
+                    percent: 0.0,
+                    met: true,
+                })
+                .collect(),
+            iterations: 1,
+            objective_n4: 0.0,
+            largest_error_n: errors_n.iter().fold(0.0, |m: f64, e| m.max(e.abs())),
+            converged: true,
+            slack_lengths_mm: vec![],
+            equilibrium: None,
+        }
+    }
+
+    const SPAN: Span = Span {
+        first_deg: 0.0,
+        at_90_deg: 90.0,
+        last_deg: 130.0,
+        internal_rises: 80,
+        internal_steps: 90,
+    };
+
+    fn met(sanity: &Sanity, errors_n: &[f64]) -> Vec<bool> {
+        checks(sanity, &SPAN, &calibration(errors_n))
+            .iter()
+            .map(|c| c.met)
+            .collect()
+    }
+
+    /// A natural knee meets every check, at (or, for the calibration, just within) each limit;
+    /// just past a limit, that check alone is not met.
+    #[test]
+    fn each_check_fails_just_past_its_limit() {
+        let natural = measured();
+        assert_eq!(met(&natural, &[0.0499, -0.0499]), vec![true; 7]);
+        let past: [(usize, Sanity); 6] = [
+            (
+                0,
+                Sanity {
+                    max_cartilage_penetration_mm: 1.51,
+                    ..measured()
+                },
+            ),
+            (
+                1,
+                Sanity {
+                    fibres_in_bone: vec![FibreInBone {
+                        fibre: "PCL_4".into(),
+                        bone: "femur".into(),
+                        depth_mm: 0.6,
+                        at_deg: 116.0,
+                        beyond_tolerance_from_deg: Some(110.0),
+                    }],
+                    ..measured()
+                },
+            ),
+            (
+                2,
+                Sanity {
+                    internal_rotation_change_0_90_deg: -0.1,
+                    ..measured()
+                },
+            ),
+            (
+                3,
+                Sanity {
+                    acl_peak_at_deg: 31.0,
+                    ..measured()
+                },
+            ),
+            (
+                4,
+                Sanity {
+                    pcl_end_n: 20.0,
+                    ..measured()
+                },
+            ),
+            (
+                5,
+                Sanity {
+                    capsule_above_31_n: 1e-6,
+                    ..measured()
+                },
+            ),
+        ];
+        for (failing, sanity) in past {
+            let expected: Vec<bool> = (0..7).map(|i| i != failing).collect();
+            assert_eq!(met(&sanity, &[0.0]), expected, "check {failing}");
+        }
+        let missed = checks(&natural, &SPAN, &calibration(&[0.01, 0.051]));
+        assert!(!missed[6].met);
+        assert!(
+            missed[6].measured.contains("missed: G1"),
+            "{}",
+            missed[6].measured
+        );
+    }
+
+    /// A fibre that enters bone but never deeper than the tolerance is reported in
+    /// `fibres_in_bone` and does not fail the check; the wording names the deepest one.
+    #[test]
+    fn fibres_within_the_tolerance_pass_and_the_deepest_is_named() {
+        let fibre = |name: &str, depth_mm: f64, beyond: Option<f64>| FibreInBone {
+            fibre: name.into(),
+            bone: "femur".into(),
+            depth_mm,
+            at_deg: 116.0,
+            beyond_tolerance_from_deg: beyond,
+        };
+        let shallow = Sanity {
+            fibres_in_bone: vec![fibre("LCL", 0.4, None)],
+            ..measured()
+        };
+        assert!(met(&shallow, &[0.0])[1]);
+        let deep = Sanity {
+            fibres_in_bone: vec![
+                fibre("PCL_4", 3.9, Some(41.0)),
+                fibre("PCL_2", 3.3, Some(49.0)),
+            ],
+            ..measured()
+        };
+        let c = &checks(&deep, &SPAN, &calibration(&[0.0]))[1];
+        assert_eq!(
+            c.measured,
+            "2 fibres, the deepest PCL_4 3.90 mm in the femur at 116°"
+        );
+    }
+}
