@@ -1084,30 +1084,120 @@ fn golden_difference(file: &str, got: &str, golden: &str) -> Option<(String, usi
     worst.map(|(_, w)| w)
 }
 
+/// What the stages before the simulation made of a run, in `stages.json` beside the golden
+/// CSVs, so that a change shows at the stage it was made in: each mesh's size, volume and
+/// area (`mesh_report.json`), the two frames (`frames.json`), the cartilage split and the
+/// meniscus wedges (`cuts.json`), and the model's bodies, fibres and contact pairs.
+fn stage_summary(out: &std::path::Path) -> serde_json::Value {
+    let read = |file: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(file)).unwrap()).unwrap()
+    };
+    let (meshes, frames, cuts, model) = (
+        read("mesh_report.json"),
+        read("frames.json"),
+        read("cuts.json"),
+        read("model.json"),
+    );
+    let pick = |from: &serde_json::Value, keys: &[&str]| -> serde_json::Value {
+        keys.iter()
+            .map(|k| (k.to_string(), from[*k].clone()))
+            .collect()
+    };
+    let tissues: serde_json::Map<String, serde_json::Value> = meshes["tissues"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(tissue, t)| {
+            let kept = pick(t, &["triangles", "vertices", "volume_mm3", "area_mm2"]);
+            (tissue.clone(), kept)
+        })
+        .collect();
+    let menisci: serde_json::Map<String, serde_json::Value> = cuts["menisci"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(m, c)| (m.clone(), pick(c, &["count", "span_deg", "radius_mm"])))
+        .collect();
+    let count = |key: &str| model[key].as_array().unwrap().len();
+    serde_json::json!({
+        "meshes": tissues,
+        "frames": pick(&frames, &["femur_from_scanner", "tibia_from_scanner"]),
+        "cartilage_split": pick(
+            &cuts["splits"]["femoral_cartilage"],
+            &["point_mm", "medial_volume_mm3", "lateral_volume_mm3"],
+        ),
+        "menisci": menisci,
+        "model": {
+            "bodies": count("bodies"),
+            "fibres": count("fibres"),
+            "contacts": count("contacts"),
+        },
+    })
+}
+
+/// The first place `got` differs from `golden` beyond 1e-6 + 1e-9 × |golden| (integers and
+/// keys exactly), as its path and both values.
+fn json_difference(
+    path: &str,
+    got: &serde_json::Value,
+    golden: &serde_json::Value,
+) -> Option<String> {
+    use serde_json::Value;
+    match (got, golden) {
+        (Value::Object(a), Value::Object(b)) => {
+            if a.keys().ne(b.keys()) {
+                return Some(format!(
+                    "{path}: keys {:?}, golden {:?}",
+                    a.keys(),
+                    b.keys()
+                ));
+            }
+            a.iter()
+                .find_map(|(k, v)| json_difference(&format!("{path}.{k}"), v, &b[k]))
+        }
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => a
+            .iter()
+            .zip(b)
+            .enumerate()
+            .find_map(|(i, (x, y))| json_difference(&format!("{path}[{i}]"), x, y)),
+        (Value::Number(a), Value::Number(b)) if a.is_f64() || b.is_f64() => {
+            let (x, y) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+            ((x - y).abs() > 1e-6 + 1e-9 * y.abs()).then(|| format!("{path}: {x}, golden {y}"))
+        }
+        (a, b) => (a != b).then(|| format!("{path}: {a}, golden {b}")),
+    }
+}
+
 /// A run's outputs in `out` against `fixtures/golden/<name>/`, or, with `KNEEPREP_BLESS=1`,
 /// copied there.
 fn holds_to_its_golden_outputs(out: &std::path::Path, name: &str) {
     let golden_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("fixtures/golden")
         .join(name);
+    let stages = stage_summary(out);
     if std::env::var("KNEEPREP_BLESS").as_deref() == Ok("1") {
         std::fs::create_dir_all(&golden_dir).unwrap();
         for file in GOLDEN_FILES {
             std::fs::copy(out.join(file), golden_dir.join(file)).unwrap();
         }
+        let text = serde_json::to_string_pretty(&stages).unwrap() + "\n";
+        std::fs::write(golden_dir.join("stages.json"), text).unwrap();
         eprintln!("blessed: {}", golden_dir.display());
         return;
     }
-    let failures: Vec<String> = GOLDEN_FILES
-        .iter()
-        .filter_map(|file| {
+    let golden_stages: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(golden_dir.join("stages.json")).unwrap())
+            .unwrap();
+    let failures: Vec<String> = json_difference("stages.json", &stages, &golden_stages)
+        .into_iter()
+        .chain(GOLDEN_FILES.iter().filter_map(|file| {
             let got = std::fs::read_to_string(out.join(file)).unwrap();
             let golden = std::fs::read_to_string(golden_dir.join(file))
                 .unwrap_or_else(|e| panic!("{}: {e}", golden_dir.join(file).display()));
             golden_difference(file, &got, &golden).map(|(column, row, v, e)| {
                 format!("{file}: {column} at data row {row} is {v}, golden {e}")
             })
-        })
+        }))
         .collect();
     assert!(
         failures.is_empty(),
@@ -1148,6 +1238,18 @@ fn a_golden_comparison_fails_on_a_moved_value_and_a_new_column() {
         forces
     )
     .is_some());
+    let stages =
+        serde_json::json!({"meshes": {"femur": {"triangles": 104200, "volume_mm3": 109000.0}}});
+    assert!(json_difference("s", &stages, &stages).is_none());
+    let mut moved = stages.clone();
+    moved["meshes"]["femur"]["volume_mm3"] = serde_json::json!(109000.001);
+    assert_eq!(
+        json_difference("s", &moved, &stages).as_deref(),
+        Some("s.meshes.femur.volume_mm3: 109000.001, golden 109000")
+    );
+    moved = stages.clone();
+    moved["meshes"]["femur"]["triangles"] = serde_json::json!(104201);
+    assert!(json_difference("s", &moved, &stages).is_some());
     let renamed = golden.replace("anterior_mm", "posterior_mm");
     let header = std::panic::catch_unwind(|| golden_difference("kinematics.csv", &renamed, golden));
     assert!(header.is_err(), "a changed header must fail");
