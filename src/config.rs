@@ -234,6 +234,35 @@ impl Pipeline {
         Ok(())
     }
 
+    /// Every input file the pipeline names, with its role (`labels`, `mask:<tissue>`,
+    /// `landmarks` unless `"auto"`, `insertions`), in that order.
+    pub fn input_files(&self) -> Vec<(String, PathBuf)> {
+        let input = &self.input;
+        let labels = input
+            .labels
+            .iter()
+            .map(|p| ("labels".to_string(), p.clone()));
+        let masks = input
+            .masks
+            .iter()
+            .flatten()
+            .map(|(t, p)| (format!("mask:{}", t.name()), p.clone()));
+        let landmarks = input
+            .landmarks
+            .iter()
+            .filter(|p| p.as_path() != Path::new("auto"))
+            .map(|p| ("landmarks".to_string(), p.clone()));
+        let insertions = input
+            .insertions
+            .iter()
+            .map(|p| ("insertions".to_string(), p.clone()));
+        labels
+            .chain(masks)
+            .chain(landmarks)
+            .chain(insertions)
+            .collect()
+    }
+
     /// Where the segmentation comes from, checked for consistency.
     pub fn segmentation_source(&self) -> Result<SegmentationSource, String> {
         let input = &self.input;

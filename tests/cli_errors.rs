@@ -188,6 +188,17 @@ fn good_input_writes_everything_atomically_and_quiet_is_quiet() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("mesh_report.json")).unwrap())
             .unwrap();
+    // The input as read: its size and the SHA-256 of its bytes (io::digest checks the
+    // digest itself on the standard's examples).
+    let labels = std::fs::read(dir.join("good.nii.gz")).unwrap();
+    let input = &report["inputs"][0];
+    assert_eq!(input["role"], "labels");
+    assert_eq!(input["bytes"], labels.len());
+    assert_eq!(
+        input["sha256"].as_str().unwrap(),
+        kneeprep::io::digest::sha256(&labels[..]).unwrap().1
+    );
+    assert_eq!(report["inputs"].as_array().unwrap().len(), 1);
     let femur = &report["tissues"]["femur"];
     assert_eq!(femur["label"], 1);
     assert_eq!(femur["voxels"], 216);

@@ -3,7 +3,7 @@
 //! Writes under the output directory:
 //! - `meshes/raw/<tissue>.stl`: the wrapped isosurface, scanner frame, mm;
 //! - `meshes/<tissue>.stl`: the smoothed mesh (stage 2), scanner frame, mm;
-//! - `mesh_report.json`: per tissue, what was measured;
+//! - `mesh_report.json`: the input files (size, SHA-256) and per tissue, what was measured;
 //! - `qc/<tissue>_slices.png`: three slices of the mask with the smoothed surface over them;
 //! - `resolved.toml`: the pipeline as it ran, every default filled in.
 //!
@@ -53,6 +53,8 @@ struct TissueEntry<'a> {
 struct Report<'a> {
     kneeprep_version: &'static str,
     specimen: &'a crate::config::Specimen,
+    /// Every input file the pipeline names, with its size and SHA-256 as this run read it.
+    inputs: Vec<io::digest::InputFile>,
     warnings: &'a [String],
     tissues: BTreeMap<&'static str, TissueEntry<'a>>,
     /// Wall-clock seconds per step of this stage.
@@ -68,6 +70,11 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             message,
         })?;
     let mut timings = BTreeMap::new();
+    let inputs = pipeline
+        .input_files()
+        .iter()
+        .map(|(role, path)| io::digest::describe(role, path))
+        .collect();
     let clock = std::time::Instant::now();
     let (segmentation, mut warnings) = io::segmentation::load(&source)?;
     timings.insert("read_segmentation", clock.elapsed().as_secs_f64());
@@ -134,6 +141,7 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
     let report = Report {
         kneeprep_version: env!("CARGO_PKG_VERSION"),
         specimen: &pipeline.specimen,
+        inputs,
         warnings: &warnings,
         tissues: surfaces
             .iter()

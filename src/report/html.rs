@@ -112,6 +112,34 @@ pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#
         let _ = writeln!(w, "</table>");
     }
 
+    if let Some(inputs) = run
+        .mesh_report
+        .as_ref()
+        .and_then(|m| m["inputs"].as_array())
+    {
+        let _ = writeln!(
+            w,
+            "<h2>Inputs</h2><table><tr><th>role</th><th>file</th><th>bytes</th><th>SHA-256</th></tr>"
+        );
+        for i in inputs {
+            let digest = match i["sha256"].as_str() {
+                Some(hex) => format!("<code>{}</code>", escape(hex)),
+                None => format!(
+                    "<span class=\"warn\">unreadable: {}</span>",
+                    escape(i["unreadable"].as_str().unwrap_or_default())
+                ),
+            };
+            let _ = writeln!(
+                w,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{digest}</td></tr>",
+                escape(i["role"].as_str().unwrap_or_default()),
+                escape(i["path"].as_str().unwrap_or_default()),
+                i["bytes"].as_u64().map_or(String::new(), |b| b.to_string()),
+            );
+        }
+        let _ = writeln!(w, "</table>");
+    }
+
     if let Some(tissues) = run
         .mesh_report
         .as_ref()
@@ -271,7 +299,12 @@ mod tests {
     fn escapes_and_links() {
         let page = page(&RunFiles {
             resolved_toml: Some("name = \"<knee>\"".into()),
-            mesh_report: None,
+            mesh_report: Some(serde_json::json!({
+                "inputs": [
+                    {"role": "labels", "path": "/knee/labels.nii.gz", "bytes": 42, "sha256": "ab12"},
+                    {"role": "insertions", "path": "/knee/ins.csv", "unreadable": "No such file"},
+                ],
+            })),
             frames: Some(
                 serde_json::json!({"warnings": ["the frames read 30.8° of hyperextension"]}),
             ),
@@ -290,6 +323,10 @@ mod tests {
             pictures: vec!["plots/kinematics.png".into()],
         });
         assert!(page.contains("&lt;knee&gt;"));
+        assert!(page.contains(
+            "<tr><td>labels</td><td>/knee/labels.nii.gz</td><td>42</td><td><code>ab12</code></td></tr>"
+        ));
+        assert!(page.contains("<span class=\"warn\">unreadable: No such file</span>"));
         assert!(page.contains("<p>1 of 2 met.</p>"));
         assert!(page.contains("<td>&lt; 30°</td><td>130°</td><td class=\"warn\">no</td>"));
         assert!(page.contains("<td>75 N</td><td>yes</td>"));
