@@ -247,6 +247,10 @@ fn same_input_same_bytes_whatever_the_thread_count() {
             serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_report.json")).unwrap())
                 .unwrap();
         v.as_object_mut().unwrap().remove("timings_s");
+        // The two specimens lie in directories of their own: same bytes, other paths.
+        for input in v["inputs"].as_array_mut().unwrap() {
+            input.as_object_mut().unwrap().remove("path").unwrap();
+        }
         v
     };
     assert_eq!(report(&outputs[0]), report(&outputs[1]));
