@@ -80,7 +80,8 @@ pub fn page(run: &RunFiles) -> String {
 <style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}}\
 table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\
 th{{background:#f3f3f3}}td:first-child,th:first-child{{text-align:left}}img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}}\
-pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#a40}}</style></head><body>\n\
+pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#a40}}\
+table.text td,table.text th{{text-align:left}}</style></head><body>\n\
 <h1>kneeprep run — {0}</h1>\n<p>kneeprep {1}</p>\n",
         escape(&specimen),
         env!("CARGO_PKG_VERSION")
@@ -119,7 +120,8 @@ pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#
     {
         let _ = writeln!(
             w,
-            "<h2>Inputs</h2><table><tr><th>role</th><th>file</th><th>bytes</th><th>SHA-256</th></tr>"
+            "<h2>Inputs</h2><table class=\"text\"><tr><th>role</th><th>file</th><th>bytes</th>\
+             <th>SHA-256</th></tr>"
         );
         for i in inputs {
             let digest = match i["sha256"].as_str() {
@@ -239,8 +241,8 @@ pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:12px}}.warn{{color:#
             let met = checks.iter().filter(|c| c["met"] == true).count();
             let _ = writeln!(
                 w,
-                "<h2>Physiological checks</h2><p>{met} of {} met.</p><table><tr><th>check</th>\
-                 <th>expected</th><th>measured</th><th>met</th></tr>",
+                "<h2>Physiological checks</h2><p>{met} of {} met.</p><table class=\"text\">\
+                 <tr><th>check</th><th>expected</th><th>measured</th><th>met</th></tr>",
                 checks.len()
             );
             for c in checks {

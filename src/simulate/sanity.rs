@@ -134,10 +134,14 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             format!(
                 "highest within {ACL_PEAK_WITHIN_DEG:.0}° of extension, then falling"
             ),
-            format!(
-                "peak {:.1} N at {:.0}°, {:.1} N at {last:.0}°",
-                s.acl_peak_n, s.acl_peak_at_deg, s.acl_end_n
-            ),
+            if s.acl_peak_at_deg == last {
+                format!("peak {:.1} N at {last:.0}°, the last angle", s.acl_peak_n)
+            } else {
+                format!(
+                    "peak {:.1} N at {:.0}°, {:.1} N at {last:.0}°",
+                    s.acl_peak_n, s.acl_peak_at_deg, s.acl_end_n
+                )
+            },
             s.acl_peak_at_deg <= first + ACL_PEAK_WITHIN_DEG && s.acl_end_n < s.acl_peak_n,
         ),
         check(
