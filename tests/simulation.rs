@@ -1453,10 +1453,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
         &ui,
     )
     .unwrap();
-    eprintln!(
-        "lenhart2015: model {model_s:.1} s, simulation {:.1} s",
-        started.elapsed().as_secs_f64()
-    );
+    let simulation_s = started.elapsed().as_secs_f64();
     assert!(sim.calibration.converged);
     // No meniscal pair is left over the limit; a tibiofemoral one may be, bearing the
     // compression (the lateral one carries 10.18 N), and the assessment says so.
@@ -1516,17 +1513,19 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     }
     assert!(!sim.rows[120].retried.is_empty());
     let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
-    eprintln!("lenhart2015: {evaluations} evaluations of the system over the sweep");
     assert!(evaluations < 1500, "{evaluations} evaluations");
-    eprintln!(
-        "{}",
-        std::fs::read_to_string(out.join("kinematics.csv")).unwrap()
-    );
-    eprintln!(
-        "{}",
-        std::fs::read_to_string(out.join("ligament_forces.csv")).unwrap()
-    );
-    eprintln!("{}", serde_json::to_string_pretty(&sim.sanity).unwrap());
+    // The issue asks for this knee's outputs in the test log, passing or not.
+    let file = |name: &str| std::fs::read_to_string(out.join(name)).unwrap();
+    common::to_test_log(&format!(
+        "\n== lenhart2015 passive flexion (tests/simulation.rs): model {model_s:.1} s, \
+         simulation {simulation_s:.1} s, {evaluations} evaluations of the system\n\
+         -- kinematics.csv\n{}-- ligament_forces.csv\n{}-- contact_forces.csv\n{}\
+         -- sanity.json\n{}\n== end of lenhart2015\n",
+        file("kinematics.csv"),
+        file("ligament_forces.csv"),
+        file("contact_forces.csv"),
+        serde_json::to_string_pretty(&sim.sanity).unwrap()
+    ));
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
     assert!(sim.sanity.checks[0].met && sim.sanity.checks[6].met);
     assert_eq!(sim.sanity.capsule_above_31_n, 0.0);

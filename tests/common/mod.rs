@@ -154,3 +154,12 @@ pub fn lenhart_trial_kinematics(
     ]);
     (code, stderr)
 }
+
+/// Write `text` to the test log even when the test passes: straight to the process's stderr,
+/// which libtest does not capture (it captures `print!` and `eprint!` alone).
+pub fn to_test_log(text: &str) {
+    use std::io::Write;
+    let mut stderr = std::io::stderr().lock();
+    let _ = stderr.write_all(text.as_bytes());
+    let _ = stderr.flush();
+}
