@@ -54,6 +54,18 @@ pub struct InputSection {
     pub insertions: Option<PathBuf>,
 }
 
+/// `landmarks = "auto"`: a keyword, not a file; every landmark is found on the femur.
+const AUTO_LANDMARKS: &str = "auto";
+
+impl InputSection {
+    /// The landmarks file, unless none is named or `landmarks = "auto"`.
+    pub fn landmarks_file(&self) -> Option<&Path> {
+        self.landmarks
+            .as_deref()
+            .filter(|p| *p != Path::new(AUTO_LANDMARKS))
+    }
+}
+
 /// `[frames]`: options of the coordinate systems.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -131,14 +143,12 @@ impl Pipeline {
         if let Some(masks) = pipeline.input.masks.as_mut() {
             masks.values_mut().for_each(resolve);
         }
-        // `landmarks = "auto"` is a keyword, not a file.
-        let auto = Path::new("auto");
         for p in [
             pipeline
                 .input
                 .landmarks
                 .as_mut()
-                .filter(|p| p.as_path() != auto),
+                .filter(|p| p.as_path() != Path::new(AUTO_LANDMARKS)),
             pipeline.input.insertions.as_mut(),
         ]
         .into_iter()
@@ -248,10 +258,8 @@ impl Pipeline {
             .flatten()
             .map(|(t, p)| (format!("mask:{}", t.name()), p.clone()));
         let landmarks = input
-            .landmarks
-            .iter()
-            .filter(|p| p.as_path() != Path::new("auto"))
-            .map(|p| ("landmarks".to_string(), p.clone()));
+            .landmarks_file()
+            .map(|p| ("landmarks".to_string(), p.to_path_buf()));
         let insertions = input
             .insertions
             .iter()

@@ -115,9 +115,9 @@ pub fn run(
     out_dir: &Path,
     ui: &Ui,
 ) -> Result<CoordsStage, Error> {
-    let given = match pipeline.input.landmarks.as_deref() {
-        Some(path) if path != Path::new("auto") => Some(io::points::read_landmarks(path)?),
-        _ => None,
+    let given = match pipeline.input.landmarks_file() {
+        Some(path) => Some(io::points::read_landmarks(path)?),
+        None => None,
     };
     let insertions = match &pipeline.input.insertions {
         Some(path) => {

@@ -236,8 +236,7 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
         let _ = writeln!(w, "</table>");
     }
     if let Some(sanity) = run.sanity.as_ref().and_then(Value::as_object) {
-        let checks = sanity.get("checks").and_then(Value::as_array);
-        if let Some(checks) = checks {
+        if let Some(checks) = sanity.get("checks").and_then(Value::as_array) {
             let met = checks.iter().filter(|c| c["met"] == true).count();
             let _ = writeln!(
                 w,
