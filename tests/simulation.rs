@@ -845,7 +845,8 @@ fn physiological_checks() {
         s.max_cartilage_penetration_at_deg
     );
     assert_eq!(
-        s.capsule_above_31_n, 0.0,
+        s.capsule_above_31_n,
+        Some(0.0),
         "MPC and LPC carry nothing above 30°"
     );
     // The demo phantom's findings, judged (the README says why three are not met): they
@@ -1258,7 +1259,15 @@ fn a_golden_comparison_fails_on_a_moved_value_and_a_new_column() {
 /// Rebuild the calibrated system of the run for the solver-level tests.
 fn calibrated_system() -> (System, kneeprep::simulate::system::Configuration) {
     let r = run();
-    let mut system = System::new(&r.stage.model, &r.stage.geometry).unwrap();
+    calibrated(&r.stage.model, &r.stage.geometry)
+}
+
+/// `model` assessed and calibrated, with the equilibrium the calibration ended in.
+fn calibrated(
+    model: &kneeprep::model::KneeModel,
+    geometry: &kneeprep::model::ModelGeometry,
+) -> (System, kneeprep::simulate::system::Configuration) {
+    let mut system = System::new(model, geometry).unwrap();
     let statics = statics::StaticsOptions::default();
     let a = assessment::assess(&mut system, &statics, 10.0).unwrap();
     let c = calibration::calibrate(
@@ -1293,6 +1302,101 @@ fn sweep_to(
         },
         &|_| {},
     )
+}
+
+/// The demo knee's model rebuilt from its coords stage with other `[model]` options.
+fn rebuilt(
+    options: &kneeprep::model::options::ModelOptions,
+) -> (kneeprep::model::KneeModel, kneeprep::model::ModelGeometry) {
+    let r = run();
+    let coords = &r.stage.coords;
+    let input = kneeprep::model::ModelInput {
+        specimen: &r.pipeline.specimen.name,
+        side: r.pipeline.specimen.side,
+        parts: &coords.femcs_parts,
+        menisci: &coords.cuts.menisci,
+        fibres: coords.fibres_femcs.as_deref().unwrap(),
+        femcs_from_tibcs: coords.femur.frame_from_scanner() * coords.tibia.scanner_from_frame(),
+        part_dir: "model",
+    };
+    kneeprep::model::build(&input, options).unwrap()
+}
+
+/// `[model] resected_structures = ["ACL"]`: the model leaves out the ACL's six fibres and
+/// its calibration group, the other nine groups still meet their targets, and under a 50 N
+/// anterior pull on the tibia — a drawer test — the ACL-deficient knee translates farther
+/// anteriorly than the intact one, at extension and at 30° (a Lachman test). Measured:
+/// 3.7 → 9.8 mm at extension, 9.8 → 13.5 mm at 30°. Resecting both parts of the sMCL takes
+/// its wrapping spheres and their springs out too.
+#[test]
+fn an_acl_deficient_knee_gives_way_to_an_anterior_drawer() {
+    use kneeprep::model::options::{LoadOptions, ModelOptions};
+    let r = run();
+    let drawer = ModelOptions {
+        loads: LoadOptions {
+            anterior_n: 50.0,
+            ..r.pipeline.model.loads.clone()
+        },
+        ..r.pipeline.model.clone()
+    };
+    let deficient = ModelOptions {
+        resected_structures: vec!["ACL".into()],
+        ..drawer.clone()
+    };
+    let anterior_at = |options: &ModelOptions| {
+        let (model, geometry) = rebuilt(options);
+        let (system, start) = calibrated(&model, &geometry);
+        let rows = sweep_to(&system, &start, 30.0, 1.0, &Default::default()).unwrap();
+        let at = |deg: f64| {
+            rows.iter()
+                .find(|row| (row.flexion_deg - deg).abs() < 1e-9)
+                .unwrap()
+                .coordinates
+                .anterior_mm
+        };
+        (model, [at(0.0), at(30.0)])
+    };
+    let (intact_model, intact) = anterior_at(&drawer);
+    let (model, without_acl) = anterior_at(&deficient);
+    eprintln!(
+        "anterior translation under 50 N at 0° and 30°: intact {intact:.2?} mm, ACL resected {without_acl:.2?} mm"
+    );
+    assert_eq!(model.resected_structures, ["ACL"]);
+    assert_eq!(model.fibres.len(), intact_model.fibres.len() - 6);
+    assert!(model.fibres.iter().all(|f| f.structure != "ACL"));
+    assert_eq!(
+        model.calibration_groups.len() + 1,
+        intact_model.calibration_groups.len()
+    );
+    assert!(model.calibration_groups.iter().all(|g| g.name != "ACL"));
+    kneeprep::model::validate::validate(&model).unwrap();
+    for (angle, (a, b)) in ["0°", "30°"].iter().zip(intact.iter().zip(&without_acl)) {
+        assert!(
+            b - a > 2.0,
+            "{angle}: {b:.2} mm without the ACL vs {a:.2} mm intact"
+        );
+    }
+
+    let (no_smcl, _) = rebuilt(&ModelOptions {
+        resected_structures: vec!["sMCL_Prox".into(), "sMCL_Dist".into()],
+        ..r.pipeline.model.clone()
+    });
+    assert!(no_smcl
+        .bodies
+        .iter()
+        .all(|b| !b.name.starts_with("smcl_sphere")));
+    assert!(no_smcl.springs.is_empty());
+    assert_eq!(no_smcl.fibres.len(), intact_model.fibres.len() - 6);
+    let (no_proximal, _) = rebuilt(&ModelOptions {
+        resected_structures: vec!["sMCL_Prox".into()],
+        ..r.pipeline.model.clone()
+    });
+    assert_eq!(no_proximal.springs.len(), intact_model.springs.len());
+    assert!(no_proximal
+        .fibres
+        .iter()
+        .filter(|f| f.structure == "sMCL_Dist")
+        .all(|f| f.ends.iter().any(|e| e.body.starts_with("smcl_sphere"))));
 }
 
 #[test]
@@ -1528,7 +1632,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     ));
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
     assert!(sim.sanity.checks[0].met && sim.sanity.checks[6].met);
-    assert_eq!(sim.sanity.capsule_above_31_n, 0.0);
+    assert_eq!(sim.sanity.capsule_above_31_n, Some(0.0));
     passive_flexion_tracks_the_measured_passive_trial(&out);
     fibres_lengthen_as_along_the_measured_passive_trial(&out);
     holds_to_its_golden_outputs(&out, "lenhart2015");

@@ -359,7 +359,9 @@ pub fn build(
     let find_fibre = |name: &str| input.fibres.iter().find(|f| f.spec.name == name);
     let mut spheres: BTreeMap<&str, (Point3<f64>, Vector3<f64>)> = BTreeMap::new();
     let mut smcl_distal_junction_end: BTreeMap<String, usize> = BTreeMap::new();
-    for label in ["A", "C", "P"] {
+    let wraps_smcl = !(options.is_resected("sMCL_Prox") && options.is_resected("sMCL_Dist"));
+    let wrapped_labels: &[&str] = if wraps_smcl { &["A", "C", "P"] } else { &[] };
+    for &label in wrapped_labels {
         let (prox_name, dist_name) = (format!("sMCL_Prox_{label}"), format!("sMCL_Dist_{label}"));
         let (Some(prox), Some(dist)) = (find_fibre(&prox_name), find_fibre(&dist_name)) else {
             return Err(ModelError::Fibre {
@@ -505,7 +507,11 @@ pub fn build(
         })
         .collect();
     let mut fibres = vec![];
-    for f in input.fibres {
+    for f in input
+        .fibres
+        .iter()
+        .filter(|f| !options.is_resected(f.spec.structure))
+    {
         let spec = &f.spec;
         let mut ends = vec![];
         for (i, end) in f.ends.iter().enumerate() {
@@ -674,7 +680,7 @@ pub fn build(
         surface_distance_mm: None,
     };
     let mut springs = vec![];
-    for label in ["A", "C", "P"] {
+    for &label in wrapped_labels {
         springs.push(SpringElement {
             name: format!("smcl_sphere_{label}_to_tibia"),
             stiffness_n_per_mm: k_sphere,
@@ -689,7 +695,7 @@ pub fn build(
             ],
         });
     }
-    for (x, y) in [("A", "C"), ("C", "P")] {
+    for (x, y) in [("A", "C"), ("C", "P")].into_iter().filter(|_| wraps_smcl) {
         springs.push(SpringElement {
             name: format!("smcl_spheres_{x}_{y}"),
             stiffness_n_per_mm: k_sphere,
@@ -892,6 +898,7 @@ pub fn build(
             joints,
             loads,
             calibration_groups,
+            resected_structures: options.resected_structures.clone(),
             toe_strain: options.toe_strain,
             meniscus_shifts: shifts,
             warnings,

@@ -385,6 +385,11 @@ pub struct KneeModel {
     pub joints: Joints,
     pub loads: Loads,
     pub calibration_groups: Vec<CalibrationGroup>,
+    /// The structures left out, as in a knee with them torn or cut (`[model]
+    /// resected_structures`); none of `fibres` belongs to one. Empty (and absent from older
+    /// `model.json` files): the intact knee.
+    #[serde(default)]
+    pub resected_structures: Vec<String>,
     /// Toe strain used for every Δt.
     pub toe_strain: f64,
     pub meniscus_shifts: Vec<MeniscusShift>,

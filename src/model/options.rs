@@ -136,6 +136,12 @@ pub struct ModelOptions {
     /// calibration group is fixed whole or not at all, and a fixed one leaves the
     /// calibration. Default none: the protocol's rules (SPEC section 6).
     pub fixed_slack_length_mm: BTreeMap<String, f64>,
+    /// Structures left out of the model, as in a knee with them torn or cut (`["ACL"]`: an
+    /// ACL-deficient knee): their fibres are not built, and their calibration groups go with
+    /// them; the other groups are calibrated to their targets as before. Names as in the
+    /// catalogue (Table 1: `ACL`, `PCL`, `sMCL_Prox`, `MM_horn`, …); with both `sMCL_Prox`
+    /// and `sMCL_Dist` the wrapping spheres go too. Default none: the intact knee.
+    pub resected_structures: Vec<String>,
     /// Toe shapes by spline source (ACL, PCL, LCL, ALL, POL, sMCL). Default: all
     /// [`ToeShape::blankevoort1991`].
     pub toe: BTreeMap<String, ToeShape>,
@@ -161,6 +167,7 @@ impl Default for ModelOptions {
             through_bone_tolerance_mm: 0.5,
             stiffness_n_per_mm: BTreeMap::new(),
             fixed_slack_length_mm: BTreeMap::new(),
+            resected_structures: vec![],
             toe: TOE_SOURCES
                 .iter()
                 .map(|s| (s.to_string(), ToeShape::blankevoort1991()))
@@ -179,6 +186,61 @@ impl ModelOptions {
     /// (mm): twice `max_insertion_distance_mm`, since an insertion may lie that far inside it.
     pub fn insertion_skip_mm(&self) -> f64 {
         2.0 * self.max_insertion_distance_mm
+    }
+
+    /// Whether `structure` is among [`Self::resected_structures`].
+    pub fn is_resected(&self, structure: &str) -> bool {
+        self.resected_structures.iter().any(|s| s == structure)
+    }
+
+    /// The structures of the catalogue, each once, in its order.
+    fn catalogue_structures() -> Vec<&'static str> {
+        let mut names: Vec<&str> = vec![];
+        for f in &crate::model::ligaments::FIBRES {
+            if !names.contains(&f.structure) {
+                names.push(f.structure);
+            }
+        }
+        names
+    }
+
+    /// A resected structure is one of the catalogue's, named once, and no other key sets a
+    /// property of its fibres (they are not in the model to take it).
+    fn validate_resected(&self) -> Result<(), String> {
+        let structures = Self::catalogue_structures();
+        for (i, name) in self.resected_structures.iter().enumerate() {
+            if !structures.contains(&name.as_str()) {
+                return Err(format!(
+                    "[model] resected_structures: {name:?} is not a structure of the catalogue, expected one of {}",
+                    structures.join(", ")
+                ));
+            }
+            if self.resected_structures[..i].contains(name) {
+                return Err(format!(
+                    "[model] resected_structures names {name:?} twice, expected each structure once"
+                ));
+            }
+        }
+        let structure_of = |key: &str| {
+            crate::model::ligaments::FIBRES
+                .iter()
+                .find(|f| f.name == key || f.structure == key)
+                .map(|f| f.structure)
+        };
+        let set_keys = [
+            ("stiffness_n_per_mm", self.stiffness_n_per_mm.keys()),
+            ("fixed_slack_length_mm", self.fixed_slack_length_mm.keys()),
+        ];
+        for (table, keys) in set_keys {
+            for key in keys {
+                if let Some(structure) = structure_of(key).filter(|s| self.is_resected(s)) {
+                    return Err(format!(
+                        "[model.{table}] {key}: {structure} is in resected_structures, expected no property for a structure left out of the model"
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Check ranges and names; the message names the key and what was expected.
@@ -246,6 +308,7 @@ impl ModelOptions {
             }
             positive(&format!("fixed_slack_length_mm.{key}"), *l0)?;
         }
+        self.validate_resected()?;
         for (key, shape) in &self.toe {
             if !TOE_SOURCES.contains(&key.as_str()) {
                 return Err(format!(
@@ -270,5 +333,50 @@ impl ModelOptions {
             return Err("[model] patellofemoral = true: the MPFL, LPFL and patellar tendon are not in the 45-fibre insertions catalogue yet, expected false".into());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn resecting(names: &[&str]) -> ModelOptions {
+        ModelOptions {
+            resected_structures: names.iter().map(|n| n.to_string()).collect(),
+            ..ModelOptions::default()
+        }
+    }
+
+    #[test]
+    fn a_resected_structure_is_one_of_the_catalogue_named_once() {
+        assert_eq!(resecting(&["ACL", "MM_horn"]).validate(), Ok(()));
+        let unknown = resecting(&["MCL"]).validate().unwrap_err();
+        assert!(
+            unknown.contains("resected_structures: \"MCL\" is not a structure")
+                && unknown.contains("sMCL_Prox"),
+            "{unknown}"
+        );
+        let twice = resecting(&["PCL", "PCL"]).validate().unwrap_err();
+        assert!(twice.contains("\"PCL\" twice"), "{twice}");
+    }
+
+    #[test]
+    fn a_resected_structure_takes_no_other_property() {
+        let mut stiff = resecting(&["ACL"]);
+        stiff.stiffness_n_per_mm.insert("ACL_2".into(), 10.0);
+        let message = stiff.validate().unwrap_err();
+        assert!(
+            message.starts_with("[model.stiffness_n_per_mm] ACL_2: ACL is in resected_structures"),
+            "{message}"
+        );
+        let mut fixed = resecting(&["LCL"]);
+        fixed.fixed_slack_length_mm.insert("LCL".into(), 50.0);
+        assert!(fixed
+            .validate()
+            .unwrap_err()
+            .starts_with("[model.fixed_slack_length_mm] LCL: LCL is in resected_structures"));
+        let mut elsewhere = resecting(&["ACL"]);
+        elsewhere.stiffness_n_per_mm.insert("PCL".into(), 10.0);
+        assert_eq!(elsewhere.validate(), Ok(()));
     }
 }

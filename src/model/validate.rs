@@ -117,6 +117,12 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
             }
             _ => {}
         }
+        if model.resected_structures.contains(&f.structure) {
+            return Err(format!(
+                "{at}.structure is {:?}, which resected_structures lists: expected its fibres left out of the model",
+                f.structure
+            ));
+        }
         for (k, end) in f.ends.iter().enumerate() {
             body(&format!("{at}.ends[{k}].body"), &end.body)?;
             finite_all(&format!("{at}.ends[{k}].point_mm"), &end.point_mm)?;

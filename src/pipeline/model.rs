@@ -71,8 +71,13 @@ pub fn run(
     for warning in &model.warnings {
         ui.note(&format!("warning: {warning}"));
     }
+    let resected = if model.resected_structures.is_empty() {
+        String::new()
+    } else {
+        format!("; resected: {}", model.resected_structures.join(", "))
+    };
     ui.note(&format!(
-        "model written to {} ({} bodies, {} fibres, {} contact pairs)",
+        "model written to {} ({} bodies, {} fibres, {} contact pairs{resected})",
         out_dir.join("model.json").display(),
         model.bodies.len(),
         model.fibres.len(),

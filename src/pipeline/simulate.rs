@@ -10,7 +10,7 @@
 //!   prescribed rotation `femur_rotation_deg` (the key of the other files);
 //! - `ligament_forces.csv`: `flexion_deg` (the femur's rotation) and `<structure>_N`, the
 //!   magnitude of the vector sum of each structure's fibre forces, `sMCL_N` being its proximal
-//!   part's; `fiber_forces.csv`: every fibre's tension; `fiber_lengths.csv`: every fibre's
+//!   part's (its distal part's with the proximal resected; none of a resected structure); `fiber_forces.csv`: every fibre's tension; `fiber_lengths.csv`: every fibre's
 //!   length between its two attachment points (mm), the one its force law reads;
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
@@ -809,8 +809,15 @@ fn fibre_strain_plot(system: &System, rows: &[FlexionRow]) -> Picture {
                 });
             }
         }
+        let resected = structures
+            .iter()
+            .all(|s| system.model.resected_structures.iter().any(|r| r == s));
         Plot {
-            title: title.into(),
+            title: if resected {
+                format!("{title} (resected)")
+            } else {
+                title.to_string()
+            },
             x_label: "femur rotation (deg)".into(),
             y_label: "strain (% of slack length)".into(),
             series,
@@ -949,18 +956,24 @@ fn ligament_csv(system: &System, rows: &[FlexionRow]) -> String {
         .into_iter()
         .map(|(n, _)| n)
         .collect();
-    let mut s = String::from("flexion_deg,sMCL_N");
+    // The sMCL's column is its proximal part's, or the distal one's with the proximal resected.
+    let smcl = ["sMCL_Prox", "sMCL_Dist"]
+        .into_iter()
+        .find_map(|part| names.iter().position(|n| n == part));
+    let mut s = String::from("flexion_deg");
+    if smcl.is_some() {
+        s.push_str(",sMCL_N");
+    }
     for n in &names {
         let _ = write!(s, ",{n}_N");
     }
     s.push('\n');
     for r in rows {
         let forces = flexion::structure_forces(system, &r.evaluation);
-        let smcl = forces
-            .iter()
-            .find(|(n, _)| n == "sMCL_Prox")
-            .map_or(0.0, |(_, f)| *f);
-        let _ = write!(s, "{},{smcl:.6}", r.flexion_deg);
+        let _ = write!(s, "{}", r.flexion_deg);
+        if let Some(k) = smcl {
+            let _ = write!(s, ",{:.6}", forces[k].1);
+        }
         for (_, f) in forces {
             let _ = write!(s, ",{f:.6}");
         }

@@ -207,6 +207,17 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
             count("wedge_joints"),
             count("contacts")
         );
+        if let Some(resected) = model["resected_structures"]
+            .as_array()
+            .filter(|r| !r.is_empty())
+        {
+            let names: Vec<&str> = resected.iter().filter_map(|n| n.as_str()).collect();
+            let _ = writeln!(
+                w,
+                "<p><b>Resected</b> (left out of the model, their checks not made): {}.</p>",
+                escape(&names.join(", "))
+            );
+        }
     }
     if let Some(a) = &run.assessment {
         let _ = writeln!(w, "<h2>Contact assessment</h2><ul>");

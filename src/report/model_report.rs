@@ -55,6 +55,13 @@ pub fn markdown(model: &KneeModel) -> String {
         );
     }
     let _ = writeln!(w, "\n## Ligament fibres ({})\n", model.fibres.len());
+    if !model.resected_structures.is_empty() {
+        let _ = writeln!(
+            w,
+            "Resected, left out of the model with their calibration groups: {}.\n",
+            model.resected_structures.join(", ")
+        );
+    }
     let _ = writeln!(
         w,
         "Toe strain {:.3} (Δt = strain × l_e); c_d in N·s/mm; surface distances of the insertions as given (mm); \"in bone\" is the deepest point of the straight line inside a bone at extension.\n",

@@ -4,7 +4,8 @@
 //! coupling of natural knees), the ACL is tightest near extension and the PCL in deep
 //! flexion, the posterior capsule is off above 30°, and the calibration met its targets
 //! within ±0.05 N. A check not met is a finding about the model, not an error: the run's
-//! outputs stand, and the checks say where the knee differs from a natural one.
+//! outputs stand, and the checks say where the knee differs from a natural one. A check of a
+//! structure the model leaves out (`[model] resected_structures`) is not made.
 
 use serde::Serialize;
 
@@ -92,7 +93,7 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
         )
     };
     let (first, at_90, last) = (span.first_deg, span.at_90_deg, span.last_deg);
-    vec![
+    let mut judged = vec![
         check(
             "cartilage penetration",
             format!("at most {CARTILAGE_PENETRATION_LIMIT_MM} mm"),
@@ -129,40 +130,42 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             ),
             s.internal_rotation_rises_0_90 && s.internal_rotation_change_0_90_deg > 0.0,
         ),
-        check(
+    ];
+    if let (Some(peak_at), Some(peak), Some(end)) = (s.acl_peak_at_deg, s.acl_peak_n, s.acl_end_n) {
+        judged.push(check(
             "ACL force",
-            format!(
-                "highest within {ACL_PEAK_WITHIN_DEG:.0}° of extension, then falling"
-            ),
-            if s.acl_peak_at_deg == last {
-                format!("peak {:.1} N at {last:.0}°, the last angle", s.acl_peak_n)
+            format!("highest within {ACL_PEAK_WITHIN_DEG:.0}° of extension, then falling"),
+            if peak_at == last {
+                format!("peak {peak:.1} N at {last:.0}°, the last angle")
             } else {
-                format!(
-                    "peak {:.1} N at {:.0}°, {:.1} N at {last:.0}°",
-                    s.acl_peak_n, s.acl_peak_at_deg, s.acl_end_n
-                )
+                format!("peak {peak:.1} N at {peak_at:.0}°, {end:.1} N at {last:.0}°")
             },
-            s.acl_peak_at_deg <= first + ACL_PEAK_WITHIN_DEG && s.acl_end_n < s.acl_peak_n,
-        ),
-        check(
+            peak_at <= first + ACL_PEAK_WITHIN_DEG && end < peak,
+        ));
+    }
+    if let (Some(at_30), Some(end)) = (s.pcl_at_30_n, s.pcl_end_n) {
+        judged.push(check(
             "PCL force",
             format!("higher at {last:.0}° than at 30°"),
-            format!("{:.1} N at 30°, {:.1} N at {last:.0}°", s.pcl_at_30_n, s.pcl_end_n),
-            s.pcl_end_n > s.pcl_at_30_n,
-        ),
-        check(
+            format!("{at_30:.1} N at 30°, {end:.1} N at {last:.0}°"),
+            end > at_30,
+        ));
+    }
+    if let Some(capsule) = s.capsule_above_31_n {
+        judged.push(check(
             "posterior capsule (MPC, LPC) above 30°",
             "no force above 31° (switched off at 30°)".into(),
-            format!("largest fibre force {:.3} N", s.capsule_above_31_n),
-            s.capsule_above_31_n == 0.0,
-        ),
-        check(
-            "slack-length calibration",
-            format!("every target within ±{CALIBRATION_TOLERANCE_N} N"),
-            calibrated,
-            missed.is_empty(),
-        ),
-    ]
+            format!("largest fibre force {capsule:.3} N"),
+            capsule == 0.0,
+        ));
+    }
+    judged.push(check(
+        "slack-length calibration",
+        format!("every target within ±{CALIBRATION_TOLERANCE_N} N"),
+        calibrated,
+        missed.is_empty(),
+    ));
+    judged
 }
 
 /// The physiological checks of a run (SPEC section 7; issue "The solver"), measured.
@@ -170,6 +173,9 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
 pub struct Sanity {
     /// Each check judged: what a natural knee does and whether this run did ([`Check`]).
     pub checks: Vec<Check>,
+    /// The structures the model leaves out (`[model] resected_structures`), whose checks
+    /// are not made.
+    pub resected_structures: Vec<String>,
     /// Deepest cartilage–cartilage penetration over the run (mm); the limit is 1.5.
     pub max_cartilage_penetration_mm: f64,
     pub max_cartilage_penetration_at_deg: f64,
@@ -177,15 +183,16 @@ pub struct Sanity {
     /// whether it rises over the first 90° (at least as often as it falls, by 1° windows).
     pub internal_rotation_change_0_90_deg: f64,
     pub internal_rotation_rises_0_90: bool,
-    /// Where the ACL force peaks (deg) and its value there and at the end (N).
-    pub acl_peak_at_deg: f64,
-    pub acl_peak_n: f64,
-    pub acl_end_n: f64,
-    /// PCL force at 30° and at the end (N).
-    pub pcl_at_30_n: f64,
-    pub pcl_end_n: f64,
-    /// Largest MPC or LPC fibre force above 31° (N).
-    pub capsule_above_31_n: f64,
+    /// Where the ACL force peaks (deg) and its value there and at the end (N); `None`
+    /// without ACL fibres.
+    pub acl_peak_at_deg: Option<f64>,
+    pub acl_peak_n: Option<f64>,
+    pub acl_end_n: Option<f64>,
+    /// PCL force at 30° and at the end (N); `None` without PCL fibres.
+    pub pcl_at_30_n: Option<f64>,
+    pub pcl_end_n: Option<f64>,
+    /// Largest MPC or LPC fibre force above 31° (N); `None` without capsule fibres.
+    pub capsule_above_31_n: Option<f64>,
     /// How far the medial and the lateral tibiofemoral centre of pressure moved anteriorly on
     /// the tibia from extension to 90° (mm, TibCS; negative: the femur rolled back); `None`
     /// when that plateau carries no force at either angle. Internal rotation with flexion
@@ -230,6 +237,7 @@ pub fn measure(
             }
         }
     }
+    let has = |name: &str| model.fibres.iter().any(|f| f.structure == name);
     let structure = |r: &FlexionRow, name: &str| {
         flexion::structure_forces(system, &r.evaluation)
             .into_iter()
@@ -256,11 +264,11 @@ pub fn measure(
         .iter()
         .map(|r| (r.flexion_deg, structure(r, "ACL")))
         .collect();
-    let (acl_peak_at, acl_peak) = acl
+    let acl_peak = acl
         .iter()
         .copied()
         .max_by(|a, b| a.1.total_cmp(&b.1))
-        .expect("rows");
+        .filter(|_| has("ACL"));
     let capsule: Vec<usize> = model
         .fibres
         .iter()
@@ -274,22 +282,24 @@ pub fn measure(
         .flat_map(|r| capsule.iter().map(|&i| r.evaluation.fibre_tension_n[i]))
         .fold(0.0, f64::max);
     let last = rows.last().expect("rows");
+    let pcl = |r: &FlexionRow| has("PCL").then(|| structure(r, "PCL"));
     let [start, at_90] =
         [&rows[0], near(90.0)].map(|r| flexion::tibiofemoral_contact_points(system, r));
     let anterior_change = |side: usize| Some(at_90[side]?[0] - start[side]?[0]);
     let mut sanity = Sanity {
         checks: vec![],
+        resected_structures: model.resected_structures.clone(),
         max_cartilage_penetration_mm: deepest,
         max_cartilage_penetration_at_deg: deepest_at,
         internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
             - rows[0].coordinates.internal_rad.to_degrees(),
         internal_rotation_rises_0_90: rises >= falls,
-        acl_peak_at_deg: acl_peak_at,
-        acl_peak_n: acl_peak,
-        acl_end_n: acl.last().map_or(0.0, |a| a.1),
-        pcl_at_30_n: structure(near(30.0), "PCL"),
-        pcl_end_n: structure(last, "PCL"),
-        capsule_above_31_n: capsule_above,
+        acl_peak_at_deg: acl_peak.map(|a| a.0),
+        acl_peak_n: acl_peak.map(|a| a.1),
+        acl_end_n: acl.last().filter(|_| has("ACL")).map(|a| a.1),
+        pcl_at_30_n: pcl(near(30.0)),
+        pcl_end_n: pcl(last),
+        capsule_above_31_n: (!capsule.is_empty()).then_some(capsule_above),
         medial_contact_anterior_change_0_90_mm: anterior_change(0),
         lateral_contact_anterior_change_0_90_mm: anterior_change(1),
         fibres_in_bone: through_bone::fibres_in_bone(
@@ -341,16 +351,17 @@ mod tests {
     fn measured() -> Sanity {
         Sanity {
             checks: vec![],
+            resected_structures: vec![],
             max_cartilage_penetration_mm: 1.5,
             max_cartilage_penetration_at_deg: 129.0,
             internal_rotation_change_0_90_deg: 12.0,
             internal_rotation_rises_0_90: true,
-            acl_peak_at_deg: 30.0,
-            acl_peak_n: 40.0,
-            acl_end_n: 5.0,
-            pcl_at_30_n: 20.0,
-            pcl_end_n: 60.0,
-            capsule_above_31_n: 0.0,
+            acl_peak_at_deg: Some(30.0),
+            acl_peak_n: Some(40.0),
+            acl_end_n: Some(5.0),
+            pcl_at_30_n: Some(20.0),
+            pcl_end_n: Some(60.0),
+            capsule_above_31_n: Some(0.0),
             medial_contact_anterior_change_0_90_mm: None,
             lateral_contact_anterior_change_0_90_mm: None,
             fibres_in_bone: vec![],
@@ -434,21 +445,21 @@ mod tests {
             (
                 3,
                 Sanity {
-                    acl_peak_at_deg: 31.0,
+                    acl_peak_at_deg: Some(31.0),
                     ..measured()
                 },
             ),
             (
                 4,
                 Sanity {
-                    pcl_end_n: 20.0,
+                    pcl_end_n: Some(20.0),
                     ..measured()
                 },
             ),
             (
                 5,
                 Sanity {
-                    capsule_above_31_n: 1e-6,
+                    capsule_above_31_n: Some(1e-6),
                     ..measured()
                 },
             ),
@@ -464,6 +475,34 @@ mod tests {
             "{}",
             missed[6].measured
         );
+    }
+
+    /// Without ACL, PCL or capsule fibres (resected) their checks are not made; the others
+    /// are judged as before.
+    #[test]
+    fn a_resected_structure_is_not_checked() {
+        let deficient = Sanity {
+            resected_structures: vec!["ACL".into(), "PCL".into(), "PMC".into(), "PLC".into()],
+            acl_peak_at_deg: None,
+            acl_peak_n: None,
+            acl_end_n: None,
+            pcl_at_30_n: None,
+            pcl_end_n: None,
+            capsule_above_31_n: None,
+            ..measured()
+        };
+        let judged = checks(&deficient, &SPAN, &calibration(&[0.0]));
+        let names: Vec<&str> = judged.iter().map(|c| c.check.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "cartilage penetration",
+                "fibres through bone",
+                "tibial internal rotation with flexion",
+                "slack-length calibration"
+            ]
+        );
+        assert!(judged.iter().all(|c| c.met));
     }
 
     /// A fibre that enters bone but never deeper than the tolerance is reported in
