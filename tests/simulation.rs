@@ -1638,6 +1638,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     holds_to_its_golden_outputs(&out, "lenhart2015");
     flexes_about_the_source_models_knee_axis(&out, &sim);
     with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &sim);
+    with_the_acl_resected(&pipeline, &path, &sim);
     with_the_condyle_spheres_axis(&pipeline, &sim);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
@@ -1750,6 +1751,47 @@ fn with_the_source_models_cruciate_slack_lengths(
     );
     assert!(force(&sim, "PCL", 90) < 0.6 * force(calibrated, "PCL", 90));
     assert!((internal(&sim) - internal(calibrated)).abs() < 4.0);
+}
+
+/// The ACL resected (`[model] resected_structures = ["ACL"]`): the other nine groups are
+/// calibrated, the sweep completes 0–130°, and from extension to 90° the tibia rotates
+/// externally far less than with the ACL — its tension in flexion drives most of the external
+/// rotation. Measured: −3.6° by 90° (−15.1° with the ACL); the PCL carries 103 N at 90°
+/// (203 N).
+fn with_the_acl_resected(pipeline: &Pipeline, path: &std::path::Path, intact: &SimulationRun) {
+    let mut resected = pipeline.clone();
+    resected.model.resected_structures = vec!["ACL".into()];
+    let (_, sim) = all_then_simulate(
+        &resected,
+        path,
+        &common::temp_dir("simulation-lenhart-acl-resected"),
+    );
+    assert!(sim.calibration.converged && sim.calibration.groups.len() == 9);
+    assert_eq!(sim.rows.last().unwrap().flexion_deg, 130.0);
+    let internal = |run: &SimulationRun| {
+        (run.rows[90].coordinates.internal_rad - run.rows[0].coordinates.internal_rad).to_degrees()
+    };
+    let pcl = |run: &SimulationRun| {
+        flexion::structure_forces(&run.system, &run.rows[90].evaluation)
+            .into_iter()
+            .find(|(n, _)| n == "PCL")
+            .unwrap()
+            .1
+    };
+    eprintln!(
+        "lenhart2015 with the ACL resected: internal rotation by 90° {:.1}° ({:.1}° with it), PCL at 90° {:.1} N ({:.1} N)",
+        internal(&sim),
+        internal(intact),
+        pcl(&sim),
+        pcl(intact)
+    );
+    assert!(
+        internal(&sim) - internal(intact) > 8.0,
+        "{:.1}° vs {:.1}°",
+        internal(&sim),
+        internal(intact)
+    );
+    assert!(sim.sanity.checks.iter().all(|c| c.check != "ACL force"));
 }
 
 /// FemCS Y through the condyles' sphere centres (`[frames.femur] flexion_axis =

@@ -108,7 +108,7 @@ pub enum SimulationError {
     #[error("{source}{hint}")]
     Flexion {
         source: flexion::FlexionError,
-        /// What may carry the sweep past the angle; empty when there is nothing to suggest.
+        /// What may carry the sweep past the angle.
         hint: String,
     },
 }
@@ -349,7 +349,9 @@ fn checks_summary(checks: &[sanity::Check]) -> String {
 /// What to try when a sweep stops, for its error message. A quasi-static sweep stops where no
 /// equilibrium lies near the last one, as where a meniscus snaps through; damping the wedges
 /// more, or integrating the motion, carries it past (both did on lenhart2015 with another
-/// flexion axis, which had stopped at 119.9°). Nothing for the dynamic method.
+/// flexion axis, which had stopped at 119.9°). An integration stops where its smallest step
+/// cannot follow the motion: a smaller one can (on lenhart2015 with the PCL resected, which
+/// stops at 4.4° quasi-statically and at 5.8° with 6 halvings, 10 carried it to 130°).
 fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
     match options.method {
         Method::QuasiStatic => format!(
@@ -357,7 +359,11 @@ fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
              wedge_damping_n_s_per_mm, {} now) or method = \"dynamic\" may carry the sweep past",
             options.wedge_damping_n_s_per_mm
         ),
-        Method::Dynamic => String::new(),
+        Method::Dynamic => format!(
+            ". If the knee moves fast there, a smaller smallest step ([simulate] max_halvings, \
+             {} now) may carry the integration past",
+            options.max_halvings
+        ),
     }
 }
 
@@ -1086,7 +1092,7 @@ mod tests {
     use crate::simulate::options::{Method, SimulateOptions};
 
     #[test]
-    fn a_stopped_quasi_static_sweep_suggests_damping_or_dynamics() {
+    fn a_stopped_sweep_suggests_damping_dynamics_or_smaller_steps() {
         let options = SimulateOptions::default();
         let hint = stop_hint(&options);
         assert!(
@@ -1097,7 +1103,8 @@ mod tests {
             method: Method::Dynamic,
             ..options
         };
-        assert_eq!(stop_hint(&dynamic), "");
+        let hint = stop_hint(&dynamic);
+        assert!(hint.contains("max_halvings, 6 now"), "{hint}");
     }
 
     #[test]

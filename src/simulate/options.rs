@@ -34,7 +34,8 @@ pub struct SimulateOptions {
     /// it is no faster than 1° with the current line search (61.9 s vs 61.8 s in all; 889 vs
     /// 715 Newton iterations) and moves the kinematics by under 0.06° / 0.03 mm.
     pub increment_deg: f64,
-    /// A failed increment is halved up to this many times. Default 6 (1/64 of the step).
+    /// A failed increment (quasi-static) or integration step (dynamic: of the output
+    /// interval) is halved up to this many times. Default 6 (1/64 of it).
     pub max_halvings: u32,
     /// Damping of the massless wedges' motion (N·s/mm; see `simulate::flexion`). Default 3,
     /// half the contacts' full IMPACT damping (6 N·s/mm): with 1, lenhart2015's medial
