@@ -161,6 +161,22 @@ pub fn differences(a: &[[f64; 6]], b: &[[f64; 6]]) -> Vec<Difference> {
         .collect()
 }
 
+/// A table's legend entry: its letter and the last two components of the path it was given
+/// as (`out/intact`, `acl/kinematics.csv`), so that two runs read apart at a glance.
+fn legend(letter: &str, path: &Path) -> String {
+    let names: Vec<String> = path
+        .components()
+        .filter_map(|c| match c {
+            std::path::Component::Normal(name) => Some(name.to_string_lossy().into_owned()),
+            _ => None,
+        })
+        .collect();
+    match names.len() {
+        0 => letter.to_string(),
+        n => format!("{letter}: {}", names[n.saturating_sub(2)..].join("/")),
+    }
+}
+
 /// Compare `a` and `b`; write the plot and the table into `out_dir`.
 pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error> {
     let (file_a, rows_a) = read_table(a)?;
@@ -183,7 +199,10 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error>
                 ),
                 x_label: "flexion (deg)".into(),
                 y_label: column.to_string(),
-                series: vec![series(&rows_a, "A".into()), series(&rows_b, "B".into())],
+                series: vec![
+                    series(&rows_a, legend("A", a)),
+                    series(&rows_b, legend("B", b)),
+                ],
             }
         })
         .collect();
@@ -213,6 +232,17 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_legend_names_each_table_by_its_path() {
+        assert_eq!(legend("A", Path::new("out/intact")), "A: out/intact");
+        assert_eq!(
+            legend("B", Path::new("/runs/acl_resected/kinematics.csv")),
+            "B: acl_resected/kinematics.csv"
+        );
+        assert_eq!(legend("A", Path::new("intact")), "A: intact");
+        assert_eq!(legend("A", Path::new("/")), "A");
+    }
 
     #[test]
     fn a_shifted_table_differs_by_the_shift_with_the_same_trend() {

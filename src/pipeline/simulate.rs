@@ -353,7 +353,7 @@ fn checks_summary(checks: &[sanity::Check]) -> String {
 /// cannot follow the motion: a smaller one can (on lenhart2015 with the PCL resected, which
 /// stops at 4.4° quasi-statically and at 5.8° with 6 halvings, 10 carried it to 130°).
 fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
-    match options.method {
+    let suggestion = match options.method {
         Method::QuasiStatic => format!(
             ". If something snaps through there, more damping of the wedges ([simulate] \
              wedge_damping_n_s_per_mm, {} now) or method = \"dynamic\" may carry the sweep past",
@@ -364,7 +364,11 @@ fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
              {} now) may carry the integration past",
             options.max_halvings
         ),
-    }
+    };
+    format!(
+        "{suggestion}; `kneeprep simulate RUN --pipeline P.toml --out DIR` tries other \
+         [simulate] options on the model the run wrote, without rebuilding it"
+    )
 }
 
 /// The steps of the sweep that did not converge and were retried, in a sentence for the
@@ -1105,6 +1109,7 @@ mod tests {
         };
         let hint = stop_hint(&dynamic);
         assert!(hint.contains("max_halvings, 6 now"), "{hint}");
+        assert!(hint.ends_with("without rebuilding it"), "{hint}");
     }
 
     #[test]
