@@ -876,6 +876,50 @@ fn physiological_checks() {
         Some("checks")
     );
     assert_eq!(written["checks"][2]["met"], false);
+    // Each structure's peak strain, as recomputed from the written fibre lengths over the
+    // written slack lengths (printed to 6 and 3 decimals: within 0.01 %); the posterior
+    // capsule's while it is on, below 31°.
+    let (header, lengths) = csv(&r.out.join("fiber_lengths.csv"));
+    let slack: Vec<(String, String, f64)> =
+        std::fs::read_to_string(r.out.join("slack_lengths.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (f[0].to_string(), f[1].to_string(), f[3].parse().unwrap())
+            })
+            .collect();
+    let structures: std::collections::BTreeSet<&str> =
+        slack.iter().map(|(_, s, _)| s.as_str()).collect();
+    assert_eq!(s.peak_strains.len(), structures.len());
+    assert!(s
+        .peak_strains
+        .windows(2)
+        .all(|w| w[0].strain_percent >= w[1].strain_percent));
+    for structure in structures {
+        let mut largest = f64::NEG_INFINITY;
+        let capsule = ["PMC", "PLC"].contains(&structure);
+        for (fibre, _, l0) in slack.iter().filter(|(_, st, _)| st == structure) {
+            let column = header
+                .iter()
+                .position(|h| *h == format!("{fibre}_mm"))
+                .unwrap();
+            for row in lengths.iter().filter(|row| !capsule || row[0] < 31.0) {
+                largest = largest.max(100.0 * (row[column] / l0 - 1.0));
+            }
+        }
+        let peak = s
+            .peak_strains
+            .iter()
+            .find(|p| p.structure == structure)
+            .unwrap();
+        assert!(
+            (peak.strain_percent - largest).abs() < 0.01,
+            "{structure}: {} vs {largest}",
+            peak.strain_percent
+        );
+    }
     // No fibre passes through bone at extension (the model's check); along the sweep, see
     // the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion.
     assert!(

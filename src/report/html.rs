@@ -33,10 +33,20 @@ fn number(v: &Value, digits: usize) -> String {
 }
 
 /// A list of records (a sanity check's findings) as a table, one column per key of the first;
-/// "none" when empty.
+/// a list of plain values (names) as text; "none" when empty.
 fn table_of(rows: &[Value]) -> String {
-    let Some(first) = rows.first().and_then(Value::as_object) else {
+    if rows.is_empty() {
         return "none".into();
+    }
+    let Some(first) = rows.first().and_then(Value::as_object) else {
+        let items: Vec<String> = rows
+            .iter()
+            .map(|v| match v {
+                Value::String(text) => escape(text),
+                v => number(v, 2),
+            })
+            .collect();
+        return items.join(", ");
     };
     let keys: Vec<&String> = first.keys().collect();
     let mut t = String::from("<table><tr>");
@@ -329,6 +339,7 @@ mod tests {
                 ],
                 "fibres_in_bone": [{"fibre": "PCL_4", "depth_mm": 3.9293}],
                 "nothing_found": [],
+                "resected_structures": ["ACL", "PCL"],
             })),
             assessment: None,
             timings_s: vec![("coords".into(), 1.5)],
@@ -349,6 +360,7 @@ mod tests {
         assert!(page.contains("none"), "an empty list of findings");
         assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
         assert!(page.contains("<td>3.93</td>"));
+        assert!(page.contains("<td>resected_structures</td><td>ACL, PCL</td>"));
         assert!(page.contains("<li class=\"warn\">the frames read 30.8° of hyperextension</li>"));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));

@@ -9,6 +9,7 @@
 
 use serde::Serialize;
 
+use crate::mechanics::ligament::capsule_switch;
 use crate::simulate::calibration::Calibration;
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
@@ -31,6 +32,46 @@ pub struct Check {
     pub expected: String,
     pub measured: String,
     pub met: bool,
+}
+
+/// The most strained fibre of one structure over a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PeakStrain {
+    pub structure: String,
+    pub fibre: String,
+    /// Its largest l / l₀ − 1 (%): the length between its attachments over its slack length
+    /// (calibrated), as `plots/fibre_strains` draws it; negative for a fibre slack throughout.
+    pub strain_percent: f64,
+    /// The femur rotation where it is largest (deg).
+    pub at_deg: f64,
+}
+
+/// [`Sanity::peak_strains`]: per structure, its most strained fibre at its most strained
+/// angle — a posterior capsule fibre only while it is on (below 31°) — the most strained
+/// structure first (ties in model order).
+fn peak_strains(system: &System, rows: &[FlexionRow]) -> Vec<PeakStrain> {
+    let mut peaks: Vec<PeakStrain> = vec![];
+    for (i, fibre) in system.model.fibres.iter().enumerate() {
+        let on =
+            |r: &&FlexionRow| !fibre.capsule || capsule_switch(r.flexion_deg.to_radians()).0 > 0.0;
+        for r in rows.iter().filter(on) {
+            let strain_percent =
+                100.0 * (r.evaluation.fibre_length_mm[i] / fibre.slack_length_mm - 1.0);
+            let candidate = PeakStrain {
+                structure: fibre.structure.clone(),
+                fibre: fibre.name.clone(),
+                strain_percent,
+                at_deg: r.flexion_deg,
+            };
+            match peaks.iter_mut().find(|p| p.structure == fibre.structure) {
+                Some(peak) if peak.strain_percent >= strain_percent => {}
+                Some(peak) => *peak = candidate,
+                None => peaks.push(candidate),
+            }
+        }
+    }
+    peaks.sort_by(|a, b| b.strain_percent.total_cmp(&a.strain_percent));
+    peaks
 }
 
 /// The angles a run spans and how its internal rotation went over the first 90°, for the
@@ -199,6 +240,10 @@ pub struct Sanity {
     /// needs the lateral one to roll back farther.
     pub medial_contact_anterior_change_0_90_mm: Option<f64>,
     pub lateral_contact_anterior_change_0_90_mm: Option<f64>,
+    /// Each structure's most strained fibre over the run ([`PeakStrain`]), the most strained
+    /// structure first: how far the knee's path stretches its ligaments past their slack
+    /// lengths (lenhart2015: ACL_1 by 42.8 % at 130°).
+    pub peak_strains: Vec<PeakStrain>,
     /// Every fibre whose straight line enters bone at some output angle, the deepest first:
     /// how deep, where, and from which angle it is deeper than `fibre_in_bone_tolerance_mm`
     /// (`[model] through_bone_tolerance_mm`, the model's limit at extension).
@@ -302,6 +347,7 @@ pub fn measure(
         capsule_above_31_n: (!capsule.is_empty()).then_some(capsule_above),
         medial_contact_anterior_change_0_90_mm: anterior_change(0),
         lateral_contact_anterior_change_0_90_mm: anterior_change(1),
+        peak_strains: peak_strains(system, rows),
         fibres_in_bone: through_bone::fibres_in_bone(
             bone_depths,
             system,
@@ -364,6 +410,7 @@ mod tests {
             capsule_above_31_n: Some(0.0),
             medial_contact_anterior_change_0_90_mm: None,
             lateral_contact_anterior_change_0_90_mm: None,
+            peak_strains: vec![],
             fibres_in_bone: vec![],
             fibre_in_bone_tolerance_mm: 0.5,
             flexion_axes: vec![],
