@@ -500,6 +500,40 @@ fn a_fixed_slack_length_is_kept_and_its_group_not_calibrated() {
     }
 }
 
+/// `kneeprep simulate` with another pipeline file takes only its `[simulate]`: one that
+/// resects a structure the model has is refused, naming the file and both lists, before
+/// anything is simulated — it would otherwise simulate the intact knee as if resected.
+#[test]
+fn another_pipeline_cannot_resect_a_written_model() {
+    let r = run();
+    let dir = common::temp_dir("simulation-other-resected");
+    let resolved = std::fs::read_to_string(r.out.join("resolved.toml")).unwrap();
+    assert!(resolved.contains("resected_structures = []\n"));
+    let other = dir.join("acl.toml");
+    std::fs::write(
+        &other,
+        resolved.replace(
+            "resected_structures = []\n",
+            "resected_structures = [\"ACL\"]\n",
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let Err(e) =
+        kneeprep::pipeline::simulate::run_saved(&r.out, &other, &out, false, &common::QUIET)
+    else {
+        panic!("simulated a model without the resection its pipeline file asks for");
+    };
+    let message = e.to_string();
+    assert!(
+        message.contains("acl.toml")
+            && message.contains("resected_structures is [\"ACL\"]")
+            && message.contains("leaves out []"),
+        "{message}"
+    );
+    assert!(!out.join("kinematics.csv").exists());
+}
+
 /// A `model.json` edited out of range is refused where it is read, naming the field, its
 /// value and what was expected: never simulated into a silently wrong answer.
 #[test]

@@ -10,8 +10,9 @@
 //!   prescribed rotation `femur_rotation_deg` (the key of the other files);
 //! - `ligament_forces.csv`: `flexion_deg` (the femur's rotation) and `<structure>_N`, the
 //!   magnitude of the vector sum of each structure's fibre forces, `sMCL_N` being its proximal
-//!   part's (its distal part's with the proximal resected; none of a resected structure); `fiber_forces.csv`: every fibre's tension; `fiber_lengths.csv`: every fibre's
-//!   length between its two attachment points (mm), the one its force law reads;
+//!   part's (its distal part's with the proximal resected; no column for a resected
+//!   structure); `fiber_forces.csv`: every fibre's tension; `fiber_lengths.csv`: every
+//!   fibre's length between its two attachment points (mm), the one its force law reads;
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
 //! - `convergence.csv`: per row the residuals, Newton iterations and full evaluations of the
@@ -75,11 +76,40 @@ pub fn run_saved(
     let model = super::model::read(&run_dir.join("model.json"))?;
     let geometry = super::model::read_geometry(&model, run_dir)?;
     let pipeline = &Pipeline::load(pipeline_path)?;
+    let own = pipeline_path == run_dir.join("resolved.toml");
+    if !own
+        && !same_structures(
+            &pipeline.model.resected_structures,
+            &model.resected_structures,
+        )
+    {
+        return Err(Error::Config(crate::config::ConfigError {
+            path: pipeline_path.to_path_buf(),
+            message: format!(
+                "[model] resected_structures is {:?}, but the model in {} leaves out {:?}: \
+                 kneeprep simulate takes only [simulate] from another pipeline file, expected \
+                 the model's list (kneeprep all builds a model with this one)",
+                pipeline.model.resected_structures,
+                run_dir.display(),
+                model.resected_structures
+            ),
+        }));
+    }
     if !same_directory(run_dir, out_dir) {
         let path = out_dir.join("resolved.toml");
         io::atomic::write_bytes(&path, pipeline.to_toml().as_bytes()).map_err(output(&path))?;
     }
     run(pipeline, &model, &geometry, out_dir, allow_uncalibrated, ui)
+}
+
+/// Whether two lists name the same structures, in any order.
+fn same_structures(a: &[String], b: &[String]) -> bool {
+    let sorted = |list: &[String]| {
+        let mut list = list.to_vec();
+        list.sort();
+        list
+    };
+    sorted(a) == sorted(b)
 }
 
 /// Whether two paths name one directory (an absent one is no other's).
@@ -367,7 +397,7 @@ fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
     };
     format!(
         "{suggestion}; `kneeprep simulate RUN --pipeline P.toml --out DIR` tries other \
-         [simulate] options on the model the run wrote, without rebuilding it"
+         [simulate] options on the model in RUN, without rebuilding it"
     )
 }
 
