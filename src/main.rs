@@ -281,13 +281,24 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             pipeline::report::write(&out_dir, &sim.timings_s)?;
         }
         Command::Compare { a, b, out } => {
-            let differences = pipeline::compare::run(&a, &b, &out)?;
+            let comparison = pipeline::compare::run(&a, &b, &out)?;
             let names = ["varus", "internal", "medial", "anterior", "proximal"];
-            for (name, d) in names.iter().zip(&differences) {
+            for (name, d) in names.iter().zip(&comparison.kinematics) {
                 println!(
                     "{name}: RMS {:.3} over {} samples; per 10° of flexion A {:+.3}, B {:+.3}",
                     d.rms, d.samples, d.trend_a_per_10deg, d.trend_b_per_10deg
                 );
+            }
+            if let Some(ligaments) = &comparison.ligaments {
+                let largest = ligaments.iter().max_by(|x, y| x.rms_n.total_cmp(&y.rms_n));
+                if let Some(d) = largest {
+                    println!(
+                        "ligament forces: {} structures compared (compare_ligaments.csv); the largest RMS difference {} {:.1} N",
+                        ligaments.len(),
+                        d.structure,
+                        d.rms_n
+                    );
+                }
             }
         }
         Command::Kinematics {

@@ -757,6 +757,74 @@ fn compare_overlays_two_tables_with_their_rms_difference() {
         stderr.contains("bad.csv") && stderr.contains("internal_deg"),
         "{stderr}"
     );
+
+    // Two run directories: their ligament forces too. B is the run without its ACL column
+    // (as a resected knee writes it) and with 1 N more on the LCL.
+    let b = dir.join("b");
+    std::fs::create_dir_all(&b).unwrap();
+    std::fs::copy(r.out.join("kinematics.csv"), b.join("kinematics.csv")).unwrap();
+    let forces = std::fs::read_to_string(r.out.join("ligament_forces.csv")).unwrap();
+    let header: Vec<&str> = forces.lines().next().unwrap().split(',').collect();
+    let (acl, lcl) = (
+        header.iter().position(|h| *h == "ACL_N").unwrap(),
+        header.iter().position(|h| *h == "LCL_N").unwrap(),
+    );
+    let edited: String = forces
+        .lines()
+        .enumerate()
+        .map(|(i, line)| {
+            let mut f: Vec<String> = line.split(',').map(str::to_string).collect();
+            if i > 0 {
+                f[lcl] = (f[lcl].parse::<f64>().unwrap() + 1.0).to_string();
+            }
+            f.remove(acl);
+            f.join(",") + "\n"
+        })
+        .collect();
+    std::fs::write(b.join("ligament_forces.csv"), edited).unwrap();
+    let out = dir.join("runs");
+    let (code, stdout, stderr) = common::kneeprep(&[
+        "compare",
+        r.out.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("the largest RMS difference ACL"),
+        "{stdout}"
+    );
+    assert!(out.join("compare_ligaments.png").is_file());
+    let table = std::fs::read_to_string(out.join("compare_ligaments.csv")).unwrap();
+    let row = |structure: &str| -> Vec<String> {
+        table
+            .lines()
+            .find(|l| l.starts_with(&format!("{structure},")))
+            .unwrap()
+            .split(',')
+            .map(str::to_string)
+            .collect()
+    };
+    assert_eq!(row("ACL")[1], "A");
+    assert_eq!(row("ACL")[6], "", "no peak in B");
+    assert_eq!(row("LCL")[1], "both");
+    assert!((row("LCL")[2].parse::<f64>().unwrap() - 1.0).abs() < 1e-6);
+    assert_eq!(row("PCL")[2].parse::<f64>().unwrap(), 0.0);
+
+    std::fs::write(b.join("ligament_forces.csv"), "flexion_deg,ACL\n0,1\n1,2\n").unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "compare",
+        r.out.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("ligament_forces.csv") && stderr.contains("column ACL"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -6,6 +6,13 @@
 //! B is linearly interpolated at A's flexion angles (Grood–Suntay flexion, the first column);
 //! rows of A outside B's range are left out of the RMS. Writes `compare.png`, `compare.svg`
 //! and `compare.csv` (`coordinate,unit,rms,samples,trend_a_per_10deg,trend_b_per_10deg`).
+//!
+//! When A and B are both run directories with a `ligament_forces.csv`, their ligament forces
+//! are compared too, at the femur rotations they share (the key of those files), structure
+//! by structure: a structure one run does not have (resected) carries nothing there.
+//! Writes `compare_ligaments.png/svg` and `compare_ligaments.csv`
+//! (`structure,in,rms_n,samples,peak_a_n,peak_a_at_deg,peak_b_n,peak_b_at_deg`; `in`: `both`,
+//! `A` or `B`).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -30,6 +37,23 @@ fn bad(path: &Path, message: String) -> Error {
     })
 }
 
+/// A CSV file's header and its non-empty lines (with their line numbers, from 1), each split
+/// into trimmed fields.
+type CsvLines = (Vec<String>, Vec<(usize, Vec<String>)>);
+
+fn read_csv(file: &Path) -> Result<CsvLines, Error> {
+    let text = std::fs::read_to_string(file).map_err(|e| bad(file, format!("cannot read: {e}")))?;
+    let split = |line: &str| line.split(',').map(|f| f.trim().to_string()).collect();
+    let mut lines = text.lines();
+    let header = split(lines.next().unwrap_or_default());
+    let rows = lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(n, l)| (n + 2, split(l)))
+        .collect();
+    Ok((header, rows))
+}
+
 /// The kinematics table at `path` (a run directory or a CSV): rows of the six coordinates,
 /// sorted by flexion.
 pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
@@ -38,15 +62,7 @@ pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
     } else {
         path.to_path_buf()
     };
-    let text =
-        std::fs::read_to_string(&file).map_err(|e| bad(&file, format!("cannot read: {e}")))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .unwrap_or_default()
-        .split(',')
-        .map(str::trim)
-        .collect();
+    let (header, lines) = read_csv(&file)?;
     let index: Vec<usize> = COLUMNS
         .iter()
         .map(|(name, _)| {
@@ -59,8 +75,7 @@ pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
         })
         .collect::<Result<_, _>>()?;
     let mut rows = vec![];
-    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+    for (line, fields) in &lines {
         let mut row = [0.0; 6];
         for (k, &i) in index.iter().enumerate() {
             row[k] = fields
@@ -71,8 +86,7 @@ pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
                     bad(
                         &file,
                         format!(
-                            "line {}: column {} is not a finite number",
-                            n + 2,
+                            "line {line}: column {} is not a finite number",
                             COLUMNS[k].0
                         ),
                     )
@@ -87,13 +101,15 @@ pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
     Ok((file, rows))
 }
 
-/// B's coordinate `k` at flexion `x`, if inside B's range.
-fn interpolate(rows: &[[f64; 6]], x: f64, k: usize) -> Option<f64> {
-    let i = rows.partition_point(|r| r[0] < x);
+/// Column `k` of `rows` (sorted by their first column) at `x` of the first, linear between
+/// rows, if inside their range.
+fn interpolate<R: AsRef<[f64]>>(rows: &[R], x: f64, k: usize) -> Option<f64> {
+    let i = rows.partition_point(|r| r.as_ref()[0] < x);
     if i == 0 {
-        return (rows[0][0] == x).then_some(rows[0][k]);
+        let first = rows.first()?.as_ref();
+        return (first[0] == x).then_some(first[k]);
     }
-    let (a, b) = (rows.get(i - 1)?, rows.get(i)?);
+    let (a, b) = (rows.get(i - 1)?.as_ref(), rows.get(i)?.as_ref());
     let t = if b[0] > a[0] {
         (x - a[0]) / (b[0] - a[0])
     } else {
@@ -177,8 +193,222 @@ fn legend(letter: &str, path: &Path) -> String {
     }
 }
 
-/// Compare `a` and `b`; write the plot and the table into `out_dir`.
-pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error> {
+/// A run's `ligament_forces.csv`: the structures (column names without `_N`) and the rows,
+/// femur rotation first, sorted by it.
+fn read_ligament_forces(file: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Error> {
+    let (header, lines) = read_csv(file)?;
+    if header.first().map(String::as_str) != Some("flexion_deg") {
+        return Err(bad(
+            file,
+            "expected flexion_deg as the first column of the ligament forces".into(),
+        ));
+    }
+    let mut structures = vec![];
+    for column in &header[1..] {
+        let Some(structure) = column.strip_suffix("_N") else {
+            return Err(bad(
+                file,
+                format!("column {column}: expected <structure>_N, a force in newtons"),
+            ));
+        };
+        structures.push(structure.to_string());
+    }
+    let mut rows = vec![];
+    for (line, fields) in &lines {
+        if fields.len() != header.len() {
+            return Err(bad(
+                file,
+                format!(
+                    "line {line}: {} fields, expected {} as in the header",
+                    fields.len(),
+                    header.len()
+                ),
+            ));
+        }
+        let row = fields
+            .iter()
+            .zip(&header)
+            .map(|(v, column)| {
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| {
+                        bad(
+                            file,
+                            format!("line {line}: column {column} is not a finite number"),
+                        )
+                    })
+            })
+            .collect::<Result<Vec<f64>, Error>>()?;
+        rows.push(row);
+    }
+    if rows.len() < 2 {
+        return Err(bad(file, "expected at least two rows".into()));
+    }
+    rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    Ok((structures, rows))
+}
+
+/// How one structure's force differs between two runs over the femur rotations they share.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LigamentDifference {
+    pub structure: String,
+    /// Which runs have it: `both`, `A` or `B` (the other resected it: 0 N there).
+    pub present_in: &'static str,
+    /// Root-mean-square of A − B (N), B interpolated at A's femur rotations.
+    pub rms_n: f64,
+    pub samples: usize,
+    /// Each run's largest force and where (femur rotation, deg), over the shared range;
+    /// `None` for a run without the structure.
+    pub peak_a: Option<(f64, f64)>,
+    pub peak_b: Option<(f64, f64)>,
+}
+
+/// Each structure of either table compared (A's order, then B's own), over A's rows within
+/// B's range of femur rotations; a structure a table lacks is 0 N there.
+pub fn ligament_differences(
+    a: &(Vec<String>, Vec<Vec<f64>>),
+    b: &(Vec<String>, Vec<Vec<f64>>),
+) -> Vec<LigamentDifference> {
+    let (last_b, first_b) = (b.1[b.1.len() - 1][0], b.1[0][0]);
+    let shared: Vec<&Vec<f64>> =
+        a.1.iter()
+            .filter(|r| r[0] >= first_b && r[0] <= last_b)
+            .collect();
+    let mut names: Vec<&String> = a.0.iter().collect();
+    names.extend(b.0.iter().filter(|n| !a.0.contains(n)));
+    names
+        .into_iter()
+        .map(|name| {
+            let column = |table: &(Vec<String>, Vec<Vec<f64>>)| {
+                table.0.iter().position(|n| n == name).map(|k| k + 1)
+            };
+            let (ka, kb) = (column(a), column(b));
+            let pairs: Vec<(f64, f64, f64)> = shared
+                .iter()
+                .map(|r| {
+                    let fa = ka.map_or(0.0, |k| r[k]);
+                    let fb = kb.and_then(|k| interpolate(&b.1, r[0], k)).unwrap_or(0.0);
+                    (r[0], fa, fb)
+                })
+                .collect();
+            let n = pairs.len();
+            let rms_n = if n > 0 {
+                (pairs.iter().map(|(_, p, q)| (p - q) * (p - q)).sum::<f64>() / n as f64).sqrt()
+            } else {
+                f64::NAN
+            };
+            let peak = |pick: fn(&(f64, f64, f64)) -> f64| {
+                pairs
+                    .iter()
+                    .map(|p| (pick(p), p.0))
+                    .reduce(|best, x| if x.0 > best.0 { x } else { best })
+            };
+            LigamentDifference {
+                structure: name.clone(),
+                present_in: match (ka, kb) {
+                    (Some(_), Some(_)) => "both",
+                    (Some(_), None) => "A",
+                    _ => "B",
+                },
+                rms_n,
+                samples: n,
+                peak_a: ka.and(peak(|p| p.1)),
+                peak_b: kb.and(peak(|p| p.2)),
+            }
+        })
+        .collect()
+}
+
+/// [`ligament_differences`] of two run directories, with their plot and table in `out_dir`;
+/// `None` unless both are directories with a `ligament_forces.csv`.
+fn compare_ligaments(
+    a: &Path,
+    b: &Path,
+    out_dir: &Path,
+) -> Result<Option<Vec<LigamentDifference>>, Error> {
+    let [file_a, file_b] = [a, b].map(|p| p.join("ligament_forces.csv"));
+    if !(a.is_dir() && b.is_dir() && file_a.is_file() && file_b.is_file()) {
+        return Ok(None);
+    }
+    let (table_a, table_b) = (
+        read_ligament_forces(&file_a)?,
+        read_ligament_forces(&file_b)?,
+    );
+    let differences = ligament_differences(&table_a, &table_b);
+    let series = |table: &(Vec<String>, Vec<Vec<f64>>), name: &str, label: String| {
+        let k = table.0.iter().position(|n| n == name)? + 1;
+        Some(Series {
+            name: label,
+            points: table.1.iter().map(|r| (r[0], r[k])).collect(),
+            highlight: true,
+        })
+    };
+    let panels: Vec<Plot> = differences
+        .iter()
+        .map(|d| Plot {
+            title: match d.present_in {
+                "both" => format!("{} (RMS {:.1} N)", d.structure, d.rms_n),
+                only => format!("{} ({only} only; RMS {:.1} N)", d.structure, d.rms_n),
+            },
+            x_label: "femur rotation (deg)".into(),
+            y_label: "force (N)".into(),
+            series: [
+                series(&table_a, &d.structure, legend("A", a)),
+                series(&table_b, &d.structure, legend("B", b)),
+            ]
+            .into_iter()
+            .flatten()
+            .collect(),
+        })
+        .collect();
+    super::write_picture(
+        &out_dir.join("compare_ligaments"),
+        &plots::render(&panels, 4, (420, 300)),
+    )?;
+    let mut csv = format!(
+        "# A = {}\n# B = {}\nstructure,in,rms_n,samples,peak_a_n,peak_a_at_deg,peak_b_n,peak_b_at_deg\n",
+        file_a.display(),
+        file_b.display()
+    );
+    let peak = |p: Option<(f64, f64)>| p.map_or(",".to_string(), |(f, at)| format!("{f:.6},{at}"));
+    for d in &differences {
+        let _ = writeln!(
+            csv,
+            "{},{},{:.6},{},{},{}",
+            d.structure,
+            d.present_in,
+            d.rms_n,
+            d.samples,
+            peak(d.peak_a),
+            peak(d.peak_b)
+        );
+    }
+    let path = out_dir.join("compare_ligaments.csv");
+    io::atomic::write_bytes(&path, csv.as_bytes()).map_err(output(&path))?;
+    Ok(Some(differences))
+}
+
+/// Both comparisons of a `kneeprep compare`.
+pub struct Comparison {
+    /// The five Grood–Suntay coordinates after flexion, in order ([`differences`]).
+    pub kinematics: Vec<Difference>,
+    /// The ligament forces, when A and B are both run directories.
+    pub ligaments: Option<Vec<LigamentDifference>>,
+}
+
+/// Compare `a` and `b`; write the plots and the tables into `out_dir`.
+pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Comparison, Error> {
+    let kinematics = compare_kinematics(a, b, out_dir)?;
+    let ligaments = compare_ligaments(a, b, out_dir)?;
+    Ok(Comparison {
+        kinematics,
+        ligaments,
+    })
+}
+
+/// The kinematics of `a` and `b` compared, with `compare.png/svg/csv` in `out_dir`.
+fn compare_kinematics(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error> {
     let (file_a, rows_a) = read_table(a)?;
     let (file_b, rows_b) = read_table(b)?;
     let differences = differences(&rows_a, &rows_b);
@@ -206,11 +436,10 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error>
             }
         })
         .collect();
-    let picture = plots::render(&panels, 3, (520, 380));
-    let png = out_dir.join("compare.png");
-    io::atomic::write_bytes(&png, &picture.png).map_err(output(&png))?;
-    let svg = out_dir.join("compare.svg");
-    io::atomic::write_bytes(&svg, picture.svg.as_bytes()).map_err(output(&svg))?;
+    super::write_picture(
+        &out_dir.join("compare"),
+        &plots::render(&panels, 3, (520, 380)),
+    )?;
     let mut csv = format!(
         "# A = {}\n# B = {}\ncoordinate,unit,rms,samples,trend_a_per_10deg,trend_b_per_10deg\n",
         name(&file_a),
@@ -232,6 +461,46 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Difference>, Error>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A structure in both tables differs by its RMS at A's rows inside B's range (B
+    /// interpolated); one a table lacks counts as 0 N there and has no peak in it.
+    #[test]
+    fn ligament_forces_differ_by_structure_and_a_missing_one_carries_nothing() {
+        let a = (
+            vec!["ACL".to_string(), "LCL".to_string()],
+            (0..=4)
+                .map(|i| {
+                    let x = f64::from(i) * 10.0;
+                    vec![x, 40.0 - x, x]
+                })
+                .collect::<Vec<_>>(),
+        );
+        // B every 5° over 0–30°: its LCL 2 N above A's, linear, so interpolation is exact.
+        let b = (
+            vec!["LCL".to_string(), "PCL".to_string()],
+            (0..=6)
+                .map(|i| {
+                    let x = f64::from(i) * 5.0;
+                    vec![x, x + 2.0, 3.0]
+                })
+                .collect::<Vec<_>>(),
+        );
+        let d = ligament_differences(&a, &b);
+        let names: Vec<(&str, &str)> = d
+            .iter()
+            .map(|d| (d.structure.as_str(), d.present_in))
+            .collect();
+        assert_eq!(names, [("ACL", "A"), ("LCL", "both"), ("PCL", "B")]);
+        assert!(d.iter().all(|d| d.samples == 4), "A's rows at 0–30°");
+        let acl_rms =
+            ((40.0f64.powi(2) + 30.0f64.powi(2) + 20.0f64.powi(2) + 10.0f64.powi(2)) / 4.0).sqrt();
+        assert!((d[0].rms_n - acl_rms).abs() < 1e-12);
+        assert_eq!((d[0].peak_a, d[0].peak_b), (Some((40.0, 0.0)), None));
+        assert!((d[1].rms_n - 2.0).abs() < 1e-12);
+        assert_eq!(d[1].peak_b, Some((32.0, 30.0)));
+        assert!((d[2].rms_n - 3.0).abs() < 1e-12);
+        assert_eq!(d[2].peak_a, None);
+    }
 
     #[test]
     fn the_legend_names_each_table_by_its_path() {

@@ -18,3 +18,15 @@ pub fn output_dir(pipeline: &Pipeline, out: Option<&Path>) -> PathBuf {
     out.map(Path::to_path_buf)
         .unwrap_or_else(|| Path::new("out").join(&pipeline.specimen.name))
 }
+
+/// `picture` as `<stem>.png` and `<stem>.svg`, each written atomically.
+fn write_picture(stem: &Path, picture: &crate::report::plots::Picture) -> Result<(), crate::Error> {
+    let with = |ext: &str| {
+        let mut path = stem.as_os_str().to_owned();
+        path.push(format!(".{ext}"));
+        PathBuf::from(path)
+    };
+    let (png, svg) = (with("png"), with("svg"));
+    crate::io::atomic::write_bytes(&png, &picture.png).map_err(crate::error::output(&png))?;
+    crate::io::atomic::write_bytes(&svg, picture.svg.as_bytes()).map_err(crate::error::output(&svg))
+}

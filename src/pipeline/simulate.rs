@@ -610,11 +610,7 @@ fn write_plots(
         ("convergence", convergence),
         ("fibre_strains", strains),
     ] {
-        let base = out_dir.join("plots");
-        let png = base.join(format!("{name}{suffix}.png"));
-        io::atomic::write_bytes(&png, &picture.png).map_err(output(&png))?;
-        let svg = base.join(format!("{name}{suffix}.svg"));
-        write_text(&svg, &picture.svg)?;
+        super::write_picture(&out_dir.join(format!("plots/{name}{suffix}")), &picture)?;
     }
     Ok(())
 }
