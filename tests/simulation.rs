@@ -1516,6 +1516,8 @@ fn an_acl_deficient_knee_gives_way_to_an_anterior_drawer() {
     );
     assert!(model.calibration_groups.iter().all(|g| g.name != "ACL"));
     kneeprep::model::validate::validate(&model).unwrap();
+    assert!(kneeprep::report::model_report::markdown(&model)
+        .contains("Resected, left out of the model with their calibration groups: ACL."));
     for (angle, (a, b)) in ["0°", "30°"].iter().zip(intact.iter().zip(&without_acl)) {
         assert!(
             b - a > 2.0,

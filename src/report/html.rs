@@ -330,7 +330,7 @@ mod tests {
             frames: Some(
                 serde_json::json!({"warnings": ["the frames read 30.8° of hyperextension"]}),
             ),
-            model: None,
+            model: Some(serde_json::json!({"bodies": [{}, {}], "resected_structures": ["ACL"]})),
             calibration: None,
             sanity: Some(serde_json::json!({
                 "checks": [
@@ -361,6 +361,10 @@ mod tests {
         assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
         assert!(page.contains("<td>3.93</td>"));
         assert!(page.contains("<td>resected_structures</td><td>ACL, PCL</td>"));
+        assert!(page.contains("<h2>Model</h2><p>2 bodies, 0 ligament fibres"));
+        assert!(page.contains(
+            "<p><b>Resected</b> (left out of the model, their checks not made): ACL.</p>"
+        ));
         assert!(page.contains("<li class=\"warn\">the frames read 30.8° of hyperextension</li>"));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));
