@@ -502,7 +502,8 @@ fn a_fixed_slack_length_is_kept_and_its_group_not_calibrated() {
 
 /// `kneeprep simulate` with another pipeline file takes only its `[simulate]`: one that
 /// resects a structure the model has is refused, naming the file and both lists, before
-/// anything is simulated — it would otherwise simulate the intact knee as if resected.
+/// anything is simulated — else the intact knee would be simulated for a file that asks for
+/// a resected one.
 #[test]
 fn another_pipeline_cannot_resect_a_written_model() {
     let r = run();
@@ -1408,7 +1409,8 @@ fn calibrated_system() -> (System, kneeprep::simulate::system::Configuration) {
     calibrated(&r.stage.model, &r.stage.geometry)
 }
 
-/// `model` assessed and calibrated, with the equilibrium the calibration ended in.
+/// `model` assessed and calibrated — every group within ±0.05 N of its target — with the
+/// equilibrium the calibration ended in.
 fn calibrated(
     model: &kneeprep::model::KneeModel,
     geometry: &kneeprep::model::ModelGeometry,
@@ -1423,6 +1425,10 @@ fn calibrated(
         &Default::default(),
     )
     .unwrap();
+    assert!(c.converged, "{:?}", c.groups);
+    for g in &c.groups {
+        assert!((g.achieved_n - g.target_n).abs() <= 0.05, "{g:?}");
+    }
     system.set_slack_lengths(&c.slack_lengths_mm);
     (system, c.equilibrium.unwrap().configuration)
 }
@@ -1510,10 +1516,8 @@ fn an_acl_deficient_knee_gives_way_to_an_anterior_drawer() {
     assert_eq!(model.resected_structures, ["ACL"]);
     assert_eq!(model.fibres.len(), intact_model.fibres.len() - 6);
     assert!(model.fibres.iter().all(|f| f.structure != "ACL"));
-    assert_eq!(
-        model.calibration_groups.len() + 1,
-        intact_model.calibration_groups.len()
-    );
+    assert_eq!(model.calibration_groups.len(), 9);
+    assert_eq!(intact_model.calibration_groups.len(), 10);
     assert!(model.calibration_groups.iter().all(|g| g.name != "ACL"));
     kneeprep::model::validate::validate(&model).unwrap();
     assert!(kneeprep::report::model_report::markdown(&model)
