@@ -695,7 +695,8 @@ pub fn build(
             ],
         });
     }
-    for (x, y) in [("A", "C"), ("C", "P")].into_iter().filter(|_| wraps_smcl) {
+    for pair in wrapped_labels.windows(2) {
+        let (x, y) = (pair[0], pair[1]);
         springs.push(SpringElement {
             name: format!("smcl_spheres_{x}_{y}"),
             stiffness_n_per_mm: k_sphere,

@@ -136,6 +136,25 @@ pub const FIBRES: [FibreSpec; 45] = [
     ),
 ];
 
+/// The catalogue's structures, each once, in its order.
+pub fn structures() -> Vec<&'static str> {
+    let mut names: Vec<&'static str> = vec![];
+    for f in &FIBRES {
+        if !names.contains(&f.structure) {
+            names.push(f.structure);
+        }
+    }
+    names
+}
+
+/// The structure of a fibre or structure name of the catalogue; `None` for any other name.
+pub fn structure_of(name: &str) -> Option<&'static str> {
+    FIBRES
+        .iter()
+        .find(|f| f.name == name || f.structure == name)
+        .map(|f| f.structure)
+}
+
 /// An insertions file that does not match the catalogue.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InsertionError {

@@ -6,6 +6,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::ligaments;
+
 /// A toe-region shape, dimensionless: elongation as a fraction of Δt and force as a fraction
 /// of K·Δt, so one shape serves every fibre of a structure whatever its length. Replace it
 /// with digitised data by giving the points in the pipeline file.
@@ -193,21 +195,10 @@ impl ModelOptions {
         self.resected_structures.iter().any(|s| s == structure)
     }
 
-    /// The structures of the catalogue, each once, in its order.
-    fn catalogue_structures() -> Vec<&'static str> {
-        let mut names: Vec<&str> = vec![];
-        for f in &crate::model::ligaments::FIBRES {
-            if !names.contains(&f.structure) {
-                names.push(f.structure);
-            }
-        }
-        names
-    }
-
     /// A resected structure is one of the catalogue's, named once, and no other key sets a
     /// property of its fibres (they are not in the model to take it).
     fn validate_resected(&self) -> Result<(), String> {
-        let structures = Self::catalogue_structures();
+        let structures = ligaments::structures();
         for (i, name) in self.resected_structures.iter().enumerate() {
             if !structures.contains(&name.as_str()) {
                 return Err(format!(
@@ -221,19 +212,15 @@ impl ModelOptions {
                 ));
             }
         }
-        let structure_of = |key: &str| {
-            crate::model::ligaments::FIBRES
-                .iter()
-                .find(|f| f.name == key || f.structure == key)
-                .map(|f| f.structure)
-        };
         let set_keys = [
             ("stiffness_n_per_mm", self.stiffness_n_per_mm.keys()),
             ("fixed_slack_length_mm", self.fixed_slack_length_mm.keys()),
         ];
         for (table, keys) in set_keys {
             for key in keys {
-                if let Some(structure) = structure_of(key).filter(|s| self.is_resected(s)) {
+                if let Some(structure) =
+                    ligaments::structure_of(key).filter(|s| self.is_resected(s))
+                {
                     return Err(format!(
                         "[model.{table}] {key}: {structure} is in resected_structures, expected no property for a structure left out of the model"
                     ));
@@ -287,10 +274,7 @@ impl ModelOptions {
             return Err("[model.contact] damping_n_s_per_mm is negative, expected ≥ 0".into());
         }
         for (key, k) in &self.stiffness_n_per_mm {
-            let known = crate::model::ligaments::FIBRES
-                .iter()
-                .any(|f| f.name == key || f.structure == key);
-            if !known {
+            if ligaments::structure_of(key).is_none() {
                 return Err(format!(
                     "[model.stiffness_n_per_mm] {key}: expected a fibre or structure name of the catalogue"
                 ));
