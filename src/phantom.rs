@@ -85,17 +85,20 @@ fn in_ellipsoid(p: &Vector3<f64>, c: Vector3<f64>, r: Vector3<f64>) -> bool {
 /// Options of the demo phantom (`kneeprep phantom`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhantomOptions {
+    /// Which knee. Default right.
     pub side: Side,
     /// In-plane voxel size (mm); slices are 1.2 × thicker, so that the grid is anisotropic.
+    /// Default 0.6.
     pub spacing_mm: f64,
     /// The voxel grid is tilted by this angle about the scanner's R axis (oblique-sagittal
-    /// acquisitions), so that nothing downstream can assume axis-aligned input.
+    /// acquisitions), so that nothing downstream can assume axis-aligned input. Default 0.
     pub oblique_deg: f64,
     /// 0 gives the nominal sizes; any other seed scales each dimension by a factor in
-    /// [0.95, 1.05], deterministically.
+    /// [0.95, 1.05], deterministically. Default 0.
     pub seed: u64,
     /// The whole specimen turned by this angle (deg) about the scanner axis (0.3, 1, 0.2)
     /// (about the offset point), so that the knee does not sit square in the scanner.
+    /// Default 0.
     pub pose_deg: f64,
 }
 

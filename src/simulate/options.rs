@@ -21,6 +21,7 @@ pub enum Method {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulateOptions {
+    /// How the passive flexion is solved. Default `quasi_static`.
     pub method: Method,
     /// Flexion at the end of the run (deg). Default 130.
     pub flexion_max_deg: f64,

@@ -105,6 +105,8 @@ impl Recipe {
 pub struct SmoothOptions {
     /// Largest allowed |volume change| against the unsmoothed surface (%). Default 4 (protocol).
     pub max_volume_change_percent: f64,
+    /// A recipe per tissue (`[smooth.<tissue>]`). Default none: a tissue without one gets
+    /// [`Recipe::default_for`] it.
     #[serde(flatten)]
     pub tissues: BTreeMap<Tissue, Recipe>,
 }
