@@ -1,10 +1,11 @@
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 
 use kneeprep::config::{Pipeline, Side};
+use kneeprep::pipeline::stale::{self, Stage};
 use kneeprep::progress::Ui;
 use kneeprep::{phantom, pipeline};
 
@@ -174,6 +175,42 @@ fn check_spacing(spacing_mm: f64) -> Result<(), kneeprep::Error> {
     }))
 }
 
+/// Every input file `pipeline` names.
+fn pipeline_inputs(pipeline: &Pipeline) -> Vec<PathBuf> {
+    pipeline.input_files().into_iter().map(|(_, p)| p).collect()
+}
+
+/// [`stale::clear`], saying on `--verbose` what it removed.
+fn clear_stale(
+    out_dir: &Path,
+    from: Stage,
+    inputs: &[PathBuf],
+    ui: &Ui,
+) -> Result<(), kneeprep::Error> {
+    let removed = stale::clear(out_dir, from, inputs)?;
+    if !removed.is_empty() {
+        ui.detail(&format!(
+            "removed an earlier run's outputs from {}: {}",
+            out_dir.display(),
+            stale::summary(&removed)
+        ));
+    }
+    Ok(())
+}
+
+/// `body`, which writes a run into `out_dir`; when it fails, `report.html` there shows the
+/// error above what the run finished (best effort: the error is what the command returns).
+fn reporting_a_stop<T>(
+    out_dir: &Path,
+    body: impl FnOnce() -> Result<T, kneeprep::Error>,
+) -> Result<T, kneeprep::Error> {
+    body().inspect_err(|e| {
+        if out_dir.is_dir() {
+            let _ = pipeline::report::write(out_dir, &[], Some(&e.to_string()));
+        }
+    })
+}
+
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
     if let Some(threads) = cli.threads {
         rayon::ThreadPoolBuilder::new()
@@ -198,8 +235,11 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
-            let stage = pipeline::segment_to_mesh::run(&pipeline, &out_dir, &ui)?;
-            pipeline::report::write(&out_dir, &[])?;
+            clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
+            let stage = reporting_a_stop(&out_dir, || {
+                pipeline::segment_to_mesh::run(&pipeline, &out_dir, &ui)
+            })?;
+            pipeline::report::write(&out_dir, &[], None)?;
             ui.note(&format!(
                 "{} surfaces written to {}",
                 stage.surfaces.len(),
@@ -212,14 +252,18 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
+            clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
             let started = Instant::now();
-            pipeline::coords::run(&pipeline, &path, &out_dir, &ui)?;
+            reporting_a_stop(&out_dir, || {
+                pipeline::coords::run(&pipeline, &path, &out_dir, &ui)
+            })?;
             pipeline::report::write(
                 &out_dir,
                 &[(
                     "coords (all stages)".into(),
                     started.elapsed().as_secs_f64(),
                 )],
+                None,
             )?;
         }
         Command::All {
@@ -230,24 +274,12 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         } => {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
-            let started = Instant::now();
-            let stage = pipeline::model::run(&pipeline, &path, &out_dir, &ui)?;
-            let mut timings = vec![(
-                "meshes, frames, cutting, model".to_string(),
-                started.elapsed().as_secs_f64(),
-            )];
-            if then_simulate {
-                let run = pipeline::simulate::run(
-                    &pipeline,
-                    &stage.model,
-                    &stage.geometry,
-                    &out_dir,
-                    allow_uncalibrated,
-                    &ui,
-                )?;
-                timings.extend(run.timings_s);
-            }
-            pipeline::report::write(&out_dir, &timings)?;
+            clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
+            let simulate = then_simulate.then_some(allow_uncalibrated);
+            let timings = reporting_a_stop(&out_dir, || {
+                pipeline::every_stage(&pipeline, &path, &out_dir, simulate, &ui)
+            })?;
+            pipeline::report::write(&out_dir, &timings, None)?;
         }
         Command::Simulate {
             run,
@@ -271,14 +303,28 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 Some(path) => path,
                 None => run.join("resolved.toml"),
             };
-            let sim = pipeline::simulate::run_saved(
-                &run,
-                &pipeline_path,
-                &out_dir,
-                allow_uncalibrated,
-                &ui,
-            )?;
-            pipeline::report::write(&out_dir, &sim.timings_s)?;
+            // Into the run directory only the simulation is redone; into another, whatever
+            // an earlier run left there is another model's.
+            if pipeline::simulate::same_directory(&run, &out_dir) {
+                clear_stale(&out_dir, Stage::Simulation, &[], &ui)?;
+            } else {
+                let inputs = [
+                    run.join("model.json"),
+                    run.join("model"),
+                    pipeline_path.clone(),
+                ];
+                clear_stale(&out_dir, Stage::Meshes, &inputs, &ui)?;
+            }
+            let sim = reporting_a_stop(&out_dir, || {
+                pipeline::simulate::run_saved(
+                    &run,
+                    &pipeline_path,
+                    &out_dir,
+                    allow_uncalibrated,
+                    &ui,
+                )
+            })?;
+            pipeline::report::write(&out_dir, &sim.timings_s, None)?;
         }
         Command::Compare { a, b, out } => {
             let comparison = pipeline::compare::run(&a, &b, &out)?;
@@ -392,6 +438,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 SideArg::Right => Side::Right,
             };
             check_spacing(spacing_mm)?;
+            clear_stale(&out, Stage::Meshes, &[], &ui)?;
             let specimen = out.join("specimen");
             let generated = phantom::knee(&phantom::PhantomOptions {
                 side,
@@ -402,22 +449,10 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 .map_err(kneeprep::error::output(&specimen))?;
             let path = specimen.join("pipeline.toml");
             let pipeline = Pipeline::load(&path)?;
-            let started = Instant::now();
-            let stage = pipeline::model::run(&pipeline, &path, &out, &ui)?;
-            let mut timings = vec![(
-                "meshes, frames, cutting, model".to_string(),
-                started.elapsed().as_secs_f64(),
-            )];
-            let run = pipeline::simulate::run(
-                &pipeline,
-                &stage.model,
-                &stage.geometry,
-                &out,
-                false,
-                &ui,
-            )?;
-            timings.extend(run.timings_s);
-            pipeline::report::write(&out, &timings)?;
+            let timings = reporting_a_stop(&out, || {
+                pipeline::every_stage(&pipeline, &path, &out, Some(false), &ui)
+            })?;
+            pipeline::report::write(&out, &timings, None)?;
             ui.note(&format!(
                 "demo specimen in {}; results in {}",
                 specimen.display(),

@@ -36,16 +36,21 @@ fn pipeline(dir: &Path, labels: &str, tissues: &str) -> PathBuf {
     path
 }
 
+/// `kneeprep segment-to-mesh PIPELINE --out OUT`: (exit code, stdout, stderr).
+fn segment_to_mesh(pipeline: &Path, out: &Path) -> (i32, String, String) {
+    common::kneeprep(&[
+        "segment-to-mesh",
+        pipeline.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 /// Run segment-to-mesh and expect exit 2 with every `needle` in the message, and no output.
 fn expect_bad_input(dir: &Path, labels: &str, tissues: &str, needles: &[&str]) {
     let p = pipeline(dir, labels, tissues);
     let out = dir.join("out");
-    let (code, _, stderr) = common::kneeprep(&[
-        "segment-to-mesh",
-        p.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (code, _, stderr) = segment_to_mesh(&p, &out);
     assert_eq!(code, 2, "{labels}: {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     for n in needles {
@@ -141,14 +146,21 @@ fn bad_inputs_exit_2_with_a_clear_message() {
     let mut text = std::fs::read_to_string(&p).unwrap();
     text.push_str("[wrapp]\ngap_closing_mm = 2.0\n");
     std::fs::write(&p, text).unwrap();
-    let (code, _, stderr) = common::kneeprep(&[
-        "segment-to-mesh",
-        p.to_str().unwrap(),
-        "--out",
-        dir.join("o").to_str().unwrap(),
-    ]);
+    let (code, _, stderr) = segment_to_mesh(&p, &dir.join("o"));
     assert_eq!(code, 2);
     assert!(stderr.contains("wrapp"), "{stderr}");
+
+    // An output directory that is a file.
+    let p = pipeline(&dir, "good.nii.gz", femur);
+    let file = dir.join("taken");
+    std::fs::write(&file, b"mine").unwrap();
+    let (code, _, stderr) = segment_to_mesh(&p, &file);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("taken") && stderr.contains("is a file, expected a directory"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(&file).unwrap(), b"mine");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

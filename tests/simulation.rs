@@ -407,6 +407,23 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
         );
     }
     assert!(again.join("resolved.toml").is_file());
+    // What was simulated, by digest: the model, the pipeline file, every mesh of model/.
+    let inputs: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(again.join("simulation_inputs.json")).unwrap())
+            .unwrap();
+    let inputs = inputs["inputs"].as_array().unwrap();
+    let (bytes, sha256) =
+        kneeprep::io::digest::sha256(std::fs::File::open(r.out.join("model.json")).unwrap())
+            .unwrap();
+    assert_eq!(inputs[0]["role"], "model");
+    assert_eq!(inputs[0]["bytes"], bytes);
+    assert_eq!(inputs[0]["sha256"], sha256.as_str());
+    assert_eq!(inputs[1]["role"], "pipeline");
+    let parts: usize = r.stage.model.bodies.iter().map(|b| b.parts.len()).sum();
+    let meshes = inputs
+        .iter()
+        .filter(|i| i["role"].as_str().unwrap().starts_with("mesh:") && i["sha256"].is_string());
+    assert_eq!(meshes.count(), parts);
 
     let edited = common::temp_dir("simulation-edited");
     let mut model: serde_json::Value =
@@ -535,6 +552,81 @@ fn another_pipeline_cannot_resect_a_written_model() {
     assert!(!out.join("kinematics.csv").exists());
 }
 
+/// A copy of directory `from` at `to`, recursively.
+fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.path().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+/// A simulation redone in a run directory first removes the earlier simulation's results:
+/// when it fails, the directory holds the model and what this run finished, not the earlier
+/// run's tables beside them as if they were this one's, and `report.html` says where it
+/// stopped.
+#[test]
+fn a_failed_rerun_leaves_no_earlier_results_beside_its_own() {
+    let r = run();
+    let dir = common::temp_dir("simulation-stale").join("run");
+    copy_tree(&r.out, &dir);
+    let resolved = std::fs::read_to_string(dir.join("resolved.toml")).unwrap();
+    assert!(resolved.contains("\nmax_iterations = 40\n"));
+    // One Newton iteration cannot settle the knee: the contact assessment fails.
+    std::fs::write(
+        dir.join("resolved.toml"),
+        resolved.replace("\nmax_iterations = 40\n", "\nmax_iterations = 1\n"),
+    )
+    .unwrap();
+    // The report the command line writes after a run (the shared run here is the library's).
+    kneeprep::pipeline::report::write(&dir, &[], None).unwrap();
+    for earlier in ["report.html", "kinematics.csv", "sanity.json", "plots"] {
+        assert!(dir.join(earlier).exists(), "{earlier}");
+    }
+    let (code, _, stderr) = common::kneeprep(&["simulate", dir.to_str().unwrap(), "--quiet"]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("did not converge"), "{stderr}");
+    for gone in [
+        "kinematics.csv",
+        "ligament_forces.csv",
+        "poses.csv",
+        "sanity.json",
+        "calibration.json",
+        "plots",
+    ] {
+        assert!(!dir.join(gone).exists(), "{gone} left from the earlier run");
+    }
+    for kept in [
+        "model.json",
+        "model",
+        "frames.json",
+        "meshes",
+        "resolved.toml",
+    ] {
+        assert!(dir.join(kept).exists(), "{kept}");
+    }
+    // The report is this run's: the stop first, the model, no earlier results.
+    let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let stop =
+        report.find("<h2 class=\"warn\">This run stopped</h2><pre>simulation: contact assessment");
+    assert!(
+        stop.is_some() && stop < report.find("<h2>Model</h2>"),
+        "{report}"
+    );
+    for earlier in [
+        "Physiological checks",
+        "Slack-length calibration",
+        "plots/kinematics.png",
+    ] {
+        assert!(!report.contains(earlier), "{earlier} in the report");
+    }
+}
+
 /// A `model.json` edited out of range is refused where it is read, naming the field, its
 /// value and what was expected: never simulated into a silently wrong answer.
 #[test]
@@ -642,7 +734,7 @@ fn the_flexion_animation_has_a_frame_every_5_degrees() {
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();
-    kneeprep::pipeline::report::write(&r.out, &[("test".into(), 1.0)]).unwrap();
+    kneeprep::pipeline::report::write(&r.out, &[("test".into(), 1.0)], None).unwrap();
     let html = std::fs::read_to_string(r.out.join("report.html")).unwrap();
     let mut pictures = vec![];
     for sub in ["plots", "qc"] {

@@ -36,6 +36,27 @@ pub struct JointCoordinates {
     pub proximal_mm: f64,
 }
 
+/// The header of a kinematics table, its columns in [`JointCoordinates::table_row`]'s order.
+pub const TABLE_HEADER: &str =
+    "flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm";
+
+impl JointCoordinates {
+    /// The coordinates as a kinematics table's row ([`TABLE_HEADER`]): the rotations in
+    /// degrees, the translations in millimetres, each with `decimals` decimals.
+    pub fn table_row(&self, decimals: usize) -> String {
+        [
+            self.flexion_rad.to_degrees(),
+            self.varus_rad.to_degrees(),
+            self.internal_rad.to_degrees(),
+            self.medial_mm,
+            self.anterior_mm,
+            self.proximal_mm,
+        ]
+        .map(|v| format!("{v:.decimals$}"))
+        .join(",")
+    }
+}
+
 /// s of the module table: +1 for a left knee, −1 for a right one — the sign that turns the
 /// frames' Z (posterior on a right knee, anterior on a left) into anterior.
 pub(crate) fn side_sign(side: Side) -> f64 {

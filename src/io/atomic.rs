@@ -12,6 +12,14 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".tmp-{}-{name}", std::process::id()))
 }
 
+/// The file a temporary file of [`write_with`] was to become, from its name
+/// (`.tmp-<pid>-<name>` → `<name>`); `None` for any other name. An interrupted run leaves
+/// such files behind.
+pub fn temp_target(file_name: &str) -> Option<&str> {
+    let (pid, name) = file_name.strip_prefix(".tmp-")?.split_once('-')?;
+    (!pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()) && !name.is_empty()).then_some(name)
+}
+
 /// Run `write` against a temporary path beside `path`, then rename it to `path`.
 /// Creates missing parent directories. On error the temporary file is removed.
 pub fn write_with(
@@ -54,5 +62,21 @@ mod tests {
         write_bytes(&target, b"whole").unwrap();
         assert_eq!(std::fs::read(&target).unwrap(), b"whole");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_temporary_name_gives_back_its_target() {
+        let name = temp_path(Path::new("out/kinematics.csv"));
+        let name = name.file_name().unwrap().to_str().unwrap();
+        assert_eq!(temp_target(name), Some("kinematics.csv"));
+        for other in [
+            "kinematics.csv",
+            ".tmp-x1-a.csv",
+            ".tmp--a.csv",
+            ".tmp-12-",
+            ".tmp-12",
+        ] {
+            assert_eq!(temp_target(other), None, "{other}");
+        }
     }
 }

@@ -18,6 +18,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::error::{output, Error};
+use crate::frames::grood_suntay::TABLE_HEADER;
 use crate::io;
 use crate::report::plots::{self, Plot, Series};
 
@@ -69,7 +70,7 @@ pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
             header.iter().position(|h| h == name).ok_or_else(|| {
                 bad(
                     &file,
-                    format!("no column {name}, expected the kinematics columns flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm"),
+                    format!("no column {name}, expected the kinematics columns {TABLE_HEADER}"),
                 )
             })
         })

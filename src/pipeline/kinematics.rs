@@ -15,7 +15,7 @@ use nalgebra::{
 };
 
 use crate::config::Side;
-use crate::frames::grood_suntay::{coordinates, JointCoordinates};
+use crate::frames::grood_suntay::{coordinates, JointCoordinates, TABLE_HEADER};
 use crate::frames::Frame;
 use crate::io::poses::PoseRow;
 
@@ -138,18 +138,10 @@ pub fn kinematics(
 
 /// The kinematics CSV: `flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm`.
 pub fn csv(rows: &[JointCoordinates]) -> String {
-    let mut s =
-        String::from("flexion_deg,varus_deg,internal_deg,medial_mm,anterior_mm,proximal_mm\n");
+    let mut s = format!("{TABLE_HEADER}\n");
     for c in rows {
-        s.push_str(&format!(
-            "{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
-            c.flexion_rad.to_degrees(),
-            c.varus_rad.to_degrees(),
-            c.internal_rad.to_degrees(),
-            c.medial_mm,
-            c.anterior_mm,
-            c.proximal_mm
-        ));
+        s.push_str(&c.table_row(4));
+        s.push('\n');
     }
     s
 }

@@ -8,6 +8,7 @@ pub mod model;
 pub mod report;
 pub mod segment_to_mesh;
 pub mod simulate;
+pub mod stale;
 
 use std::path::{Path, PathBuf};
 
@@ -29,4 +30,34 @@ fn write_picture(stem: &Path, picture: &crate::report::plots::Picture) -> Result
     let (png, svg) = (with("png"), with("svg"));
     crate::io::atomic::write_bytes(&png, &picture.png).map_err(crate::error::output(&png))?;
     crate::io::atomic::write_bytes(&svg, picture.svg.as_bytes()).map_err(crate::error::output(&svg))
+}
+
+/// `kneeprep all`: every stage of `pipeline` (read from `path`) into `out_dir` up to the
+/// model, then, with `simulate` = `Some(allow_uncalibrated)`, the simulation (as
+/// `--then-simulate` and `demo` run it). Returns each part's wall-clock seconds.
+pub fn every_stage(
+    pipeline: &Pipeline,
+    path: &Path,
+    out_dir: &Path,
+    simulate: Option<bool>,
+    ui: &crate::progress::Ui,
+) -> Result<Vec<(String, f64)>, crate::Error> {
+    let started = std::time::Instant::now();
+    let stage = model::run(pipeline, path, out_dir, ui)?;
+    let mut timings = vec![(
+        "meshes, frames, cutting, model".to_string(),
+        started.elapsed().as_secs_f64(),
+    )];
+    if let Some(allow_uncalibrated) = simulate {
+        let run = simulate::run(
+            pipeline,
+            &stage.model,
+            &stage.geometry,
+            out_dir,
+            allow_uncalibrated,
+            ui,
+        )?;
+        timings.extend(run.timings_s);
+    }
+    Ok(timings)
 }

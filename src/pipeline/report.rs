@@ -26,8 +26,9 @@ fn pictures(dir: &Path, sub: &str) -> Vec<String> {
 }
 
 /// Write `report.html` into `dir`. `timings_s` are the command's stages and their seconds;
-/// the mesh stage's own timings are added from `mesh_report.json`.
-pub fn write(dir: &Path, timings_s: &[(String, f64)]) -> Result<(), Error> {
+/// the mesh stage's own timings are added from `mesh_report.json`. `stopped`: the error a
+/// run that failed stopped with, which the page shows above what it finished.
+pub fn write(dir: &Path, timings_s: &[(String, f64)], stopped: Option<&str>) -> Result<(), Error> {
     let mesh_report = json(dir, "mesh_report.json");
     let mut timings: Vec<(String, f64)> = mesh_report
         .as_ref()
@@ -50,6 +51,8 @@ pub fn write(dir: &Path, timings_s: &[(String, f64)]) -> Result<(), Error> {
         assessment: json(dir, "assessment.json"),
         timings_s: timings,
         pictures: [pictures(dir, "plots"), pictures(dir, "qc")].concat(),
+        stopped: stopped.map(str::to_string),
+        simulation_inputs: json(dir, "simulation_inputs.json"),
     };
     let path = dir.join("report.html");
     io::atomic::write_bytes(&path, page(&run).as_bytes()).map_err(output(&path))

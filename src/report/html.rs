@@ -18,6 +18,37 @@ pub struct RunFiles {
     pub timings_s: Vec<(String, f64)>,
     /// Pictures that exist, relative to the run directory.
     pub pictures: Vec<String>,
+    /// The error the run stopped with, when it did: the page says so first.
+    pub stopped: Option<String>,
+    /// `kneeprep simulate`'s record of the model and pipeline file it simulated.
+    pub simulation_inputs: Option<Value>,
+}
+
+/// A table of input files (`mesh_report.json`'s and `simulation_inputs.json`'s `inputs`):
+/// role, path, size and digest, or why a file could not be read.
+fn inputs_table(w: &mut String, title: &str, inputs: &[Value]) {
+    let _ = writeln!(
+        w,
+        "<h2>{title}</h2><table class=\"text\"><tr><th>role</th><th>file</th><th>bytes</th>\
+         <th>SHA-256</th></tr>"
+    );
+    for i in inputs {
+        let digest = match i["sha256"].as_str() {
+            Some(hex) => format!("<code>{}</code>", escape(hex)),
+            None => format!(
+                "<span class=\"warn\">unreadable: {}</span>",
+                escape(i["unreadable"].as_str().unwrap_or_default())
+            ),
+        };
+        let _ = writeln!(
+            w,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{digest}</td></tr>",
+            escape(i["role"].as_str().unwrap_or_default()),
+            escape(i["path"].as_str().unwrap_or_default()),
+            i["bytes"].as_u64().map_or(String::new(), |b| b.to_string()),
+        );
+    }
+    let _ = writeln!(w, "</table>");
 }
 
 fn escape(text: &str) -> String {
@@ -97,6 +128,16 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
         env!("CARGO_PKG_VERSION")
     );
 
+    if let Some(error) = &run.stopped {
+        let _ = writeln!(
+            w,
+            "<h2 class=\"warn\">This run stopped</h2><pre>{}</pre><p>Below is what it finished \
+             before; the stages after that wrote nothing, and an earlier run's outputs were \
+             removed.</p>",
+            escape(error)
+        );
+    }
+
     // Warnings.
     let mut warnings: Vec<String> = vec![];
     for source in [&run.mesh_report, &run.frames, &run.model] {
@@ -128,28 +169,14 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
         .as_ref()
         .and_then(|m| m["inputs"].as_array())
     {
-        let _ = writeln!(
-            w,
-            "<h2>Inputs</h2><table class=\"text\"><tr><th>role</th><th>file</th><th>bytes</th>\
-             <th>SHA-256</th></tr>"
-        );
-        for i in inputs {
-            let digest = match i["sha256"].as_str() {
-                Some(hex) => format!("<code>{}</code>", escape(hex)),
-                None => format!(
-                    "<span class=\"warn\">unreadable: {}</span>",
-                    escape(i["unreadable"].as_str().unwrap_or_default())
-                ),
-            };
-            let _ = writeln!(
-                w,
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{digest}</td></tr>",
-                escape(i["role"].as_str().unwrap_or_default()),
-                escape(i["path"].as_str().unwrap_or_default()),
-                i["bytes"].as_u64().map_or(String::new(), |b| b.to_string()),
-            );
-        }
-        let _ = writeln!(w, "</table>");
+        inputs_table(w, "Inputs", inputs);
+    }
+    if let Some(inputs) = run
+        .simulation_inputs
+        .as_ref()
+        .and_then(|m| m["inputs"].as_array())
+    {
+        inputs_table(w, "Simulated (kneeprep simulate)", inputs);
     }
 
     if let Some(tissues) = run
@@ -344,12 +371,22 @@ mod tests {
             assessment: None,
             timings_s: vec![("coords".into(), 1.5)],
             pictures: vec!["plots/kinematics.png".into()],
+            stopped: Some("passive flexion did not converge at 118.016° (<residual>)".into()),
+            simulation_inputs: Some(serde_json::json!({
+                "inputs": [{"role": "model", "path": "/run/model.json", "bytes": 7, "sha256": "cd34"}],
+            })),
         });
         assert!(page.contains("&lt;knee&gt;"));
         assert!(page.contains(
             "<tr><td>labels</td><td>/knee/labels.nii.gz</td><td>42</td><td><code>ab12</code></td></tr>"
         ));
         assert!(page.contains("<span class=\"warn\">unreadable: No such file</span>"));
+        assert!(page.contains(
+            "<h2>Simulated (kneeprep simulate)</h2><table class=\"text\"><tr><th>role</th>"
+        ));
+        assert!(page.contains(
+            "<tr><td>model</td><td>/run/model.json</td><td>7</td><td><code>cd34</code></td></tr>"
+        ));
         assert!(page.contains("<p>1 of 2 met.</p>"));
         assert!(page.contains("<td>&lt; 30°</td><td>130°</td><td class=\"warn\">no</td>"));
         assert!(page.contains("<td>75 N</td><td>yes</td>"));
@@ -368,5 +405,11 @@ mod tests {
         assert!(page.contains("<li class=\"warn\">the frames read 30.8° of hyperextension</li>"));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));
+        let stopped = page.find("<h2 class=\"warn\">This run stopped</h2><pre>passive flexion did not converge at 118.016° (&lt;residual&gt;)</pre>");
+        let warnings = page.find("<h2>Warnings</h2>");
+        assert!(
+            stopped.is_some() && stopped < warnings,
+            "the stop comes first"
+        );
     }
 }
