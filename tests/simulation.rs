@@ -424,6 +424,12 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
         .iter()
         .filter(|i| i["role"].as_str().unwrap().starts_with("mesh:") && i["sha256"].is_string());
     assert_eq!(meshes.count(), parts);
+    // Everything the simulation wrote is an output `pipeline::stale` knows: a simulation
+    // redone there removes it all, and leaves the pipeline as run.
+    kneeprep::pipeline::report::write(&again, &saved.timings_s, None).unwrap();
+    kneeprep::pipeline::stale::clear(&again, kneeprep::pipeline::stale::Stage::Simulation, &[])
+        .unwrap();
+    assert_eq!(files_under(&again), ["resolved.toml"]);
 
     let edited = common::temp_dir("simulation-edited");
     let mut model: serde_json::Value =
@@ -564,6 +570,39 @@ fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
             std::fs::copy(entry.path(), target).unwrap();
         }
     }
+}
+
+/// The files under `dir`, relative to it, in order.
+fn files_under(dir: &std::path::Path) -> Vec<String> {
+    let mut files = vec![];
+    for entry in std::fs::read_dir(dir).unwrap().flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if entry.path().is_dir() {
+            files.extend(
+                files_under(&entry.path())
+                    .into_iter()
+                    .map(|f| format!("{name}/{f}")),
+            );
+        } else {
+            files.push(name);
+        }
+    }
+    files.sort();
+    files
+}
+
+/// Every file `all --then-simulate` writes is an output `pipeline::stale` knows, so that a
+/// new run into the directory removes them all: a stage that starts writing a file of a new
+/// name without saying so there fails this.
+#[test]
+fn a_new_run_removes_every_file_an_earlier_run_wrote() {
+    let r = run();
+    let dir = common::temp_dir("simulation-stale-all").join("run");
+    copy_tree(&r.out, &dir);
+    kneeprep::pipeline::report::write(&dir, &r.simulation.timings_s, None).unwrap();
+    assert!(files_under(&dir).len() > 100, "{:?}", files_under(&dir));
+    kneeprep::pipeline::stale::clear(&dir, kneeprep::pipeline::stale::Stage::Meshes, &[]).unwrap();
+    assert_eq!(files_under(&dir), Vec::<String>::new());
 }
 
 /// A simulation redone in a run directory first removes the earlier simulation's results:
