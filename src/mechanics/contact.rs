@@ -126,6 +126,11 @@ impl ContactSurface {
         })
     }
 
+    /// A distance field over this surface's own hierarchy (a copy, not a new build).
+    pub fn distance_field(&self) -> crate::mesh::distance::DistanceField {
+        crate::mesh::distance::DistanceField::from_oriented(self.parry.clone())
+    }
+
     /// The nearest surface point of `p` within `max_dist` (parry's projection, not solid; its
     /// `subshape` is the triangle). `hint` is a triangle likely to be the nearest (the last
     /// answer for this vertex): its distance bounds the search from the start, which prunes
@@ -1041,6 +1046,26 @@ fn patches(
 mod tests {
     use super::*;
     use crate::mesh::shapes::icosphere;
+
+    /// The field lent by a contact surface answers as one built anew from its mesh, inside
+    /// and outside.
+    #[test]
+    fn a_surface_lends_the_field_its_mesh_would_build() {
+        let mesh = icosphere(Point3::new(1.0, -2.0, 0.5), 10.0, 3);
+        let built = crate::mesh::distance::DistanceField::new(&mesh).unwrap();
+        let lent = ContactSurface::new(mesh).unwrap().distance_field();
+        for k in 0..200u32 {
+            let t = f64::from(k) / 200.0;
+            let p = Point3::new(
+                14.0 * t - 6.0,
+                9.0 * (3.0 * t).sin(),
+                11.0 * (5.0 * t).cos(),
+            );
+            let (a, b) = (built.signed_depth(&p, 4.0), lent.signed_depth(&p, 4.0));
+            assert_eq!(a.to_bits(), b.to_bits(), "{p:?}");
+        }
+        assert!(lent.signed_depth(&Point3::new(1.0, -2.0, 0.5), 20.0) > 9.9);
+    }
 
     /// A hint only narrows the search: whatever triangle it names, near or far, the answer is
     /// the one without it, for points inside, outside and beyond the search radius.

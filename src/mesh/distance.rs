@@ -29,6 +29,13 @@ impl DistanceField {
             .map(|mesh| Self { mesh })
     }
 
+    /// The field over a hierarchy already built by [`DistanceField::new`]'s rules (the
+    /// `ORIENTED` flag), such as a contact surface's: the same answers without building it
+    /// again, which for a femur of 300 k triangles takes about a second.
+    pub(crate) fn from_oriented(mesh: ParryMesh) -> Self {
+        Self { mesh }
+    }
+
     /// The point of this surface nearest to `p`.
     pub fn closest_point(&self, p: &nalgebra::Point3<f64>) -> nalgebra::Point3<f64> {
         let q = self

@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
 
 use super::checks::{self, Bone};
 use super::ligaments::FibreEnds;
@@ -244,7 +245,7 @@ pub fn build(
     // Built once: the lift below and the contact pairs' initial state both use them.
     let mut surfaces: BTreeMap<String, ContactSurface> = geometry
         .parts
-        .iter()
+        .par_iter()
         .filter_map(|(n, m)| ContactSurface::new(m.clone()).map(|s| (n.clone(), s)))
         .collect();
     let mut shifts = vec![];
@@ -257,7 +258,7 @@ pub fn build(
         let cartilage = &surfaces[&format!("{}_tibial_cartilage", side_of(meniscus))];
         let wedge_surfaces: Vec<ContactSurface> = wedges
             .wedges
-            .iter()
+            .par_iter()
             .filter_map(|w| ContactSurface::new(w.mesh.clone()))
             .collect();
         let depth_of = |shift: Vector3<f64>| {
@@ -353,7 +354,10 @@ pub fn build(
 
     // (3) sMCL wrapping spheres at the proximal sMCL fibres' tibial ends.
     let tibia_mesh = &geometry.parts["tibia"].clone();
-    let tibia_field = DistanceField::new(tibia_mesh).ok_or_else(|| missing("tibia", "wrapping"))?;
+    let tibia_field = surfaces
+        .get("tibia")
+        .map(ContactSurface::distance_field)
+        .ok_or_else(|| missing("tibia", "wrapping"))?;
     let tibia_normals = vertex_normals(tibia_mesh);
     let radius = options.smcl_sphere_diameter_mm / 2.0;
     let find_fibre = |name: &str| input.fibres.iter().find(|f| f.spec.name == name);
@@ -464,20 +468,25 @@ pub fn build(
         .into_iter()
         .chain(["medial_meniscus", "lateral_meniscus"])
         .filter_map(|n| {
-            let mesh = if n.ends_with("meniscus") {
+            let field = if n.ends_with("meniscus") {
                 let mut m = input.parts.get(n)?.clone();
                 let s = shift_of(n);
                 m.map_vertices(|p| p + s);
-                m
+                DistanceField::new(&m)
             } else {
-                input.parts.get(n)?.clone()
+                surfaces.get(n).map(ContactSurface::distance_field)
             };
-            DistanceField::new(&mesh).map(|f| (n.to_string(), f))
+            field.map(|f| (n.to_string(), f))
         })
         .collect();
-    let wedge_fields: BTreeMap<&String, DistanceField> = wedge_meshes
+    // The wedges as they are placed: fields for the fibres now, contact surfaces below.
+    let wedge_surfaces: BTreeMap<String, ContactSurface> = wedge_meshes
+        .par_iter()
+        .filter_map(|(n, (_, _, m))| ContactSurface::new(m.clone()).map(|s| (n.clone(), s)))
+        .collect();
+    let wedge_fields: BTreeMap<&String, DistanceField> = wedge_surfaces
         .iter()
-        .filter_map(|(n, (_, _, m))| DistanceField::new(m).map(|f| (n, f)))
+        .map(|(n, s)| (n, s.distance_field()))
         .collect();
     let limit = options.max_insertion_distance_mm;
     let stiffness = |name: &str, structure: &str, catalogue: f64| {
@@ -802,11 +811,7 @@ pub fn build(
         ("tibia", "tibia"),
         kc,
     ));
-    for (name, (_, _, mesh)) in &wedge_meshes {
-        if let Some(surface) = ContactSurface::new(mesh.clone()) {
-            surfaces.insert(name.clone(), surface);
-        }
-    }
+    surfaces.extend(wedge_surfaces);
     for c in &mut contacts {
         let (depth, force) = checks::initial_contact(
             &surfaces[&c.a.part],

@@ -22,6 +22,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Point3;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::Pipeline;
@@ -422,14 +423,20 @@ fn fibres_json<'m>(
     femur_from_scanner: &nalgebra::Isometry3<f64>,
     surface: &dyn Fn(&str) -> Option<&'m crate::mesh::TriMesh>,
 ) -> Vec<FibreJson> {
-    let fields: BTreeMap<&str, Option<crate::mesh::distance::DistanceField>> = Tissue::ALL
+    // Only the surfaces an insertion lies on, built side by side: the femur's alone takes
+    // about a second.
+    let meshes: BTreeMap<&str, &crate::mesh::TriMesh> = Tissue::ALL
         .into_iter()
-        .map(|t| {
-            (
-                t.name(),
-                surface(t.name()).and_then(crate::mesh::distance::DistanceField::new),
-            )
+        .filter(|t| {
+            fibres
+                .iter()
+                .any(|f| f.ends.iter().any(|e| e.body == t.name()))
         })
+        .filter_map(|t| Some((t.name(), surface(t.name())?)))
+        .collect();
+    let fields: BTreeMap<&str, Option<crate::mesh::distance::DistanceField>> = meshes
+        .into_par_iter()
+        .map(|(name, mesh)| (name, crate::mesh::distance::DistanceField::new(mesh)))
         .collect();
     fibres
         .iter()

@@ -115,39 +115,64 @@ pub fn sheet_size(rows: usize, columns: usize) -> (u32, u32) {
 /// thread count.
 pub fn sheet(rows: &[Row]) -> RgbImage {
     let windows: Vec<Window> = rows.iter().map(Window::of_row).collect();
+    let backdrops = backdrops(rows, &windows);
     let panels: Vec<Vec<&Scene>> = rows.iter().map(|r| r.scenes.iter().collect()).collect();
-    compose(rows, &panels, &windows)
+    let rendered: Vec<RgbImage> = panel_slots(&panels)
+        .par_iter()
+        .map(|&(r, c)| backdrops[r].panel(panels[r][c], &rows[r].view, &windows[r]))
+        .collect();
+    assemble(rows, &panels, &windows, &rendered)
 }
 
 /// One picture per column of `rows`: that column of every row, one above the other (a
 /// [`sheet_size`]`(rows, 1)` sheet), each row's window the same in every picture — the frames
-/// of an animation.
+/// of an animation. Every frame's panels render in parallel at once: a frame alone has too
+/// few, of too unequal a cost, to keep the threads busy.
 pub fn frames(rows: &[Row]) -> Vec<RgbImage> {
     let windows: Vec<Window> = rows.iter().map(Window::of_row).collect();
+    let backdrops = backdrops(rows, &windows);
     let columns = rows.iter().map(|r| r.scenes.len()).min().unwrap_or(0);
-    (0..columns)
+    let jobs: Vec<(usize, usize)> = (0..columns)
+        .flat_map(|c| (0..rows.len()).map(move |r| (r, c)))
+        .collect();
+    let mut rendered = jobs
+        .par_iter()
+        .map(|&(r, c)| backdrops[r].panel(&rows[r].scenes[c], &rows[r].view, &windows[r]))
+        .collect::<Vec<RgbImage>>()
+        .into_iter();
+    let frames: Vec<(Vec<Vec<&Scene>>, Vec<RgbImage>)> = (0..columns)
         .map(|c| {
-            let panels: Vec<Vec<&Scene>> = rows.iter().map(|r| vec![&r.scenes[c]]).collect();
-            compose(rows, &panels, &windows)
+            let panels = rows.iter().map(|r| vec![&r.scenes[c]]).collect();
+            (panels, rendered.by_ref().take(rows.len()).collect())
         })
+        .collect();
+    frames
+        .par_iter()
+        .map(|(panels, rendered)| assemble(rows, panels, windows.as_slice(), rendered))
         .collect()
 }
 
-/// `panels[r]` drawn in row `r` with that row's title, view and window.
-fn compose(rows: &[Row], panels: &[Vec<&Scene>], windows: &[Window]) -> RgbImage {
-    let columns = panels.iter().map(Vec::len).max().unwrap_or(0);
-    let (width, height) = sheet_size(rows.len(), columns);
-    let jobs: Vec<(usize, usize)> = panels
+/// Every panel's (row, column), row by row.
+fn panel_slots(panels: &[Vec<&Scene>]) -> Vec<(usize, usize)> {
+    panels
         .iter()
         .enumerate()
         .flat_map(|(r, scenes)| (0..scenes.len()).map(move |c| (r, c)))
-        .collect();
-    let rendered: Vec<RgbImage> = jobs
-        .par_iter()
-        .map(|&(r, c)| rasterise(panels[r][c], &rows[r].view, &windows[r]))
-        .collect();
+        .collect()
+}
+
+/// The sheet of `panels` from their pictures (`rendered`, in [`panel_slots`] order), with the
+/// titles, fibres, tracks and legend drawn over them.
+fn assemble(
+    rows: &[Row],
+    panels: &[Vec<&Scene>],
+    windows: &[Window],
+    rendered: &[RgbImage],
+) -> RgbImage {
+    let columns = panels.iter().map(Vec::len).max().unwrap_or(0);
+    let (width, height) = sheet_size(rows.len(), columns);
     let mut image = RgbImage::from_pixel(width, height, BACKGROUND);
-    for (&(r, c), panel) in jobs.iter().zip(&rendered) {
+    for (&(r, c), panel) in panel_slots(panels).iter().zip(rendered) {
         let (left, top) = panel_origin(r, c);
         image::imageops::replace(&mut image, panel, i64::from(left), i64::from(top));
     }
@@ -219,12 +244,25 @@ impl Window {
     }
 }
 
-/// The scene's meshes in one panel, depth-buffered and Gouraud-shaded.
-fn rasterise(scene: &Scene, view: &View, window: &Window) -> RgbImage {
-    let size = PANEL_PX as usize;
-    let mut image = RgbImage::from_pixel(PANEL_PX, PANEL_PX, BACKGROUND);
-    let mut depth = vec![f64::NEG_INFINITY; size * size];
-    for solid in &scene.solids {
+/// A panel's pixels and depth buffer as drawn so far.
+#[derive(Clone)]
+struct Layer {
+    image: RgbImage,
+    /// Per pixel, row by row: the depth toward the viewer (mm) of the surface drawn there.
+    depth: Vec<f64>,
+}
+
+impl Layer {
+    fn empty() -> Self {
+        let size = PANEL_PX as usize;
+        Self {
+            image: RgbImage::from_pixel(PANEL_PX, PANEL_PX, BACKGROUND),
+            depth: vec![f64::NEG_INFINITY; size * size],
+        }
+    }
+
+    /// `solid` drawn in, depth-buffered and Gouraud-shaded.
+    fn draw(&mut self, solid: &Solid, view: &View, window: &Window) {
         let points: Vec<Point3<f64>> = solid
             .mesh
             .vertices
@@ -249,10 +287,72 @@ fn rasterise(scene: &Scene, view: &View, window: &Window) -> RgbImage {
                 depth: projected[v as usize][2],
                 light: light[v as usize],
             });
-            fill_triangle(&mut image, &mut depth, corners, solid.colour);
+            fill_triangle(&mut self.image, &mut self.depth, corners, solid.colour);
         }
     }
-    image
+}
+
+/// What every panel of a row draws alike: the solids that stand still in the row's frame in
+/// all its scenes — the body it is seen from, such as the femur in a view with the femur
+/// fixed — drawn once, and which of each scene's solids they are. A panel starts from it and
+/// draws the rest: the nearer surface wins either way, so only where two surfaces lie at
+/// exactly the same depth could the drawing order show.
+struct Backdrop {
+    layer: Layer,
+    still: Vec<bool>,
+}
+
+impl Backdrop {
+    fn of_row(row: &Row, window: &Window) -> Self {
+        let Some(first) = row.scenes.first() else {
+            return Self {
+                layer: Layer::empty(),
+                still: vec![],
+            };
+        };
+        let same = |a: &Solid, b: &Solid| {
+            std::ptr::eq(a.mesh, b.mesh)
+                && a.colour == b.colour
+                // 1e-9 mm and 1e-9 rad: a body's pose composed with its inverse is the
+                // identity only to rounding.
+                && (a.scene_from_mesh.to_homogeneous() - b.scene_from_mesh.to_homogeneous())
+                    .abs()
+                    .max()
+                    <= 1e-9
+        };
+        let still: Vec<bool> = (0..first.solids.len())
+            .map(|i| {
+                row.scenes.iter().all(|scene| {
+                    scene.solids.len() == first.solids.len()
+                        && same(&scene.solids[i], &first.solids[i])
+                })
+            })
+            .collect();
+        let mut layer = Layer::empty();
+        for (solid, _) in first.solids.iter().zip(&still).filter(|(_, &s)| s) {
+            layer.draw(solid, &row.view, window);
+        }
+        Self { layer, still }
+    }
+
+    /// `scene` (one of the row's) in one panel.
+    fn panel(&self, scene: &Scene, view: &View, window: &Window) -> RgbImage {
+        let mut layer = self.layer.clone();
+        for (i, solid) in scene.solids.iter().enumerate() {
+            if !self.still.get(i).copied().unwrap_or(false) {
+                layer.draw(solid, view, window);
+            }
+        }
+        layer.image
+    }
+}
+
+/// Each row's [`Backdrop`], side by side.
+fn backdrops(rows: &[Row], windows: &[Window]) -> Vec<Backdrop> {
+    rows.par_iter()
+        .zip(windows)
+        .map(|(row, window)| Backdrop::of_row(row, window))
+        .collect()
 }
 
 /// Twice the signed area of (a, b, p): positive when p is left of a → b (y down).
@@ -511,6 +611,15 @@ mod tests {
         }
     }
 
+    /// The scene's meshes alone in one panel.
+    fn rasterise(scene: &Scene, view: &View, window: &Window) -> RgbImage {
+        let mut layer = Layer::empty();
+        for solid in &scene.solids {
+            layer.draw(solid, view, window);
+        }
+        layer.image
+    }
+
     fn front() -> View {
         View {
             toward_viewer: Vector3::z(),
@@ -581,6 +690,44 @@ mod tests {
             assert!(count(&image, |p| p.0[1] > 0) > 10_000, "{order:?}");
             assert_eq!(count(&image, |p| p.0[2] > 0 && p.0[0] == 0), 0, "{order:?}");
         }
+    }
+
+    /// A row's panels drawn over its backdrop are the panels drawn in full: the cube that
+    /// stays put is drawn once, the one passing in front of it and behind it in every panel,
+    /// and a solid that moves in one scene only is no backdrop.
+    #[test]
+    fn panels_over_a_backdrop_are_the_panels_drawn_in_full() {
+        let cube = shapes::cuboid(Point3::new(-5.0, -5.0, -5.0), Point3::new(5.0, 5.0, 5.0));
+        let normals = vertex_normals(&cube);
+        let (still, moving) = (Rgb([0, 200, 0]), Rgb([0, 0, 200]));
+        let scene = |x: f64, z: f64, still_x: f64| {
+            scene_of(vec![
+                solid_at(&cube, &normals, Vector3::new(still_x, 0.0, 0.0), still),
+                solid_at(&cube, &normals, Vector3::new(x, 3.0, z), moving),
+            ])
+        };
+        let row = Row {
+            title: String::new(),
+            view: front(),
+            scenes: vec![
+                scene(-6.0, 4.0, 0.0),
+                scene(0.0, -4.0, 0.0),
+                scene(6.0, 2.0, 0.0),
+            ],
+        };
+        let window = Window::of_row(&row);
+        let backdrop = Backdrop::of_row(&row, &window);
+        assert_eq!(backdrop.still, [true, false]);
+        for scene in &row.scenes {
+            let full = rasterise(scene, &row.view, &window);
+            assert!(backdrop.panel(scene, &row.view, &window) == full);
+            assert!(count(&full, |p| *p == BACKGROUND) > 1000);
+        }
+        let nudged = Row {
+            scenes: vec![scene(-6.0, 4.0, 0.0), scene(0.0, -4.0, 1e-6)],
+            ..row
+        };
+        assert_eq!(Backdrop::of_row(&nudged, &window).still, [false, false]);
     }
 
     #[test]

@@ -21,6 +21,7 @@
 //! Every element's wrench is computed in the ground frame as a force and a moment about the
 //! ground origin, so that sums over elements are plain sums.
 
+use std::collections::BTreeMap;
 use std::sync::Mutex;
 
 use nalgebra::{DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -153,6 +154,8 @@ pub struct System {
     roles: Vec<Role>,
     tibia: usize,
     surfaces: Vec<ContactSurface>,
+    /// Each part in contact: its index in `surfaces`.
+    surface_index: BTreeMap<String, usize>,
     elements: Vec<Element>,
     /// Elements touching each body.
     touching: Vec<Vec<usize>>,
@@ -280,22 +283,33 @@ impl System {
             };
             roles.push(role);
         }
-        let mut surface_index = std::collections::BTreeMap::new();
-        let mut surfaces = vec![];
-        let mut surface_of = |part: &str| -> Result<usize, String> {
-            if let Some(&i) = surface_index.get(part) {
-                return Ok(i);
+        // Each part in contact once, in the order the pairs name them, built side by side.
+        let mut contact_parts: Vec<&str> = vec![];
+        for c in &model.contacts {
+            for part in [c.a.part.as_str(), c.b.part.as_str()] {
+                if !contact_parts.contains(&part) {
+                    contact_parts.push(part);
+                }
             }
-            let mesh = geometry
-                .parts
-                .get(part)
-                .ok_or_else(|| format!("no mesh for part {part:?}"))?;
-            let s = ContactSurface::new(mesh.clone())
-                .ok_or_else(|| format!("part {part:?} has no triangles"))?;
-            surfaces.push(s);
-            surface_index.insert(part.to_string(), surfaces.len() - 1);
-            Ok(surfaces.len() - 1)
-        };
+        }
+        let built: Vec<Result<ContactSurface, String>> = contact_parts
+            .par_iter()
+            .map(|&part| {
+                let mesh = geometry
+                    .parts
+                    .get(part)
+                    .ok_or_else(|| format!("no mesh for part {part:?}"))?;
+                ContactSurface::new(mesh.clone())
+                    .ok_or_else(|| format!("part {part:?} has no triangles"))
+            })
+            .collect();
+        let surfaces = built.into_iter().collect::<Result<Vec<_>, _>>()?;
+        let surface_index: BTreeMap<String, usize> = contact_parts
+            .iter()
+            .enumerate()
+            .map(|(i, part)| (part.to_string(), i))
+            .collect();
+        let surface_of = |part: &str| surface_index[part];
         let mut elements = vec![];
         for (i, f) in model.fibres.iter().enumerate() {
             elements.push(Element::Fibre {
@@ -328,7 +342,7 @@ impl System {
             elements.push(Element::Contact {
                 index: i,
                 bodies: [index(&c.a.body)?, index(&c.b.body)?],
-                surfaces: [surface_of(&c.a.part)?, surface_of(&c.b.part)?],
+                surfaces: [surface_of(&c.a.part), surface_of(&c.b.part)],
                 params: Box::new(c.params.clone()),
             });
         }
@@ -358,12 +372,18 @@ impl System {
             roles,
             tibia,
             surfaces,
+            surface_index,
             elements,
             touching,
             caches,
             body_dofs: next,
             flexion_axis: Vector3::from(model.joints.flexion_axis),
         })
+    }
+
+    /// The contact surface of `part`, if it is in contact.
+    pub fn contact_surface(&self, part: &str) -> Option<&ContactSurface> {
+        self.surface_index.get(part).map(|&i| &self.surfaces[i])
     }
 
     /// The reference configuration at flexion `flexion_rad`: everything as at extension.

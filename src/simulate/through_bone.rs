@@ -55,10 +55,14 @@ pub fn bone_depths(
     skip_mm: f64,
 ) -> BoneDepths {
     let model = &system.model;
+    // A bone in contact (the bone guard's femur and tibia) lends its surface's hierarchy.
     let bones: Vec<(&str, &str, usize, DistanceField)> = BONES
-        .iter()
+        .par_iter()
         .filter_map(|&(part, body)| {
-            let field = DistanceField::new(geometry.parts.get(part)?)?;
+            let field = match system.contact_surface(part) {
+                Some(surface) => surface.distance_field(),
+                None => DistanceField::new(geometry.parts.get(part)?)?,
+            };
             Some((part, body, model.body_index(body)?, field))
         })
         .collect();
