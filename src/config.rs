@@ -118,14 +118,21 @@ pub struct ConfigError {
 impl Pipeline {
     /// Read and validate a pipeline file; relative paths become relative to its directory.
     pub fn load(path: &Path) -> Result<Pipeline, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            path: path.to_path_buf(),
+            message: format!("cannot read pipeline file: {e}"),
+        })?;
+        Self::from_text(path, &text)
+    }
+
+    /// The pipeline file at `path` as its `text` reads (read by the caller): as [`Self::load`].
+    pub fn from_text(path: &Path, text: &str) -> Result<Pipeline, ConfigError> {
         let err = |message: String| ConfigError {
             path: path.to_path_buf(),
             message,
         };
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| err(format!("cannot read pipeline file: {e}")))?;
         let mut pipeline: Pipeline =
-            toml::from_str(&text).map_err(|e| err(format!("invalid pipeline file: {e}")))?;
+            toml::from_str(text).map_err(|e| err(format!("invalid pipeline file: {e}")))?;
         // Absolute, so that resolved.toml runs again from anywhere.
         let parent = path
             .parent()

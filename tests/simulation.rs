@@ -420,10 +420,16 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
     assert_eq!(inputs[0]["sha256"], sha256.as_str());
     assert_eq!(inputs[1]["role"], "pipeline");
     let parts: usize = r.stage.model.bodies.iter().map(|b| b.parts.len()).sum();
-    let meshes = inputs
+    let meshes: Vec<&serde_json::Value> = inputs
         .iter()
-        .filter(|i| i["role"].as_str().unwrap().starts_with("mesh:") && i["sha256"].is_string());
-    assert_eq!(meshes.count(), parts);
+        .filter(|i| i["role"].as_str().unwrap().starts_with("mesh:") && i["sha256"].is_string())
+        .collect();
+    assert_eq!(meshes.len(), parts);
+    let femur = meshes.iter().find(|i| i["role"] == "mesh:femur").unwrap();
+    let (_, femur_sha256) =
+        kneeprep::io::digest::sha256(std::fs::File::open(r.out.join("model/femur.stl")).unwrap())
+            .unwrap();
+    assert_eq!(femur["sha256"], femur_sha256.as_str());
     // Everything the simulation wrote is an output `pipeline::stale` knows: a simulation
     // redone there removes it all, and leaves the pipeline as run.
     kneeprep::pipeline::report::write(&again, &saved.timings_s, None).unwrap();

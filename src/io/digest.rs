@@ -44,6 +44,19 @@ pub fn sha256(mut reader: impl Read) -> std::io::Result<(u64, String)> {
     Ok((bytes, hex))
 }
 
+/// The file at `path`, in its `role`, described by the size and digest of `bytes`: what the
+/// run read of it and went on with.
+pub fn of_bytes(role: &str, path: &Path, bytes: &[u8]) -> InputFile {
+    let (size, hex) = sha256(bytes).expect("reading from memory");
+    InputFile {
+        role: role.into(),
+        path: path.to_path_buf(),
+        bytes: Some(size),
+        sha256: Some(hex),
+        unreadable: None,
+    }
+}
+
 /// The file at `path`, in its `role`, described by size and digest.
 pub fn describe(role: &str, path: &Path) -> InputFile {
     let measured = std::fs::File::open(path).and_then(sha256);
@@ -79,6 +92,18 @@ mod tests {
             sha256(&million_a[..]).unwrap().1,
             "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0"
         );
+    }
+
+    /// A file described from the bytes a run read of it is the file described from disk.
+    #[test]
+    fn bytes_read_are_described_as_the_file() {
+        let path = std::env::temp_dir().join(format!("kneeprep-digest-{}", std::process::id()));
+        let bytes = vec![7u8; 70_000];
+        std::fs::write(&path, &bytes).unwrap();
+        let read = of_bytes("mesh:femur", &path, &bytes);
+        assert_eq!(read, describe("mesh:femur", &path));
+        assert_eq!(read.bytes, Some(70_000));
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

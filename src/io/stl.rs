@@ -77,8 +77,12 @@ pub fn write(path: &Path, mesh: &TriMesh, name: &str, format: StlFormat) -> std:
 
 /// Read an ASCII or binary STL, welding identical vertices.
 pub fn read(path: &Path) -> std::io::Result<TriMesh> {
-    let mut file = std::io::BufReader::new(std::fs::File::open(path)?);
-    let indexed = stl_io::read_stl(&mut file)?;
+    parse(&std::fs::read(path)?)
+}
+
+/// An ASCII or binary STL's `bytes` as a mesh, identical vertices welded.
+pub fn parse(bytes: &[u8]) -> std::io::Result<TriMesh> {
+    let indexed = stl_io::read_stl(&mut std::io::Cursor::new(bytes))?;
     Ok(TriMesh {
         vertices: indexed
             .vertices

@@ -87,7 +87,7 @@ pub fn run(
     // (the STL files in single precision), so that `kneeprep simulate` on this run gives the
     // same numbers bit for bit.
     let model = read(&out_dir.join("model.json"))?;
-    let geometry = read_geometry(&model, out_dir)?;
+    let (geometry, _) = read_geometry(&model, out_dir)?;
     Ok(ModelStage {
         coords,
         model,
@@ -130,26 +130,52 @@ pub fn read(path: &Path) -> Result<KneeModel, Error> {
         })
     };
     let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
+    parse(path, &bytes)
+}
+
+/// The `model.json` at `path` from its `bytes` (read by the caller), validated as [`read`]
+/// does.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<KneeModel, Error> {
+    let fail = |message: String| {
+        Error::Config(crate::config::ConfigError {
+            path: path.to_path_buf(),
+            message,
+        })
+    };
     let model: KneeModel =
-        serde_json::from_slice(&bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))?;
+        serde_json::from_slice(bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))?;
     model::validate::validate(&model).map_err(fail)?;
     Ok(model)
 }
 
-/// Read the part meshes a `model.json` names, relative to `run_dir`.
-pub fn read_geometry(model: &KneeModel, run_dir: &Path) -> Result<ModelGeometry, Error> {
+/// Read the part meshes a `model.json` names, relative to `run_dir`, each with its size and
+/// digest as read (role `mesh:<part>`).
+pub fn read_geometry(
+    model: &KneeModel,
+    run_dir: &Path,
+) -> Result<(ModelGeometry, Vec<io::digest::InputFile>), Error> {
     let mut geometry = ModelGeometry::default();
+    let mut inputs = vec![];
     for part in model.bodies.iter().flat_map(|b| &b.parts) {
         let path = run_dir.join(&part.file);
-        let mesh = io::stl::read(&path).map_err(|e| {
-            Error::Config(crate::config::ConfigError {
-                path: path.clone(),
-                message: format!("cannot read the model part {}: {e}", part.name),
+        let mesh = std::fs::read(&path)
+            .and_then(|bytes| {
+                inputs.push(io::digest::of_bytes(
+                    &format!("mesh:{}", part.name),
+                    &path,
+                    &bytes,
+                ));
+                io::stl::parse(&bytes)
             })
-        })?;
+            .map_err(|e| {
+                Error::Config(crate::config::ConfigError {
+                    path: path.clone(),
+                    message: format!("cannot read the model part {}: {e}", part.name),
+                })
+            })?;
         geometry.parts.insert(part.name.clone(), mesh);
     }
-    Ok(geometry)
+    Ok((geometry, inputs))
 }
 
 /// Wedge counts per meniscus.

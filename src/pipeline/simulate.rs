@@ -68,9 +68,23 @@ pub fn run_saved(
     allow_uncalibrated: bool,
     ui: &Ui,
 ) -> Result<SimulationRun, Error> {
-    let model = super::model::read(&run_dir.join("model.json"))?;
-    let geometry = super::model::read_geometry(&model, run_dir)?;
-    let pipeline = &Pipeline::load(pipeline_path)?;
+    // Each input read once: what is simulated is what its digest describes.
+    let model_path = run_dir.join("model.json");
+    let model_bytes = std::fs::read(&model_path).map_err(|e| {
+        Error::Config(crate::config::ConfigError {
+            path: model_path.clone(),
+            message: format!("cannot read: {e}"),
+        })
+    })?;
+    let model = super::model::parse(&model_path, &model_bytes)?;
+    let (geometry, mesh_inputs) = super::model::read_geometry(&model, run_dir)?;
+    let pipeline_text = std::fs::read_to_string(pipeline_path).map_err(|e| {
+        Error::Config(crate::config::ConfigError {
+            path: pipeline_path.to_path_buf(),
+            message: format!("cannot read pipeline file: {e}"),
+        })
+    })?;
+    let pipeline = &Pipeline::from_text(pipeline_path, &pipeline_text)?;
     let own = pipeline_path == run_dir.join("resolved.toml");
     if !own
         && !same_structures(
@@ -94,13 +108,12 @@ pub fn run_saved(
         let path = out_dir.join("resolved.toml");
         io::atomic::write_bytes(&path, pipeline.to_toml().as_bytes()).map_err(output(&path))?;
     }
-    let parts = model.bodies.iter().flat_map(|b| &b.parts);
     let inputs: Vec<io::digest::InputFile> = [
-        io::digest::describe("model", &run_dir.join("model.json")),
-        io::digest::describe("pipeline", pipeline_path),
+        io::digest::of_bytes("model", &model_path, &model_bytes),
+        io::digest::of_bytes("pipeline", pipeline_path, pipeline_text.as_bytes()),
     ]
     .into_iter()
-    .chain(parts.map(|p| io::digest::describe(&format!("mesh:{}", p.name), &run_dir.join(&p.file))))
+    .chain(mesh_inputs)
     .collect();
     write_json(
         &out_dir.join("simulation_inputs.json"),
