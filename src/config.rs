@@ -118,11 +118,15 @@ pub struct ConfigError {
 impl Pipeline {
     /// Read and validate a pipeline file; relative paths become relative to its directory.
     pub fn load(path: &Path) -> Result<Pipeline, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        Self::from_text(path, &Self::read_text(path)?)
+    }
+
+    /// The text of the pipeline file at `path`, for [`Self::from_text`].
+    pub fn read_text(path: &Path) -> Result<String, ConfigError> {
+        std::fs::read_to_string(path).map_err(|e| ConfigError {
             path: path.to_path_buf(),
             message: format!("cannot read pipeline file: {e}"),
-        })?;
-        Self::from_text(path, &text)
+        })
     }
 
     /// The pipeline file at `path` as its `text` reads (read by the caller): as [`Self::load`].

@@ -192,9 +192,9 @@ fn good_input_writes_everything_atomically_and_quiet_is_quiet() {
     }
     let stl = std::fs::read_to_string(out.join("meshes/femur.stl")).unwrap();
     assert!(stl.starts_with("solid femur"), "ASCII STL by default");
-    let leftovers: Vec<_> = walk(&out)
+    let leftovers: Vec<_> = common::files_under(&out)
         .into_iter()
-        .filter(|p| p.to_string_lossy().contains(".tmp-"))
+        .filter(|p| p.contains(".tmp-"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
     let report: serde_json::Value =
@@ -233,19 +233,6 @@ fn good_input_writes_everything_atomically_and_quiet_is_quiet() {
         std::fs::read(dir.join("again/meshes/femur.stl")).unwrap()
     );
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
 }
 
 /// `kneeprep simulate` on a directory without a model, on a model whose part mesh is missing,
@@ -341,16 +328,15 @@ fn the_thread_count_changes_no_output() {
     assert_eq!(code, 0, "{stderr}");
     let (code, stderr, two) = run_with("2");
     assert_eq!(code, 0, "{stderr}");
-    let files = walk(&one);
-    assert_eq!(files.len(), walk(&two).len());
+    let files = common::files_under(&one);
+    assert_eq!(files.len(), common::files_under(&two).len());
     assert!(files.len() > 30, "{} files", files.len());
-    for file in files {
-        let relative = file.strip_prefix(&one).unwrap();
+    for relative in files {
         let (a, b) = (
-            std::fs::read(&file).unwrap(),
-            std::fs::read(two.join(relative)).unwrap(),
+            std::fs::read(one.join(&relative)).unwrap(),
+            std::fs::read(two.join(&relative)).unwrap(),
         );
-        match relative.to_str().unwrap() {
+        match relative.as_str() {
             "report.html" => {}
             "mesh_report.json" => {
                 let untimed = |bytes: &[u8]| {

@@ -435,7 +435,7 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
     kneeprep::pipeline::report::write(&again, &saved.timings_s, None).unwrap();
     kneeprep::pipeline::stale::clear(&again, kneeprep::pipeline::stale::Stage::Simulation, &[])
         .unwrap();
-    assert_eq!(files_under(&again), ["resolved.toml"]);
+    assert_eq!(common::files_under(&again), ["resolved.toml"]);
 
     let edited = common::temp_dir("simulation-edited");
     let mut model: serde_json::Value =
@@ -578,25 +578,6 @@ fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
     }
 }
 
-/// The files under `dir`, relative to it, in order.
-fn files_under(dir: &std::path::Path) -> Vec<String> {
-    let mut files = vec![];
-    for entry in std::fs::read_dir(dir).unwrap().flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if entry.path().is_dir() {
-            files.extend(
-                files_under(&entry.path())
-                    .into_iter()
-                    .map(|f| format!("{name}/{f}")),
-            );
-        } else {
-            files.push(name);
-        }
-    }
-    files.sort();
-    files
-}
-
 /// Every file `all --then-simulate` writes is an output `pipeline::stale` knows, so that a
 /// new run into the directory removes them all: a stage that starts writing a file of a new
 /// name without saying so there fails this.
@@ -606,9 +587,13 @@ fn a_new_run_removes_every_file_an_earlier_run_wrote() {
     let dir = common::temp_dir("simulation-stale-all").join("run");
     copy_tree(&r.out, &dir);
     kneeprep::pipeline::report::write(&dir, &r.simulation.timings_s, None).unwrap();
-    assert!(files_under(&dir).len() > 100, "{:?}", files_under(&dir));
+    assert!(
+        common::files_under(&dir).len() > 100,
+        "{:?}",
+        common::files_under(&dir)
+    );
     kneeprep::pipeline::stale::clear(&dir, kneeprep::pipeline::stale::Stage::Meshes, &[]).unwrap();
-    assert_eq!(files_under(&dir), Vec::<String>::new());
+    assert_eq!(common::files_under(&dir), Vec::<String>::new());
 }
 
 /// A simulation redone in a run directory first removes the earlier simulation's results:

@@ -87,7 +87,7 @@ pub fn run(
     // (the STL files in single precision), so that `kneeprep simulate` on this run gives the
     // same numbers bit for bit.
     let model = read(&out_dir.join("model.json"))?;
-    let (geometry, _) = read_geometry(&model, out_dir)?;
+    let geometry = read_geometry(&model, out_dir, |_, _, _| {})?;
     Ok(ModelStage {
         coords,
         model,
@@ -121,50 +121,49 @@ pub fn write(
     Ok(())
 }
 
-/// Read a `model.json` and check it ([`model::validate`]).
-pub fn read(path: &Path) -> Result<KneeModel, Error> {
-    let fail = |message: String| {
+/// A problem with the model file at `path`, as a configuration error naming it.
+fn model_error(path: &Path) -> impl Fn(String) -> Error + '_ {
+    move |message| {
         Error::Config(crate::config::ConfigError {
             path: path.to_path_buf(),
             message,
         })
-    };
-    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read: {e}")))?;
-    parse(path, &bytes)
+    }
+}
+
+/// Read a `model.json` and check it ([`model::validate`]).
+pub fn read(path: &Path) -> Result<KneeModel, Error> {
+    parse(path, &read_bytes(path)?)
+}
+
+/// The bytes of the `model.json` at `path`, for [`parse`].
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, Error> {
+    std::fs::read(path).map_err(|e| model_error(path)(format!("cannot read: {e}")))
 }
 
 /// The `model.json` at `path` from its `bytes` (read by the caller), validated as [`read`]
 /// does.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<KneeModel, Error> {
-    let fail = |message: String| {
-        Error::Config(crate::config::ConfigError {
-            path: path.to_path_buf(),
-            message,
-        })
-    };
+    let fail = model_error(path);
     let model: KneeModel =
         serde_json::from_slice(bytes).map_err(|e| fail(format!("not a kneeprep model: {e}")))?;
     model::validate::validate(&model).map_err(fail)?;
     Ok(model)
 }
 
-/// Read the part meshes a `model.json` names, relative to `run_dir`, each with its size and
-/// digest as read (role `mesh:<part>`).
+/// Read the part meshes a `model.json` names, relative to `run_dir`, showing each part's
+/// name, path and bytes as read to `on_read` (for a record of what was read).
 pub fn read_geometry(
     model: &KneeModel,
     run_dir: &Path,
-) -> Result<(ModelGeometry, Vec<io::digest::InputFile>), Error> {
+    mut on_read: impl FnMut(&str, &Path, &[u8]),
+) -> Result<ModelGeometry, Error> {
     let mut geometry = ModelGeometry::default();
-    let mut inputs = vec![];
     for part in model.bodies.iter().flat_map(|b| &b.parts) {
         let path = run_dir.join(&part.file);
         let mesh = std::fs::read(&path)
             .and_then(|bytes| {
-                inputs.push(io::digest::of_bytes(
-                    &format!("mesh:{}", part.name),
-                    &path,
-                    &bytes,
-                ));
+                on_read(&part.name, &path, &bytes);
                 io::stl::parse(&bytes)
             })
             .map_err(|e| {
@@ -175,7 +174,7 @@ pub fn read_geometry(
             })?;
         geometry.parts.insert(part.name.clone(), mesh);
     }
-    Ok((geometry, inputs))
+    Ok(geometry)
 }
 
 /// Wedge counts per meniscus.

@@ -70,20 +70,13 @@ pub fn run_saved(
 ) -> Result<SimulationRun, Error> {
     // Each input read once: what is simulated is what its digest describes.
     let model_path = run_dir.join("model.json");
-    let model_bytes = std::fs::read(&model_path).map_err(|e| {
-        Error::Config(crate::config::ConfigError {
-            path: model_path.clone(),
-            message: format!("cannot read: {e}"),
-        })
-    })?;
+    let model_bytes = super::model::read_bytes(&model_path)?;
     let model = super::model::parse(&model_path, &model_bytes)?;
-    let (geometry, mesh_inputs) = super::model::read_geometry(&model, run_dir)?;
-    let pipeline_text = std::fs::read_to_string(pipeline_path).map_err(|e| {
-        Error::Config(crate::config::ConfigError {
-            path: pipeline_path.to_path_buf(),
-            message: format!("cannot read pipeline file: {e}"),
-        })
+    let mut mesh_inputs = vec![];
+    let geometry = super::model::read_geometry(&model, run_dir, |part, path, bytes| {
+        mesh_inputs.push(io::digest::of_bytes(&format!("mesh:{part}"), path, bytes));
     })?;
+    let pipeline_text = Pipeline::read_text(pipeline_path)?;
     let pipeline = &Pipeline::from_text(pipeline_path, &pipeline_text)?;
     let own = pipeline_path == run_dir.join("resolved.toml");
     if !own
