@@ -21,7 +21,7 @@ use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::section::{section, Plane};
+use crate::geometry::section::{Plane, Slicer};
 use crate::mesh::{measure, TriMesh};
 use plane_cut::{cut, half_plane, CutError};
 
@@ -113,8 +113,10 @@ pub fn split_medial_lateral(
         Some(y) => (y, "configured"),
         None => {
             let (a, b) = (lo.y + 0.3 * (hi.y - lo.y), lo.y + 0.7 * (hi.y - lo.y));
+            let slicer = Slicer::new(mesh, Vector3::y());
             let area = |y: f64| {
-                section(mesh, &Plane::new(Point3::new(0.0, y, 0.0), Vector3::y()))
+                slicer
+                    .section(&Plane::new(Point3::new(0.0, y, 0.0), Vector3::y()))
                     .iter()
                     .map(|l| l.signed_area().abs())
                     .sum::<f64>()

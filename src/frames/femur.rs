@@ -21,7 +21,7 @@ use serde::Serialize;
 
 use super::{Frame, LongAxis};
 use crate::geometry::pca::principal_axes;
-use crate::geometry::section::{section, Plane};
+use crate::geometry::section::{Plane, Slicer};
 use crate::mesh::TriMesh;
 
 /// Why FemCS could not be built.
@@ -113,11 +113,12 @@ pub(crate) fn shaft_line(
         // Sections every 1 mm from `inset_mm` in, independent of each other: in parallel, in
         // order.
         let count = ((fraction * length - inset_mm).max(0.0)).ceil() as usize;
+        let slicer = Slicer::new(bone, axis);
         let found: Vec<(Point3<f64>, f64)> = (0..count)
             .into_par_iter()
             .map(|k| proximal + inset_mm + k as f64)
             .filter(|&s| s < proximal + fraction * length)
-            .filter_map(|s| section_centre(bone, &Plane::new(origin + axis * s, axis)))
+            .filter_map(|s| section_centre(&slicer, &Plane::new(origin + axis * s, axis)))
             .collect();
         let mut areas: Vec<f64> = found.iter().map(|c| c.1).collect();
         areas.sort_by(f64::total_cmp);
@@ -148,9 +149,9 @@ fn extent(femur: &TriMesh, origin: &Point3<f64>, axis: &nalgebra::Vector3<f64>) 
     (lo, hi - lo)
 }
 
-/// The centroid and area of the largest loop of `mesh` in `plane`.
-fn section_centre(mesh: &TriMesh, plane: &Plane) -> Option<(Point3<f64>, f64)> {
-    let loops = section(mesh, plane);
+/// The centroid and area of the largest loop in `plane`.
+fn section_centre(slicer: &Slicer, plane: &Plane) -> Option<(Point3<f64>, f64)> {
+    let loops = slicer.section(plane);
     let largest = loops.first()?;
     Some((plane.lift(&largest.centroid()), largest.signed_area().abs()))
 }
@@ -189,7 +190,8 @@ pub fn femur_frame(
     // The most proximal full section: stepping in from the proximal end, the first whose area
     // is at least 95 % of the section 3 mm further in (a section through the cut face is not).
     let (proximal, _) = extent(femur, &midpoint, &axis);
-    let at = |s: f64| section_centre(femur, &Plane::new(midpoint + axis * s, axis));
+    let slicer = Slicer::new(femur, axis);
+    let at = |s: f64| section_centre(&slicer, &Plane::new(midpoint + axis * s, axis));
     let mut inset = options.proximal_section_inset_mm;
     let (centre, area) = loop {
         let here = at(proximal + inset);

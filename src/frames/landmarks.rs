@@ -23,7 +23,7 @@ use serde::Serialize;
 use super::femur::shaft_line;
 use crate::config::Side;
 use crate::geometry::pca::principal_axes;
-use crate::geometry::section::{section, Plane};
+use crate::geometry::section::{Plane, Slicer};
 use crate::mesh::distance::DistanceField;
 use crate::mesh::TriMesh;
 
@@ -49,8 +49,9 @@ pub enum LandmarkError {
     TooSmall,
 }
 
-fn section_area(mesh: &TriMesh, plane: &Plane) -> f64 {
-    section(mesh, plane)
+fn section_area(slicer: &Slicer, plane: &Plane) -> f64 {
+    slicer
+        .section(plane)
         .iter()
         .map(|l| l.signed_area().abs())
         .sum()
@@ -87,9 +88,10 @@ pub fn find(
         .map(|start| {
             let (axis, _) = shaft_line(femur, &pca.centroid, *start, 0.25, 1.0, 2);
             let (lo, hi) = extent(&axis);
+            let slicer = Slicer::new(femur, axis);
             let at = |f: f64| {
                 section_area(
-                    femur,
+                    &slicer,
                     &Plane::new(pca.centroid + axis * (lo + f * (hi - lo)), axis),
                 )
             };

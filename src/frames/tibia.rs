@@ -16,7 +16,7 @@ use serde::Serialize;
 use super::{Frame, LongAxis};
 use crate::geometry::ellipse::{fit, Ellipse};
 use crate::geometry::pca::principal_axes;
-use crate::geometry::section::{section, Plane};
+use crate::geometry::section::{Plane, Slicer};
 use crate::mesh::TriMesh;
 
 /// Options for TibCS.
@@ -114,11 +114,12 @@ pub fn tibia_frame(
         .map(|k| k as f64 * options.slice_step_mm)
         .take_while(|depth| proximal + depth <= last)
         .collect();
+    let slicer = Slicer::new(tibia, x);
     let fits: Vec<(Plane, Ellipse, SliceFit, Vec<[f64; 2]>)> = depths
         .into_par_iter()
         .filter_map(|depth| {
             let plane = Plane::new(pca.centroid + x * (proximal + depth), x);
-            let loops = section(tibia, &plane);
+            let loops = slicer.section(&plane);
             let outer = loops.first()?;
             let e = fit(&outer.points)?;
             let centre = plane.lift(&nalgebra::Point2::from(Vector2::from(e.centre)));
@@ -195,10 +196,11 @@ fn shaft_axis(
             (lo.min(v), hi.max(v))
         });
         let mut centres = Vec::new();
+        let slicer = Slicer::new(tibia, axis);
         let mut s = hi - cut_margin_mm;
         while s > hi - 0.4 * (hi - lo) {
             let plane = Plane::new(centre + axis * s, axis);
-            if let Some(outer) = section(tibia, &plane).first() {
+            if let Some(outer) = slicer.section(&plane).first() {
                 centres.push(plane.lift(&outer.centroid()));
             }
             s -= 1.0;

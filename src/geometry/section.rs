@@ -86,14 +86,135 @@ impl Loop {
 
 /// The loops where `plane` cuts `mesh`, largest |area| first.
 pub fn section(mesh: &TriMesh, plane: &Plane) -> Vec<Loop> {
-    let side: Vec<f64> = mesh
-        .vertices
-        .iter()
-        .map(|p| (p - plane.point).dot(&plane.normal))
-        .collect();
-    let above = |v: u32| side[v as usize] >= 0.0;
+    loops_through(mesh, plane, mesh.triangles.iter())
+}
+
+/// Many sections of one mesh by parallel planes, each visiting only the triangles near its
+/// plane instead of all of them: the triangles are binned once by their extent along the
+/// planes' normal. [`Slicer::section`] gives the very loops [`section`] gives, bit for bit.
+pub struct Slicer<'a> {
+    mesh: &'a TriMesh,
+    /// The unit normal, as [`Plane::new`] makes it from the direction given.
+    normal: Vector3<f64>,
+    /// The height (mm along `normal` from the origin) where the first bin starts.
+    lowest: f64,
+    /// The triangles whose extent meets each bin, ascending within a bin: bin `b` holds
+    /// `triangles[starts[b]..starts[b + 1]]`. `None` for a mesh with a non-finite height,
+    /// which every section scans whole.
+    bins: Option<Bins>,
+}
+
+struct Bins {
+    starts: Vec<usize>,
+    triangles: Vec<u32>,
+}
+
+impl Bins {
+    fn count(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    fn get(&self, bin: usize) -> &[u32] {
+        &self.triangles[self.starts[bin]..self.starts[bin + 1]]
+    }
+}
+
+/// The height of a [`Slicer`]'s bins (mm): about a triangle's size on the meshes sectioned.
+const BIN_MM: f64 = 0.5;
+
+impl<'a> Slicer<'a> {
+    /// Sections of `mesh` by the planes that [`Plane::new`] makes with `direction`.
+    pub fn new(mesh: &'a TriMesh, direction: Vector3<f64>) -> Self {
+        let normal = Plane::new(Point3::origin(), direction).normal;
+        let heights: Vec<f64> = mesh
+            .vertices
+            .iter()
+            .map(|p| p.coords.dot(&normal))
+            .collect();
+        // A section's side test, (p − point)·n, rounds apart from p·n − point·n by far less
+        // than this: a triangle the plane cuts always has the plane's height in its extent.
+        let magnitude = mesh
+            .vertices
+            .iter()
+            .map(|p| p.coords.amax())
+            .fold(0.0, f64::max);
+        let slack = 1e-9 * (1.0 + magnitude);
+        let extents: Vec<(f64, f64)> = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                let h = t.map(|v| heights[v as usize]);
+                let lo = h[0].min(h[1]).min(h[2]);
+                let hi = h[0].max(h[1]).max(h[2]);
+                (lo - slack, hi + slack)
+            })
+            .collect();
+        let (lowest, highest) = extents.iter().fold(
+            (f64::INFINITY, f64::NEG_INFINITY),
+            |(lowest, highest), &(lo, hi)| (lowest.min(lo), highest.max(hi)),
+        );
+        let finite = heights.iter().all(|h| h.is_finite());
+        let bins = (finite && lowest <= highest).then(|| {
+            let bin = |h: f64| ((h - lowest) / BIN_MM) as usize;
+            let spans: Vec<(usize, usize)> =
+                extents.iter().map(|&(lo, hi)| (bin(lo), bin(hi))).collect();
+            let mut starts = vec![0usize; bin(highest) + 2];
+            for &(first, last) in &spans {
+                for count in &mut starts[first + 1..last + 2] {
+                    *count += 1;
+                }
+            }
+            for b in 1..starts.len() {
+                starts[b] += starts[b - 1];
+            }
+            let mut filled = starts.clone();
+            let mut triangles = vec![0u32; starts[starts.len() - 1]];
+            for (t, &(first, last)) in spans.iter().enumerate() {
+                for at in &mut filled[first..=last] {
+                    triangles[*at] = t as u32;
+                    *at += 1;
+                }
+            }
+            Bins { starts, triangles }
+        });
+        Self {
+            mesh,
+            normal,
+            lowest,
+            bins,
+        }
+    }
+
+    /// The same as `section(mesh, plane)`. Quick for a plane with the slicer's normal (bit
+    /// for bit, as [`Plane::new`] makes it from the same direction); any other is scanned
+    /// whole.
+    pub fn section(&self, plane: &Plane) -> Vec<Loop> {
+        let whole = || loops_through(self.mesh, plane, self.mesh.triangles.iter());
+        let Some(bins) = self.bins.as_ref().filter(|_| plane.normal == self.normal) else {
+            return whole();
+        };
+        let offset = (plane.point.coords.dot(&self.normal) - self.lowest) / BIN_MM;
+        let near: &[u32] = if offset >= 0.0 && offset < bins.count() as f64 {
+            bins.get(offset as usize)
+        } else {
+            &[]
+        };
+        let triangles = near.iter().map(|&t| &self.mesh.triangles[t as usize]);
+        loops_through(self.mesh, plane, triangles)
+    }
+}
+
+/// The loops where `plane` cuts those of `triangles` that it straddles, taken in the order
+/// given (which fixes where each loop starts).
+fn loops_through<'t>(
+    mesh: &TriMesh,
+    plane: &Plane,
+    triangles: impl Iterator<Item = &'t [u32; 3]>,
+) -> Vec<Loop> {
+    let side = |v: u32| (mesh.vertices[v as usize] - plane.point).dot(&plane.normal);
+    let above = |v: u32| side(v) >= 0.0;
     let crossing = |a: u32, b: u32| {
-        let (da, db) = (side[a as usize], side[b as usize]);
+        let (da, db) = (side(a), side(b));
         let t = da / (da - db);
         let p =
             mesh.vertices[a as usize] + (mesh.vertices[b as usize] - mesh.vertices[a as usize]) * t;
@@ -104,7 +225,7 @@ pub fn section(mesh: &TriMesh, plane: &Plane) -> Vec<Loop> {
     let mut points: HashMap<(u32, u32), Point2<f64>> = HashMap::new();
     let mut links: HashMap<(u32, u32), Vec<(u32, u32)>> = HashMap::new();
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
-    for tri in &mesh.triangles {
+    for tri in triangles {
         if above(tri[0]) == above(tri[1]) && above(tri[1]) == above(tri[2]) {
             continue;
         }
@@ -153,6 +274,45 @@ pub fn section(mesh: &TriMesh, plane: &Plane) -> Vec<Loop> {
 mod tests {
     use super::*;
     use crate::mesh::shapes::{cuboid, icosphere};
+
+    /// Every loop the same, point for point, over planes at many heights: through vertices
+    /// (the cuboid's faces and the sphere's poles), just off them, and beyond the mesh.
+    #[test]
+    fn slicer_gives_the_full_scan_bit_for_bit() {
+        let sphere = icosphere(Point3::new(3.0, -2.0, 40.0), 12.0, 4);
+        let cuboid = cuboid(Point3::new(-1.0, 0.0, 0.0), Point3::new(4.0, 2.0, 6.0));
+        let directions = [
+            Vector3::z(),
+            Vector3::new(0.3, -0.2, 2.0),
+            Vector3::new(1.0, 1.0, 0.0),
+        ];
+        let mut cut = 0;
+        for mesh in [&sphere, &cuboid] {
+            for direction in directions {
+                let slicer = Slicer::new(mesh, direction);
+                let n = direction.normalize();
+                let heights: Vec<f64> = mesh.vertices.iter().map(|p| p.coords.dot(&n)).collect();
+                let lo = heights.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = heights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let mut at: Vec<f64> = (-4..=104)
+                    .map(|k| lo + (hi - lo) * k as f64 / 100.0)
+                    .collect();
+                at.extend(heights.iter().step_by(7));
+                at.extend(heights.iter().step_by(11).map(|h| h + 1e-12));
+                for h in at {
+                    let plane = Plane::new(Point3::from(n * h), direction);
+                    let full = section(mesh, &plane);
+                    assert_eq!(slicer.section(&plane), full, "height {h}");
+                    cut += usize::from(!full.is_empty());
+                }
+            }
+        }
+        assert!(cut > 300, "only {cut} planes cut a mesh");
+        let tilted = Plane::new(Point3::new(3.0, -2.0, 41.0), Vector3::new(0.0, 1.0, 1.0));
+        let along_z = Slicer::new(&sphere, Vector3::z());
+        assert!(!section(&sphere, &tilted).is_empty());
+        assert_eq!(along_z.section(&tilted), section(&sphere, &tilted));
+    }
 
     #[test]
     fn box_and_sphere_sections() {
