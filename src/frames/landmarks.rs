@@ -57,10 +57,12 @@ fn section_area(slicer: &Slicer, plane: &Plane) -> f64 {
         .sum()
 }
 
-/// Find the epicondyles and the medial sulcus. `fibula` and `patella` centroids, when known,
-/// settle lateral and anterior.
+/// Find the epicondyles and the medial sulcus. `surface` is `femur`'s distance field (the
+/// caller's: a femur's takes about a second to build, and the insertions are measured on it
+/// too). `fibula` and `patella` centroids, when known, settle lateral and anterior.
 pub fn find(
     femur: &TriMesh,
+    surface: &DistanceField,
     side: Side,
     fibula: Option<Point3<f64>>,
     patella: Option<Point3<f64>>,
@@ -161,7 +163,6 @@ pub fn find(
         anterior = -anterior;
     }
     let guess = medial - axis * 3.2 - anterior * 4.8;
-    let surface = DistanceField::new(femur).ok_or(LandmarkError::TooSmall)?;
     let sulcus = surface.closest_point(&guess);
     Ok(FoundLandmarks {
         medial_epicondyle: medial.coords.into(),

@@ -31,11 +31,12 @@ use crate::error::{output, Error};
 use crate::frames::condyle_axis::{self, CondyleSpheres};
 use crate::frames::femur::{femur_frame, FemurDiagnostics, FemurFrameError, FlexionAxis};
 use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
-use crate::frames::landmarks::{self, FoundLandmarks};
+use crate::frames::landmarks::{self, FoundLandmarks, LandmarkError};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
 use crate::io;
 use crate::io::picture::{self, Panel};
+use crate::mesh::distance::DistanceField;
 use crate::model::ligaments;
 use crate::pipeline::segment_to_mesh::{self, MeshStage};
 use crate::progress::Ui;
@@ -154,8 +155,12 @@ pub fn run(
             )
         })
     };
+    // The femur's field, built once: for the sulcus and for the insertions' distances.
+    let femur_surface = DistanceField::new(smoothed(Tissue::Femur)?)
+        .ok_or(Error::Frame(LandmarkError::TooSmall.into()))?;
     let found = landmarks::find(
         smoothed(Tissue::Femur)?,
+        &femur_surface,
         pipeline.specimen.side,
         centroid(Tissue::Fibula),
         centroid(Tissue::Patella),
@@ -286,7 +291,7 @@ pub fn run(
         .map_err(output(&path))?;
     if let Some((header, rows, fibres)) = &insertions {
         let path = out_dir.join("ligaments.json");
-        let json = fibres_json(fibres, &femur_from_scanner, &|body| {
+        let json = fibres_json(fibres, &femur_from_scanner, &femur_surface, &|body| {
             Tissue::ALL
                 .into_iter()
                 .find(|t| t.name() == body)
@@ -418,15 +423,17 @@ struct FibreJson {
     surface_distance_mm: [Option<f64>; 2],
 }
 
+/// `femur_surface`: the femur's field, already built; the other tissues' are built here.
 fn fibres_json<'m>(
     fibres: &[ligaments::FibreEnds],
     femur_from_scanner: &nalgebra::Isometry3<f64>,
+    femur_surface: &DistanceField,
     surface: &dyn Fn(&str) -> Option<&'m crate::mesh::TriMesh>,
 ) -> Vec<FibreJson> {
-    // Only the surfaces an insertion lies on, built side by side: the femur's alone takes
-    // about a second.
+    // Only the surfaces an insertion lies on, built side by side.
     let meshes: BTreeMap<&str, &crate::mesh::TriMesh> = Tissue::ALL
         .into_iter()
+        .filter(|t| *t != Tissue::Femur)
         .filter(|t| {
             fibres
                 .iter()
@@ -434,16 +441,19 @@ fn fibres_json<'m>(
         })
         .filter_map(|t| Some((t.name(), surface(t.name())?)))
         .collect();
-    let fields: BTreeMap<&str, Option<crate::mesh::distance::DistanceField>> = meshes
+    let fields: BTreeMap<&str, Option<DistanceField>> = meshes
         .into_par_iter()
-        .map(|(name, mesh)| (name, crate::mesh::distance::DistanceField::new(mesh)))
+        .map(|(name, mesh)| (name, DistanceField::new(mesh)))
         .collect();
     fibres
         .iter()
         .map(|f| {
             let distance = |i: usize| {
                 let end = &f.ends[i];
-                let field = fields.get(end.body.as_str())?.as_ref()?;
+                let field = match end.body.as_str() {
+                    "femur" => femur_surface,
+                    body => fields.get(body)?.as_ref()?,
+                };
                 let probe = crate::mesh::TriMesh {
                     vertices: vec![end.point_mm],
                     triangles: vec![],
