@@ -28,6 +28,7 @@ fn bench(c: &mut Criterion) {
     let out = std::env::temp_dir().join("kneeprep-bench-contact");
     let stage = kneeprep::pipeline::segment_to_mesh::run(
         &pipeline,
+        &kneeprep::io::digest::ReadFiles::read(&pipeline.input_files()),
         &out,
         &Ui {
             quiet: true,

@@ -23,7 +23,9 @@ fn bench(c: &mut Criterion) {
     }
     let pipeline = Pipeline::load(&path).unwrap();
     let source = pipeline.segmentation_source().unwrap();
-    let (segmentation, _) = kneeprep::io::segmentation::load(&source).unwrap();
+    let (segmentation, _) =
+        kneeprep::io::segmentation::load(&source, &kneeprep::io::digest::ReadFiles::default())
+            .unwrap();
     let mut group = c.benchmark_group("lenhart2015_0p4mm");
     group.sample_size(10);
     group.bench_function("baseline: marching cubes on raw masks", |b| {

@@ -45,8 +45,11 @@ fn bench(c: &mut Criterion) {
         return;
     }
     let pipeline = Pipeline::load(&root.join("pipelines/lenhart2015.toml")).unwrap();
-    let (segmentation, _) =
-        kneeprep::io::segmentation::load(&pipeline.segmentation_source().unwrap()).unwrap();
+    let (segmentation, _) = kneeprep::io::segmentation::load(
+        &pipeline.segmentation_source().unwrap(),
+        &kneeprep::io::digest::ReadFiles::read(&pipeline.input_files()),
+    )
+    .unwrap();
     let surfaces =
         extract_surfaces(&segmentation, &pipeline.wrap, &pipeline.mesh, &|_| {}).unwrap();
     let taubin_mu = levels::taubin_mu(levels::RELAX_LAMBDA);

@@ -237,7 +237,8 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
             let stage = reporting_a_stop(&out_dir, || {
-                pipeline::segment_to_mesh::run(&pipeline, &out_dir, &ui)
+                let files = kneeprep::io::digest::ReadFiles::read(&pipeline.input_files());
+                pipeline::segment_to_mesh::run(&pipeline, &files, &out_dir, &ui)
             })?;
             pipeline::report::write(&out_dir, &[], None)?;
             ui.note(&format!(

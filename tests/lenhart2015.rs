@@ -50,6 +50,7 @@ fn check_bones(name: &str, mean_max: f64, p99_max: f64, volume_change_max: f64) 
     let out = common::temp_dir(name);
     let stage = segment_to_mesh::run(
         &pipeline,
+        &kneeprep::io::digest::ReadFiles::read(&pipeline.input_files()),
         &out,
         &Ui {
             quiet: true,

@@ -57,6 +57,57 @@ pub fn of_bytes(role: &str, path: &Path, bytes: &[u8]) -> InputFile {
     }
 }
 
+/// A run's input files, each read once at the start: the readers parse the very bytes that
+/// are digested, so a file changed while the run goes on cannot be described wrongly.
+#[derive(Debug, Default)]
+pub struct ReadFiles {
+    /// `(role, path, bytes or why they could not be read)`, in the order given.
+    files: Vec<(String, PathBuf, Result<Vec<u8>, String>)>,
+}
+
+impl ReadFiles {
+    /// Read every `(role, path)` (as `Pipeline::input_files` lists them).
+    pub fn read(files: &[(String, PathBuf)]) -> Self {
+        let files = files
+            .iter()
+            .map(|(role, path)| {
+                let contents = std::fs::read(path).map_err(|e| e.to_string());
+                (role.clone(), path.clone(), contents)
+            })
+            .collect();
+        Self { files }
+    }
+
+    /// Each file's size and digest, or why it could not be read, in the order read.
+    pub fn describe(&self) -> Vec<InputFile> {
+        self.files
+            .iter()
+            .map(|(role, path, contents)| match contents {
+                Ok(bytes) => of_bytes(role, path, bytes),
+                Err(why) => InputFile {
+                    role: role.clone(),
+                    path: path.clone(),
+                    bytes: None,
+                    sha256: None,
+                    unreadable: Some(why.clone()),
+                },
+            })
+            .collect()
+    }
+
+    /// The bytes read of `path`, or why they could not be read (an I/O error's text). A path
+    /// that was not among those read is read now.
+    pub fn bytes(&self, path: &Path) -> Result<std::borrow::Cow<'_, [u8]>, String> {
+        match self.files.iter().find(|(_, p, _)| p == path) {
+            Some((_, _, Ok(bytes))) => Ok(bytes.as_slice().into()),
+            Some((_, _, Err(why))) => Err(why.clone()),
+            None => std::fs::read(path)
+                .map(Into::into)
+                .map_err(|e| e.to_string()),
+        }
+    }
+}
+
 /// The file at `path`, in its `role`, described by size and digest.
 pub fn describe(role: &str, path: &Path) -> InputFile {
     let measured = std::fs::File::open(path).and_then(sha256);
@@ -104,6 +155,29 @@ mod tests {
         assert_eq!(read, describe("mesh:femur", &path));
         assert_eq!(read.bytes, Some(70_000));
         std::fs::remove_file(&path).unwrap();
+    }
+
+    /// Read once: the bytes handed out and described are those of the first read, however
+    /// the file changes after; an unreadable file is described with the reason it gives.
+    #[test]
+    fn files_are_read_once_and_described_as_read() {
+        let path = std::env::temp_dir().join(format!("kneeprep-read-{}", std::process::id()));
+        std::fs::write(&path, b"first").unwrap();
+        let missing = PathBuf::from("/nonexistent/insertions.csv");
+        let read = ReadFiles::read(&[
+            ("labels".into(), path.clone()),
+            ("insertions".into(), missing.clone()),
+        ]);
+        std::fs::write(&path, b"changed").unwrap();
+        assert_eq!(read.bytes(&path).unwrap().as_ref(), b"first");
+        let described = read.describe();
+        assert_eq!(described[0], of_bytes("labels", &path, b"first"));
+        assert_ne!(described[0], describe("labels", &path));
+        let why = read.bytes(&missing).unwrap_err();
+        assert_eq!(described[1].unreadable.as_deref(), Some(why.as_str()));
+        assert_eq!(described[1], describe("insertions", &missing));
+        std::fs::remove_file(&path).unwrap();
+        assert!(read.bytes(&path).is_ok(), "what was read stays");
     }
 
     #[test]

@@ -55,16 +55,28 @@ pub struct NiftiVolume {
 
 const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 
-fn read_bytes(path: &Path) -> Result<Vec<u8>, NiftiReadError> {
-    let raw = std::fs::read(path).map_err(|e| fail(path, format!("cannot read file: {e}")))?;
+fn read_file(path: &Path) -> Result<Vec<u8>, NiftiReadError> {
+    std::fs::read(path).map_err(|e| unreadable(path, &e.to_string()))
+}
+
+/// The error for a file that could not be read, with the I/O error's text.
+pub fn unreadable(path: &Path, why: &str) -> NiftiReadError {
+    fail(path, format!("cannot read file: {why}"))
+}
+
+/// The file's bytes, gunzipped when they are gzip (detected by content).
+fn decompress<'b>(
+    path: &Path,
+    raw: &'b [u8],
+) -> Result<std::borrow::Cow<'b, [u8]>, NiftiReadError> {
     if raw.starts_with(&GZIP_MAGIC) {
         let mut out = Vec::with_capacity(raw.len() * 8);
-        MultiGzDecoder::new(&raw[..])
+        MultiGzDecoder::new(raw)
             .read_to_end(&mut out)
             .map_err(|e| fail(path, format!("gzip stream is corrupt or truncated: {e}")))?;
-        Ok(out)
+        Ok(out.into())
     } else {
-        Ok(raw)
+        Ok(raw.into())
     }
 }
 
@@ -108,7 +120,8 @@ fn check_preamble(path: &Path, bytes: &[u8]) -> Result<(), NiftiReadError> {
 
 /// Read only the header of a `.nii`, `.nii.gz` or `.hdr` file.
 pub fn read_header(path: &Path) -> Result<NiftiHeader, NiftiReadError> {
-    let bytes = read_bytes(path)?;
+    let raw = read_file(path)?;
+    let bytes = decompress(path, &raw)?;
     check_preamble(path, &bytes)?;
     NiftiHeader::from_reader(Cursor::new(&bytes))
         .map_err(|e| fail(path, format!("invalid header: {e}")))
@@ -245,7 +258,12 @@ pub struct NiftiData {
 /// Read a single-file NIfTI-1 image (`.nii` / `.nii.gz`, gzip detected by content) of any
 /// rank. [`read_nifti`] is the 3-D form with its scanner transform.
 pub fn read_nifti_data(path: &Path) -> Result<NiftiData, NiftiReadError> {
-    let bytes = read_bytes(path)?;
+    parse_nifti_data(path, &read_file(path)?)
+}
+
+/// [`read_nifti_data`] of the file's bytes (`raw`, as read from `path`).
+fn parse_nifti_data(path: &Path, raw: &[u8]) -> Result<NiftiData, NiftiReadError> {
+    let bytes = decompress(path, raw)?;
     check_preamble(path, &bytes)?;
     let header = NiftiHeader::from_reader(Cursor::new(&bytes))
         .map_err(|e| fail(path, format!("invalid header: {e}")))?;
@@ -313,7 +331,12 @@ pub fn read_nifti_data(path: &Path) -> Result<NiftiData, NiftiReadError> {
 
 /// Read a single 3-D volume with its voxel → scanner transform.
 pub fn read_nifti(path: &Path) -> Result<NiftiVolume, NiftiReadError> {
-    let data = read_nifti_data(path)?;
+    parse_nifti(path, &read_file(path)?)
+}
+
+/// [`read_nifti`] of the file's bytes (`raw`, as read from `path`).
+fn parse_nifti(path: &Path, raw: &[u8]) -> Result<NiftiVolume, NiftiReadError> {
+    let data = parse_nifti_data(path, raw)?;
     let dims = spatial_dims(path, &data.header)?;
     let (scanner_from_voxel, transform_source, warnings) = scanner_from_voxel(path, &data.header)?;
     Ok(NiftiVolume {
@@ -330,7 +353,16 @@ pub fn read_nifti(path: &Path) -> Result<NiftiVolume, NiftiReadError> {
 
 /// Read a label map or binary mask: every value must be a finite integer.
 pub fn read_label_volume(path: &Path) -> Result<(Volume<i32>, Vec<String>), NiftiReadError> {
-    let v = read_nifti(path)?;
+    parse_label_volume(path, &read_file(path)?)
+}
+
+/// [`read_label_volume`] of the file's bytes (`raw`, as read from `path`; `path` names it in
+/// errors).
+pub fn parse_label_volume(
+    path: &Path,
+    raw: &[u8],
+) -> Result<(Volume<i32>, Vec<String>), NiftiReadError> {
+    let v = parse_nifti(path, raw)?;
     let mut data = Vec::with_capacity(v.volume.data.len());
     for (n, &x) in v.volume.data.iter().enumerate() {
         if !x.is_finite() || x.fract() != 0.0 || x < i32::MIN as f64 || x > i32::MAX as f64 {

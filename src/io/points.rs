@@ -34,12 +34,21 @@ fn fail(path: &Path, message: String) -> PointsError {
 /// A CSV header and its records, each with its line number.
 type Table = (Vec<String>, Vec<(usize, csv::StringRecord)>);
 
-fn rows(path: &Path, first: &str) -> Result<Table, PointsError> {
+/// The error for a file that could not be read, with the I/O error's text.
+pub fn unreadable(path: &Path, why: &str) -> PointsError {
+    fail(path, format!("cannot read: {why}"))
+}
+
+fn read_file(path: &Path) -> Result<Vec<u8>, PointsError> {
+    std::fs::read(path).map_err(|e| unreadable(path, &e.to_string()))
+}
+
+/// The table in `bytes` (the file at `path`, which names it in errors).
+fn rows(path: &Path, bytes: &[u8], first: &str) -> Result<Table, PointsError> {
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .flexible(false)
-        .from_path(path)
-        .map_err(|e| fail(path, format!("cannot read: {e}")))?;
+        .from_reader(bytes);
     let header: Vec<String> = reader
         .headers()
         .map_err(|e| fail(path, format!("cannot read the header: {e}")))?
@@ -99,7 +108,15 @@ fn point(
 
 /// Read a landmarks file. Names must be unique.
 pub fn read_landmarks(path: &Path) -> Result<BTreeMap<String, Point3<f64>>, PointsError> {
-    let (_, records) = rows(path, "name")?;
+    parse_landmarks(path, &read_file(path)?)
+}
+
+/// [`read_landmarks`] of the file's bytes (as read from `path`, which names it in errors).
+pub fn parse_landmarks(
+    path: &Path,
+    bytes: &[u8],
+) -> Result<BTreeMap<String, Point3<f64>>, PointsError> {
+    let (_, records) = rows(path, bytes, "name")?;
     let mut out = BTreeMap::new();
     for (line, record) in records {
         let name = record.get(0).unwrap_or("").to_string();
@@ -116,7 +133,15 @@ pub fn read_landmarks(path: &Path) -> Result<BTreeMap<String, Point3<f64>>, Poin
 
 /// Read an insertions file (two rows per fibre are checked by the model stage).
 pub fn read_insertions(path: &Path) -> Result<(Vec<String>, Vec<Insertion>), PointsError> {
-    let (header, records) = rows(path, "fiber")?;
+    parse_insertions(path, &read_file(path)?)
+}
+
+/// [`read_insertions`] of the file's bytes (as read from `path`, which names it in errors).
+pub fn parse_insertions(
+    path: &Path,
+    bytes: &[u8],
+) -> Result<(Vec<String>, Vec<Insertion>), PointsError> {
+    let (header, records) = rows(path, bytes, "fiber")?;
     let mut out = Vec::new();
     for (line, record) in records {
         out.push(Insertion {

@@ -117,13 +117,20 @@ pub fn run(
     out_dir: &Path,
     ui: &Ui,
 ) -> Result<CoordsStage, Error> {
+    // Every input read once, here: the mesh stage digests the bytes parsed.
+    let files = io::digest::ReadFiles::read(&pipeline.input_files());
+    let bytes = |path: &Path| {
+        files
+            .bytes(path)
+            .map_err(|why| io::points::unreadable(path, &why))
+    };
     let given = match pipeline.input.landmarks_file() {
-        Some(path) => Some(io::points::read_landmarks(path)?),
+        Some(path) => Some(io::points::parse_landmarks(path, &bytes(path)?)?),
         None => None,
     };
     let insertions = match &pipeline.input.insertions {
         Some(path) => {
-            let (header, rows) = io::points::read_insertions(path)?;
+            let (header, rows) = io::points::parse_insertions(path, &bytes(path)?)?;
             let fibres = ligaments::match_insertions(&rows).map_err(|e| {
                 Error::Points(io::points::PointsError {
                     path: path.clone(),
@@ -135,7 +142,7 @@ pub fn run(
         None => None,
     };
 
-    let meshes = segment_to_mesh::run(pipeline, out_dir, ui)?;
+    let meshes = segment_to_mesh::run(pipeline, &files, out_dir, ui)?;
     let smoothed = |t: Tissue| {
         meshes.smoothed_mesh(t).ok_or_else(|| {
             input_error(

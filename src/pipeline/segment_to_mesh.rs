@@ -61,8 +61,15 @@ struct Report<'a> {
     timings_s: BTreeMap<&'static str, f64>,
 }
 
-/// Run the stage and write its outputs into `out_dir`.
-pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Error> {
+/// Run the stage and write its outputs into `out_dir`. `files`: the pipeline's input files,
+/// read once (`ReadFiles::read(&pipeline.input_files())`); what is parsed of them is what
+/// `mesh_report.json` digests.
+pub fn run(
+    pipeline: &Pipeline,
+    files: &io::digest::ReadFiles,
+    out_dir: &Path,
+    ui: &Ui,
+) -> Result<MeshStage, Error> {
     let source = pipeline
         .segmentation_source()
         .map_err(|message| crate::config::ConfigError {
@@ -70,13 +77,9 @@ pub fn run(pipeline: &Pipeline, out_dir: &Path, ui: &Ui) -> Result<MeshStage, Er
             message,
         })?;
     let mut timings = BTreeMap::new();
-    let inputs = pipeline
-        .input_files()
-        .iter()
-        .map(|(role, path)| io::digest::describe(role, path))
-        .collect();
     let clock = std::time::Instant::now();
-    let (segmentation, mut warnings) = io::segmentation::load(&source)?;
+    let inputs = files.describe();
+    let (segmentation, mut warnings) = io::segmentation::load(&source, files)?;
     timings.insert("read_segmentation", clock.elapsed().as_secs_f64());
     for w in &warnings {
         ui.note(&format!("warning: {w}"));
