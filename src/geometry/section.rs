@@ -99,8 +99,9 @@ pub struct Slicer<'a> {
     /// The height (mm along `normal` from the origin) where the first bin starts.
     lowest: f64,
     /// The triangles whose extent meets each bin, ascending within a bin: bin `b` holds
-    /// `triangles[starts[b]..starts[b + 1]]`. `None` for a mesh with a non-finite height,
-    /// which every section scans whole.
+    /// `triangles[starts[b]..starts[b + 1]]`. `None` for a mesh with a non-finite height, or
+    /// so tall for its triangle count that bins would cost more than they save (a mesh
+    /// kilometres long, say, from a header's wrong spacing): every section scans it whole.
     bins: Option<Bins>,
 }
 
@@ -154,8 +155,9 @@ impl<'a> Slicer<'a> {
             |(lowest, highest), &(lo, hi)| (lowest.min(lo), highest.max(hi)),
         );
         let finite = heights.iter().all(|h| h.is_finite());
-        let bins = (finite && lowest <= highest).then(|| {
-            let bin = |h: f64| ((h - lowest) / BIN_MM) as usize;
+        let bin = |h: f64| ((h - lowest) / BIN_MM) as usize;
+        let worth_it = lowest <= highest && bin(highest) <= 4 * mesh.triangles.len() + 1024;
+        let bins = (finite && worth_it).then(|| {
             let spans: Vec<(usize, usize)> =
                 extents.iter().map(|&(lo, hi)| (bin(lo), bin(hi))).collect();
             let mut starts = vec![0usize; bin(highest) + 2];
@@ -308,6 +310,10 @@ mod tests {
             }
         }
         assert!(cut > 300, "only {cut} planes cut a mesh");
+        let huge =
+            crate::mesh::shapes::cuboid(Point3::new(0.0, 0.0, -1e12), Point3::new(1.0, 1.0, 1e12));
+        let across = Plane::new(Point3::new(0.0, 0.0, 5e11), Vector3::z());
+        assert_eq!(Slicer::new(&huge, Vector3::z()).section(&across).len(), 1);
         let tilted = Plane::new(Point3::new(3.0, -2.0, 41.0), Vector3::new(0.0, 1.0, 1.0));
         let along_z = Slicer::new(&sphere, Vector3::z());
         assert!(!section(&sphere, &tilted).is_empty());
