@@ -108,22 +108,6 @@ impl ReadFiles {
     }
 }
 
-/// The file at `path`, in its `role`, described by size and digest.
-pub fn describe(role: &str, path: &Path) -> InputFile {
-    let measured = std::fs::File::open(path).and_then(sha256);
-    let (bytes, sha256, unreadable) = match measured {
-        Ok((bytes, hex)) => (Some(bytes), Some(hex), None),
-        Err(e) => (None, None, Some(e.to_string())),
-    };
-    InputFile {
-        role: role.into(),
-        path: path.to_path_buf(),
-        bytes,
-        sha256,
-        unreadable,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,7 +136,11 @@ mod tests {
         let bytes = vec![7u8; 70_000];
         std::fs::write(&path, &bytes).unwrap();
         let read = of_bytes("mesh:femur", &path, &bytes);
-        assert_eq!(read, describe("mesh:femur", &path));
+        let on_disk = sha256(std::fs::File::open(&path).unwrap()).unwrap();
+        assert_eq!(
+            (read.bytes, read.sha256),
+            (Some(on_disk.0), Some(on_disk.1))
+        );
         assert_eq!(read.bytes, Some(70_000));
         std::fs::remove_file(&path).unwrap();
     }
@@ -172,17 +160,22 @@ mod tests {
         assert_eq!(read.bytes(&path).unwrap().as_ref(), b"first");
         let described = read.describe();
         assert_eq!(described[0], of_bytes("labels", &path, b"first"));
-        assert_ne!(described[0], describe("labels", &path));
+        let read_again = ReadFiles::read(&[("labels".into(), path.clone())]);
+        assert_ne!(described[0], read_again.describe()[0]);
         let why = read.bytes(&missing).unwrap_err();
         assert_eq!(described[1].unreadable.as_deref(), Some(why.as_str()));
-        assert_eq!(described[1], describe("insertions", &missing));
+        assert_eq!((described[1].bytes, &described[1].sha256), (None, &None));
         std::fs::remove_file(&path).unwrap();
         assert!(read.bytes(&path).is_ok(), "what was read stays");
     }
 
     #[test]
     fn a_missing_file_says_why() {
-        let missing = describe("landmarks", Path::new("/nonexistent/landmarks.csv"));
+        let missing = &ReadFiles::read(&[(
+            "landmarks".into(),
+            PathBuf::from("/nonexistent/landmarks.csv"),
+        )])
+        .describe()[0];
         assert_eq!(missing.bytes, None);
         assert!(missing.unreadable.is_some());
     }
