@@ -206,33 +206,70 @@ impl Pipeline {
             ));
         }
         let c = &self.cut;
-        if !(c.wedge_angle_deg >= 1.0 && c.wedge_angle_deg <= 90.0) {
-            return Err(format!(
-                "[cut] wedge_angle_deg is {}, expected 1 to 90",
-                c.wedge_angle_deg
-            ));
-        }
-        if !(c.snap_mm > 0.0
-            && c.snap_mm < 0.1
-            && c.center_offset_mm.is_finite()
-            && (0.0..1.0).contains(&c.sliver_fraction))
-        {
-            return Err("[cut] expected 0 < snap_mm < 0.1, a finite center_offset_mm and 0 ≤ sliver_fraction < 1".into());
-        }
+        expect(
+            (1.0..=90.0).contains(&c.wedge_angle_deg),
+            "[cut] wedge_angle_deg",
+            c.wedge_angle_deg,
+            "1 to 90",
+        )?;
+        expect(
+            c.snap_mm > 0.0 && c.snap_mm < 0.1,
+            "[cut] snap_mm",
+            c.snap_mm,
+            "0 < snap_mm < 0.1",
+        )?;
+        expect(
+            c.center_offset_mm.is_finite(),
+            "[cut] center_offset_mm",
+            c.center_offset_mm,
+            "a finite offset (mm)",
+        )?;
+        expect(
+            (0.0..1.0).contains(&c.sliver_fraction),
+            "[cut] sliver_fraction",
+            c.sliver_fraction,
+            "0 ≤ fraction < 1",
+        )?;
         let t = &self.frames.tibia;
-        if !(t.slice_step_mm > 0.0 && t.search_depth_mm > t.slice_step_mm) {
-            return Err(format!(
-                "[frames.tibia] slice_step_mm = {} and search_depth_mm = {}: expected 0 < slice_step_mm < search_depth_mm",
-                t.slice_step_mm, t.search_depth_mm
-            ));
-        }
+        // The lower bound keeps the slice count sane: 1e-9 mm asked for 3·10¹⁰ ellipse fits.
+        expect(
+            (0.05..=5.0).contains(&t.slice_step_mm),
+            "[frames.tibia] slice_step_mm",
+            t.slice_step_mm,
+            "0.05 to 5 mm",
+        )?;
+        expect(
+            t.search_depth_mm.is_finite() && t.search_depth_mm > t.slice_step_mm,
+            "[frames.tibia] search_depth_mm",
+            t.search_depth_mm,
+            "a finite depth larger than slice_step_mm (mm)",
+        )?;
+        expect(
+            t.cut_margin_mm >= 0.0 && t.cut_margin_mm.is_finite(),
+            "[frames.tibia] cut_margin_mm",
+            t.cut_margin_mm,
+            "a finite margin ≥ 0 (mm)",
+        )?;
         let f = &self.frames.femur;
-        if !(f.shaft_fraction > 0.0 && f.shaft_fraction <= 0.5) {
-            return Err(format!(
-                "[frames.femur] shaft_fraction is {}, expected 0 < fraction ≤ 0.5",
-                f.shaft_fraction
-            ));
-        }
+        expect(
+            f.shaft_fraction > 0.0 && f.shaft_fraction <= 0.5,
+            "[frames.femur] shaft_fraction",
+            f.shaft_fraction,
+            "0 < fraction ≤ 0.5",
+        )?;
+        expect(
+            f.max_landmark_distance_mm > 0.0 && f.max_landmark_distance_mm.is_finite(),
+            "[frames.femur] max_landmark_distance_mm",
+            f.max_landmark_distance_mm,
+            "a positive distance (mm)",
+        )?;
+        // The search for a full proximal section steps inwards from the inset up to 20 mm.
+        expect(
+            (0.0..=20.0).contains(&f.proximal_section_inset_mm),
+            "[frames.femur] proximal_section_inset_mm",
+            f.proximal_section_inset_mm,
+            "0 to 20 mm",
+        )?;
         self.model.validate()?;
         self.simulate.validate()?;
         let sigma = self.mesh.presmooth_sigma_voxels;
@@ -327,6 +364,21 @@ impl Pipeline {
     /// The pipeline as it runs, every default filled in, as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("a pipeline always serialises")
+    }
+}
+
+/// `Ok` when `ok`, else the message every range check of a pipeline file gives:
+/// `<[table] key> is <value>, expected <expected>`.
+pub(crate) fn expect(
+    ok: bool,
+    key: &str,
+    value: impl std::fmt::Display,
+    expected: &str,
+) -> Result<(), String> {
+    if ok {
+        Ok(())
+    } else {
+        Err(format!("{key} is {value}, expected {expected}"))
     }
 }
 

@@ -175,6 +175,17 @@ fn check_spacing(spacing_mm: f64) -> Result<(), kneeprep::Error> {
     }))
 }
 
+/// A phantom's turn must be a number of degrees: NaN would turn every point into NaN.
+fn check_angle(flag: &str, degrees: f64) -> Result<(), kneeprep::Error> {
+    if degrees.is_finite() {
+        return Ok(());
+    }
+    Err(kneeprep::Error::Config(kneeprep::config::ConfigError {
+        path: flag.into(),
+        message: format!("{degrees} deg, expected a finite angle"),
+    }))
+}
+
 /// Every input file `pipeline` names.
 fn pipeline_inputs(pipeline: &Pipeline) -> Vec<PathBuf> {
     pipeline.input_files().into_iter().map(|(_, p)| p).collect()
@@ -418,6 +429,8 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 SideArg::Right => Side::Right,
             };
             check_spacing(spacing_mm)?;
+            check_angle("--oblique-deg", oblique_deg)?;
+            check_angle("--pose-deg", pose_deg)?;
             let generated = phantom::knee(&phantom::PhantomOptions {
                 side,
                 spacing_mm,

@@ -164,6 +164,171 @@ fn bad_inputs_exit_2_with_a_clear_message() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Every out-of-range key is refused before any work, its table and key named with the value
+/// and what was expected — among them values that once ran (a negative proximal term, no
+/// iterations), were silently wrong (a NaN margin) or ran out of memory (1e-9 mm slices).
+#[test]
+fn out_of_range_keys_are_named_with_what_was_expected() {
+    let dir = common::temp_dir("cli-ranges");
+    kneeprep::io::nifti::write_label_volume(&dir.join("good.nii.gz"), &good_labels()).unwrap();
+    let cases = [
+        (
+            "[frames.tibia]\nslice_step_mm = 1e-9",
+            "[frames.tibia] slice_step_mm is 0.000000001, expected 0.05 to 5 mm",
+        ),
+        (
+            "[frames.tibia]\ncut_margin_mm = nan",
+            "[frames.tibia] cut_margin_mm is NaN",
+        ),
+        (
+            "[frames.tibia]\nsearch_depth_mm = 0.1",
+            "[frames.tibia] search_depth_mm is 0.1",
+        ),
+        (
+            "[frames.femur]\nproximal_section_inset_mm = -1.0",
+            "[frames.femur] proximal_section_inset_mm is -1, expected 0 to 20 mm",
+        ),
+        ("[cut]\nsnap_mm = -1.0", "[cut] snap_mm is -1"),
+        ("[cut]\nsliver_fraction = 2.0", "[cut] sliver_fraction is 2"),
+        (
+            "[cut]\ncenter_offset_mm = inf",
+            "[cut] center_offset_mm is inf",
+        ),
+        (
+            "[simulate]\nassessment_force_limit_n = 0.0",
+            "[simulate] assessment_force_limit_n is 0",
+        ),
+        (
+            "[simulate.statics]\nmax_iterations = 0",
+            "[simulate.statics] max_iterations is 0, expected at least 1",
+        ),
+        (
+            "[simulate.statics]\nmu_start = -1.0",
+            "[simulate.statics] mu_start is -1",
+        ),
+        (
+            "[simulate.statics]\nmu_max = 0.001",
+            "[simulate.statics] mu_max is 0.001, expected a finite stiffness ≥ mu_start",
+        ),
+        (
+            "[simulate.statics]\nnoise_floor_factor = 0.5",
+            "[simulate.statics] noise_floor_factor is 0.5",
+        ),
+        (
+            "[simulate.statics]\nforce_tolerance_n = inf",
+            "[simulate.statics] force_tolerance_n is inf",
+        ),
+        (
+            "[simulate.statics]\nbracket_step_mm = nan",
+            "[simulate.statics] bracket_step_mm is NaN",
+        ),
+        (
+            "[simulate.calibration]\nmax_iterations = 0",
+            "[simulate.calibration] max_iterations is 0",
+        ),
+        (
+            "[simulate.calibration]\ntolerance_n = 0.0",
+            "[simulate.calibration] tolerance_n is 0",
+        ),
+    ];
+    for (table, needle) in cases {
+        let p = pipeline(&dir, "good.nii.gz", "femur = 1");
+        let mut text = std::fs::read_to_string(&p).unwrap();
+        text.push_str(table);
+        text.push('\n');
+        std::fs::write(&p, text).unwrap();
+        let out = dir.join("out");
+        let (code, _, stderr) = segment_to_mesh(&p, &out);
+        assert_eq!(code, 2, "{table}: {stderr}");
+        assert!(
+            stderr.contains("pipeline.toml") && stderr.contains(needle),
+            "{table}: {stderr:?} should name {needle:?}"
+        );
+        assert!(!out.exists(), "{table}: wrote {}", out.display());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A phantom turned by NaN degrees is refused, not written with NaN landmarks (nor a panic in
+/// the NIfTI writer).
+#[test]
+fn a_phantom_needs_finite_angles() {
+    let dir = common::temp_dir("cli-phantom-angles");
+    for flag in ["--oblique-deg=nan", "--pose-deg=inf"] {
+        let out = dir.join("phantom");
+        let (code, _, stderr) =
+            common::kneeprep(&["phantom", "--out", out.to_str().unwrap(), flag]);
+        assert_eq!(code, 2, "{flag}: {stderr}");
+        let name = flag.split('=').next().unwrap();
+        assert!(
+            stderr.contains(name) && stderr.contains("expected a finite angle"),
+            "{flag}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!out.exists(), "{flag}");
+    }
+    let mut nan = good_labels();
+    nan.scanner_from_voxel[(0, 0)] = f64::NAN;
+    let path = dir.join("nan.nii.gz");
+    let err = kneeprep::io::nifti::write_label_volume(&path, &nan).unwrap_err();
+    assert!(err.to_string().contains("not finite"), "{err}");
+    assert!(!path.exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Landmarks in metres, or a thousand times too far out, stop coords with the landmark named,
+/// instead of a transepicondylar axis 0.09 mm or 87 m long.
+#[test]
+fn landmarks_off_the_femur_are_refused() {
+    let dir = common::temp_dir("cli-landmark-units");
+    let specimen = dir.join("specimen");
+    let (code, _, stderr) =
+        common::kneeprep(&["phantom", "--out", specimen.to_str().unwrap(), "--quiet"]);
+    assert_eq!(code, 0, "{stderr}");
+    let csv = specimen.join("landmarks.csv");
+    let good = std::fs::read_to_string(&csv).unwrap();
+    for (scale, distance) in [(1e-3, "10.9 mm"), (1e3, "mm from the femur surface")] {
+        let scaled: String = good
+            .lines()
+            .enumerate()
+            .map(|(i, line)| {
+                if i == 0 {
+                    return format!("{line}\n");
+                }
+                let mut fields = line.split(',');
+                let name = fields.next().unwrap();
+                let xyz: Vec<String> = fields
+                    .map(|v| (v.parse::<f64>().unwrap() * scale).to_string())
+                    .collect();
+                format!("{name},{}\n", xyz.join(","))
+            })
+            .collect();
+        std::fs::write(&csv, scaled).unwrap();
+        let out = dir.join("out");
+        let (code, _, stderr) = common::kneeprep(&[
+            "coords",
+            specimen.join("pipeline.toml").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert_eq!(code, 2, "×{scale}: {stderr}");
+        for needle in [
+            "landmarks.csv",
+            "landmark lateral_epicondyle lies",
+            distance,
+            "max_landmark_distance_mm",
+        ] {
+            assert!(
+                stderr.contains(needle),
+                "×{scale}: {stderr:?} lacks {needle:?}"
+            );
+        }
+        assert!(!out.join("frames.json").exists());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn good_input_writes_everything_atomically_and_quiet_is_quiet() {
     let dir = common::temp_dir("cli-good");

@@ -51,6 +51,10 @@ pub struct FemurFrameOptions {
     pub long_axis: LongAxis,
     /// Flexion-axis (Y) definition. Default `"tea"`.
     pub flexion_axis: FlexionAxis,
+    /// Farthest a given femoral landmark (epicondyles, medial sulcus) may lie from the smoothed
+    /// femur surface (mm); one farther stops the run. Default 5: lenhart2015's lie within
+    /// 0.2 mm of it and the phantom's within 0.3 mm; the phantom's in metres, 10.9 mm off.
+    pub max_landmark_distance_mm: f64,
 }
 
 /// How FemCS Y, the axis the femur is flexed about, is found.
@@ -73,6 +77,7 @@ impl Default for FemurFrameOptions {
             proximal_section_inset_mm: 1.0,
             long_axis: LongAxis::Protocol,
             flexion_axis: FlexionAxis::Tea,
+            max_landmark_distance_mm: 5.0,
         }
     }
 }

@@ -396,6 +396,13 @@ pub fn parse_label_volume(
 /// aligned anatomy), millimetre units and the label intent. Gzip when `path` ends in `.gz`.
 /// Written atomically: a temp file beside `path`, then a rename.
 pub fn write_label_volume(path: &Path, volume: &Volume<u8>) -> std::io::Result<()> {
+    // The nifti crate's quaternion extraction panics on a NaN matrix.
+    if !volume.scanner_from_voxel.iter().all(|v| v.is_finite()) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "the voxel → scanner transform is not finite",
+        ));
+    }
     let [nx, ny, nz] = volume.dims;
     let array = ndarray::Array3::from_shape_fn((nx, ny, nz), |(i, j, k)| volume.get(i, j, k));
     let mut header = NiftiHeader::default();

@@ -104,6 +104,8 @@ struct LandmarksJson<'a> {
     found: &'a FoundLandmarks,
     /// Where a file gave a landmark that was also found: how far apart they are.
     given_vs_found_mm: &'a BTreeMap<String, f64>,
+    /// How far each given femoral landmark lies from the smoothed femur surface (mm).
+    given_distance_to_femur_mm: &'a BTreeMap<String, f64>,
 }
 
 fn input_error(path: PathBuf, message: String) -> Error {
@@ -181,6 +183,30 @@ pub fn run(
     .into_iter()
     .map(|(n, p)| (n.to_string(), Point3::from(p)))
     .collect();
+    // A femoral landmark lies on the bone: a given one far from it is in other units or
+    // another frame, and would silently tilt or move FemCS.
+    let given_distance_to_femur_mm: BTreeMap<String, f64> = given
+        .iter()
+        .flatten()
+        .filter(|(name, _)| found_points.contains_key(*name))
+        .map(|(name, p)| (name.clone(), (femur_surface.closest_point(p) - p).norm()))
+        .collect();
+    let limit_mm = pipeline.frames.femur.max_landmark_distance_mm;
+    if let (Some(path), Some((name, distance_mm))) = (
+        pipeline.input.landmarks_file(),
+        given_distance_to_femur_mm
+            .iter()
+            .find(|(_, d)| **d > limit_mm),
+    ) {
+        return Err(Error::Points(io::points::PointsError {
+            path: path.to_path_buf(),
+            message: format!(
+                "landmark {name} lies {distance_mm:.1} mm from the femur surface, expected \
+                 within {limit_mm} mm ([frames.femur] max_landmark_distance_mm): landmarks are \
+                 scanner millimetres, the label map's frame"
+            ),
+        }));
+    }
     let mut landmarks_used = given.clone().unwrap_or_default();
     let mut sources = BTreeMap::new();
     let mut given_vs_found_mm = BTreeMap::new();
@@ -262,6 +288,7 @@ pub fn run(
             sources: &sources,
             found: &found,
             given_vs_found_mm: &given_vs_found_mm,
+            given_distance_to_femur_mm: &given_distance_to_femur_mm,
         },
         imaged_pose: imaged,
         warnings,

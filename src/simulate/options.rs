@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::calibration::CalibrationOptions;
 use super::dynamics::DynamicOptions;
 use super::statics::StaticsOptions;
+use crate::config::expect;
 
 /// How the passive flexion is solved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -71,63 +72,132 @@ impl Default for SimulateOptions {
 impl SimulateOptions {
     /// Check ranges; the message names the key and what was expected.
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.flexion_max_deg > 0.0 && self.flexion_max_deg <= 160.0) {
-            return Err(format!(
-                "[simulate] flexion_max_deg is {}, expected 0 < angle ≤ 160",
-                self.flexion_max_deg
-            ));
-        }
-        if !(self.output_step_deg >= 0.05 && self.output_step_deg <= 10.0) {
-            return Err(format!(
-                "[simulate] output_step_deg is {}, expected 0.05 to 10",
-                self.output_step_deg
-            ));
-        }
-        if !(self.increment_deg >= 0.01 && self.increment_deg <= 10.0) {
-            return Err(format!(
-                "[simulate] increment_deg is {}, expected 0.01 to 10",
-                self.increment_deg
-            ));
-        }
-        if !(self.rate_deg_per_s > 0.0 && self.rate_deg_per_s.is_finite()) {
-            return Err(format!(
-                "[simulate] rate_deg_per_s is {}, expected a positive rate",
-                self.rate_deg_per_s
-            ));
-        }
-        if self.max_halvings > 10 {
-            return Err(format!(
-                "[simulate] max_halvings is {}, expected 0 to 10",
-                self.max_halvings
-            ));
-        }
-        if !(self.wedge_damping_n_s_per_mm >= 0.0 && self.wedge_damping_n_s_per_mm.is_finite()) {
-            return Err("[simulate] wedge_damping_n_s_per_mm: expected ≥ 0".into());
-        }
+        let finite_positive = |v: f64| v > 0.0 && v.is_finite();
+        expect(
+            self.flexion_max_deg > 0.0 && self.flexion_max_deg <= 160.0,
+            "[simulate] flexion_max_deg",
+            self.flexion_max_deg,
+            "0 < angle ≤ 160",
+        )?;
+        expect(
+            (0.05..=10.0).contains(&self.output_step_deg),
+            "[simulate] output_step_deg",
+            self.output_step_deg,
+            "0.05 to 10",
+        )?;
+        expect(
+            (0.01..=10.0).contains(&self.increment_deg),
+            "[simulate] increment_deg",
+            self.increment_deg,
+            "0.01 to 10",
+        )?;
+        expect(
+            finite_positive(self.rate_deg_per_s),
+            "[simulate] rate_deg_per_s",
+            self.rate_deg_per_s,
+            "a positive rate",
+        )?;
+        expect(
+            self.max_halvings <= 10,
+            "[simulate] max_halvings",
+            self.max_halvings,
+            "0 to 10",
+        )?;
+        expect(
+            self.wedge_damping_n_s_per_mm >= 0.0 && self.wedge_damping_n_s_per_mm.is_finite(),
+            "[simulate] wedge_damping_n_s_per_mm",
+            self.wedge_damping_n_s_per_mm,
+            "≥ 0",
+        )?;
+        expect(
+            finite_positive(self.assessment_force_limit_n),
+            "[simulate] assessment_force_limit_n",
+            self.assessment_force_limit_n,
+            "a positive force (N)",
+        )?;
         let s = &self.statics;
-        if !(s.force_tolerance_n > 0.0 && s.moment_tolerance_n_mm > 0.0 && s.max_step_mm > 0.0) {
-            return Err("[simulate.statics] expected positive tolerances and max_step_mm".into());
-        }
+        expect(
+            finite_positive(s.force_tolerance_n),
+            "[simulate.statics] force_tolerance_n",
+            s.force_tolerance_n,
+            "a positive force (N)",
+        )?;
+        expect(
+            finite_positive(s.moment_tolerance_n_mm),
+            "[simulate.statics] moment_tolerance_n_mm",
+            s.moment_tolerance_n_mm,
+            "a positive moment (N·mm)",
+        )?;
+        expect(
+            s.max_iterations >= 1,
+            "[simulate.statics] max_iterations",
+            s.max_iterations,
+            "at least 1",
+        )?;
+        // Below 1 the noise floor would be tighter than the tolerances it relaxes.
+        expect(
+            s.noise_floor_factor >= 1.0 && s.noise_floor_factor.is_finite(),
+            "[simulate.statics] noise_floor_factor",
+            s.noise_floor_factor,
+            "a finite factor ≥ 1",
+        )?;
+        expect(
+            s.bracket_step_mm >= 0.0 && s.bracket_step_mm.is_finite(),
+            "[simulate.statics] bracket_step_mm",
+            s.bracket_step_mm,
+            "a finite length ≥ 0 (mm)",
+        )?;
+        // μ only ever changes by factors, so a zero start could never grow.
+        expect(
+            finite_positive(s.mu_start),
+            "[simulate.statics] mu_start",
+            s.mu_start,
+            "a positive stiffness (N/mm)",
+        )?;
+        expect(
+            s.mu_max >= s.mu_start && s.mu_max.is_finite(),
+            "[simulate.statics] mu_max",
+            s.mu_max,
+            "a finite stiffness ≥ mu_start (N/mm)",
+        )?;
+        expect(
+            finite_positive(s.max_step_mm),
+            "[simulate.statics] max_step_mm",
+            s.max_step_mm,
+            "a positive length (mm)",
+        )?;
         let d = &self.dynamic;
-        if !(d.error_tolerance > 0.0 && d.error_tolerance <= 0.1) {
-            return Err(format!(
-                "[simulate.dynamic] error_tolerance is {}, expected 0 < tolerance ≤ 0.1",
-                d.error_tolerance
-            ));
-        }
-        if !(d.initial_step_s > 0.0 && d.initial_step_s <= 1.0) {
-            return Err(format!(
-                "[simulate.dynamic] initial_step_s is {}, expected 0 < step ≤ 1 s",
-                d.initial_step_s
-            ));
-        }
+        expect(
+            d.error_tolerance > 0.0 && d.error_tolerance <= 0.1,
+            "[simulate.dynamic] error_tolerance",
+            d.error_tolerance,
+            "0 < tolerance ≤ 0.1",
+        )?;
+        expect(
+            d.initial_step_s > 0.0 && d.initial_step_s <= 1.0,
+            "[simulate.dynamic] initial_step_s",
+            d.initial_step_s,
+            "0 < step ≤ 1 s",
+        )?;
         let c = &self.calibration;
-        if !(c.tolerance_n > 0.0 && c.max_percent > 0.0 && c.max_percent <= 50.0) {
-            return Err(
-                "[simulate.calibration] expected tolerance_n > 0 and 0 < max_percent ≤ 50".into(),
-            );
-        }
-        Ok(())
+        expect(
+            finite_positive(c.tolerance_n),
+            "[simulate.calibration] tolerance_n",
+            c.tolerance_n,
+            "a positive force (N)",
+        )?;
+        expect(
+            c.max_percent > 0.0 && c.max_percent <= 50.0,
+            "[simulate.calibration] max_percent",
+            c.max_percent,
+            "0 < percent ≤ 50",
+        )?;
+        expect(
+            c.max_iterations >= 1,
+            "[simulate.calibration] max_iterations",
+            c.max_iterations,
+            "at least 1",
+        )
     }
 }
 
