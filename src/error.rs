@@ -52,6 +52,7 @@ impl Error {
             | Error::Kinematics(_)
             | Error::Model(_) => 2,
             Error::Surface(SurfaceError::EmptyAfterWrap { .. })
+            | Error::Surface(SurfaceError::NoSurface { .. })
             | Error::Surface(SurfaceError::PiecesDropped { .. }) => 2,
             Error::Cutting(crate::cut::CuttingError::Empty { .. }) => 2,
             Error::Cutting(_) => 1,

@@ -141,6 +141,23 @@ fn bad_inputs_exit_2_with_a_clear_message() {
         &["pipeline.toml", "label 1"],
     );
 
+    // One voxel blurs away below the half level: an input error, not "a bug".
+    let mut speck = Volume::filled([12, 12, 12], 0u8, affine());
+    let centre = speck.index(6, 6, 6);
+    speck.data[centre] = 1;
+    kneeprep::io::nifti::write_label_volume(&dir.join("speck.nii.gz"), &speck).unwrap();
+    expect_bad_input(
+        &dir,
+        "speck.nii.gz",
+        femur,
+        &[
+            "tissue femur",
+            "no surface",
+            "1 voxel(s)",
+            "presmooth_sigma_voxels",
+        ],
+    );
+
     // A typo in a section name is an error too, not a silent default.
     let p = pipeline(&dir, "good.nii.gz", femur);
     let mut text = std::fs::read_to_string(&p).unwrap();
@@ -277,17 +294,18 @@ fn a_phantom_needs_finite_angles() {
 }
 
 /// Landmarks in metres, or a thousand times too far out, stop coords with the landmark named,
-/// instead of a transepicondylar axis 0.09 mm or 87 m long.
+/// instead of a transepicondylar axis 0.09 mm or 87 m long; insertions off their bones stop
+/// the model with the insertions file named.
 #[test]
-fn landmarks_off_the_femur_are_refused() {
-    let dir = common::temp_dir("cli-landmark-units");
+fn points_off_their_bones_are_refused() {
+    let dir = common::temp_dir("cli-point-units");
     let specimen = dir.join("specimen");
     let (code, _, stderr) =
         common::kneeprep(&["phantom", "--out", specimen.to_str().unwrap(), "--quiet"]);
     assert_eq!(code, 0, "{stderr}");
-    let csv = specimen.join("landmarks.csv");
-    let good = std::fs::read_to_string(&csv).unwrap();
-    for (scale, distance) in [(1e-3, "10.9 mm"), (1e3, "mm from the femur surface")] {
+    // Scale the CSV's coordinates (its last three fields); give back the original text.
+    let scale_csv = |path: &Path, scale: f64| {
+        let good = std::fs::read_to_string(path).unwrap();
         let scaled: String = good
             .lines()
             .enumerate()
@@ -295,23 +313,32 @@ fn landmarks_off_the_femur_are_refused() {
                 if i == 0 {
                     return format!("{line}\n");
                 }
-                let mut fields = line.split(',');
-                let name = fields.next().unwrap();
-                let xyz: Vec<String> = fields
+                let fields: Vec<&str> = line.split(',').collect();
+                let (names, xyz) = fields.split_at(fields.len() - 3);
+                let xyz: Vec<String> = xyz
+                    .iter()
                     .map(|v| (v.parse::<f64>().unwrap() * scale).to_string())
                     .collect();
-                format!("{name},{}\n", xyz.join(","))
+                format!("{},{}\n", names.join(","), xyz.join(","))
             })
             .collect();
-        std::fs::write(&csv, scaled).unwrap();
-        let out = dir.join("out");
-        let (code, _, stderr) = common::kneeprep(&[
-            "coords",
+        std::fs::write(path, scaled).unwrap();
+        good
+    };
+    let out = dir.join("out");
+    let run = |command: &str| {
+        common::kneeprep(&[
+            command,
             specimen.join("pipeline.toml").to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
             "--quiet",
-        ]);
+        ])
+    };
+    let landmarks = specimen.join("landmarks.csv");
+    for (scale, distance) in [(1e-3, "10.9 mm"), (1e3, "mm from the femur surface")] {
+        let good = scale_csv(&landmarks, scale);
+        let (code, _, stderr) = run("coords");
         assert_eq!(code, 2, "×{scale}: {stderr}");
         for needle in [
             "landmarks.csv",
@@ -325,7 +352,19 @@ fn landmarks_off_the_femur_are_refused() {
             );
         }
         assert!(!out.join("frames.json").exists());
+        std::fs::write(&landmarks, good).unwrap();
     }
+    scale_csv(&specimen.join("insertions.csv"), 1e3);
+    let (code, _, stderr) = run("all");
+    assert_eq!(code, 2, "{stderr}");
+    for needle in [
+        "insertions.csv",
+        "insertion lies",
+        "max_insertion_distance_mm",
+    ] {
+        assert!(stderr.contains(needle), "{stderr:?} lacks {needle:?}");
+    }
+    assert!(!out.join("model.json").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

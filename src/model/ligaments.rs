@@ -160,7 +160,7 @@ pub fn structure_of(name: &str) -> Option<&'static str> {
 pub enum InsertionError {
     #[error("fibre {0:?} is not one of the protocol's 45 (e.g. ACL_1, sMCL_Prox_A, MM_AntHorn)")]
     Unknown(String),
-    #[error("fibre {fiber} has {rows} rows, expected two (one per end)")]
+    #[error("fibre {fiber} has {rows} row{}, expected two (one per end)", if *rows == 1 { "" } else { "s" })]
     Rows { fiber: String, rows: usize },
     #[error("fibre {fiber} is fixed to {found:?}, expected {expected:?}")]
     Bodies {

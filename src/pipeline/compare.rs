@@ -337,6 +337,16 @@ fn compare_ligaments(
         read_ligament_forces(&file_b)?,
     );
     let differences = ligament_differences(&table_a, &table_b);
+    if differences.iter().all(|d| d.samples == 0) {
+        return Err(bad(
+            &file_b,
+            format!(
+                "no femur rotation of {} lies within its range, expected a shared range to \
+                 compare over",
+                file_a.display()
+            ),
+        ));
+    }
     let series = |table: &(Vec<String>, Vec<Vec<f64>>), name: &str, label: String| {
         let k = table.0.iter().position(|n| n == name)? + 1;
         Some(Series {
@@ -413,6 +423,18 @@ fn compare_kinematics(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Differen
     let (file_a, rows_a) = read_table(a)?;
     let (file_b, rows_b) = read_table(b)?;
     let differences = differences(&rows_a, &rows_b);
+    if differences.iter().all(|d| d.samples == 0) {
+        let range = |rows: &[[f64; 6]]| (rows[0][0], rows[rows.len() - 1][0]);
+        let ((a0, a1), (b0, b1)) = (range(&rows_a), range(&rows_b));
+        return Err(bad(
+            &file_b,
+            format!(
+                "its flexion, {b0:.1} to {b1:.1}°, does not overlap that of {} ({a0:.1} to \
+                 {a1:.1}°), expected a shared range to compare over",
+                file_a.display()
+            ),
+        ));
+    }
     let name = |p: &Path| p.display().to_string();
     let panels: Vec<Plot> = (1..6)
         .map(|k| {
@@ -501,6 +523,38 @@ mod tests {
         assert_eq!(d[1].peak_b, Some((32.0, 30.0)));
         assert!((d[2].rms_n - 3.0).abs() < 1e-12);
         assert_eq!(d[2].peak_a, None);
+    }
+
+    #[test]
+    fn tables_that_share_no_flexion_are_refused_before_any_picture() {
+        let dir = std::env::temp_dir().join(format!("kneeprep-compare-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let table = |name: &str, first_deg: f64| {
+            let path = dir.join(name);
+            let rows: String = (0..5)
+                .map(|i| format!("{},0,0,0,0,0\n", first_deg + f64::from(i)))
+                .collect();
+            std::fs::write(&path, format!("{TABLE_HEADER}\n{rows}")).unwrap();
+            path
+        };
+        let (a, b) = (table("a.csv", 0.0), table("b.csv", 500.0));
+        let out = dir.join("out");
+        std::fs::create_dir_all(&out).unwrap();
+        let message = match run(&a, &b, &out) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("tables 0–4° and 500–504° were compared"),
+        };
+        assert!(
+            message.contains("b.csv")
+                && message.contains("500.0 to 504.0°")
+                && message.contains("(0.0 to 4.0°)"),
+            "{message}"
+        );
+        assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+        // Overlapping by one angle is enough.
+        let c = table("c.csv", 4.0);
+        assert_eq!(run(&a, &c, &out).unwrap().kinematics[0].samples, 1);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -40,6 +40,10 @@ pub fn rigid_mm(
     input_unit_mm: f64,
     output_unit_mm: f64,
 ) -> Result<Isometry3<f64>, String> {
+    // nalgebra's rotation extraction below iterates until it converges, which NaN never does.
+    if !m.iter().all(|v| v.is_finite()) {
+        return Err("has an entry that is not a finite number".into());
+    }
     let linear: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0) * (output_unit_mm / input_unit_mm);
     if (linear.transpose() * linear - Matrix3::identity())
         .abs()
@@ -144,4 +148,30 @@ pub fn csv(rows: &[JointCoordinates]) -> String {
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pose_is_a_rotation_and_a_translation_of_finite_numbers() {
+        let turned = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3);
+        let mut m = Matrix4::identity();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(turned.matrix());
+        m[(0, 3)] = 0.002;
+        let rigid = rigid_mm(&m, 1000.0, 1000.0).unwrap();
+        assert!((rigid.translation.vector - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
+        assert!(rigid.rotation.angle_to(&UnitQuaternion::from(turned)) < 1e-12);
+        let mut stretched = m;
+        stretched[(1, 1)] *= 1.01;
+        assert!(rigid_mm(&stretched, 1000.0, 1000.0).is_err());
+        // Once a NaN entry passed the orthonormality test and hung the rotation's extraction.
+        for entry in [(0, 0), (2, 3)] {
+            let mut nan = m;
+            nan[entry] = f64::NAN;
+            let why = rigid_mm(&nan, 1000.0, 1000.0).unwrap_err();
+            assert!(why.contains("not a finite number"), "{why}");
+        }
+    }
 }

@@ -53,7 +53,16 @@ pub fn run(
         part_dir: PART_DIR,
     };
     let bar = ui.bar(1, "model");
-    let (model, geometry) = model::build(&input, &pipeline.model)?;
+    let (model, geometry) = model::build(&input, &pipeline.model).map_err(|e| match e {
+        // The insertions file is where to look, so the message names it.
+        e @ model::ModelError::InsertionOffSurface { .. } => {
+            Error::Points(io::points::PointsError {
+                path: pipeline.input.insertions.clone().expect("checked above"),
+                message: format!("{e}; insertions are scanner millimetres, the label map's frame"),
+            })
+        }
+        e => e.into(),
+    })?;
     bar.finish_and_clear();
     write(&model, &geometry, out_dir, pipeline.mesh.stl)?;
     for shift in &model.meniscus_shifts {

@@ -152,6 +152,12 @@ pub enum SurfaceError {
         pieces: usize,
         dropped_percent: f64,
     },
+    #[error("tissue {tissue}: no surface is left after the presmoothing (σ = {sigma_voxels} voxels) of its {voxels} voxel(s), expected a structure a few voxels across; check the label, or lower [mesh] presmooth_sigma_voxels")]
+    NoSurface {
+        tissue: Tissue,
+        voxels: usize,
+        sigma_voxels: f64,
+    },
     #[error("tissue {tissue}: the extracted surface is not a closed manifold ({check:?}); this is a bug, please report it")]
     NotClosed {
         tissue: Tissue,
@@ -286,6 +292,14 @@ fn extract_one(
     );
     let offset = nalgebra::Vector3::new(origin[0] as f64, origin[1] as f64, origin[2] as f64);
     mesh.map_vertices(|p| seg.scanner_from_voxel.transform_point(&(p + offset)));
+    if mesh.triangles.is_empty() {
+        // A speck thinner than the blur: nowhere does the blurred mask reach the half level.
+        return Err(SurfaceError::NoSurface {
+            tissue,
+            voxels,
+            sigma_voxels: sigma,
+        });
+    }
     if view.linear().determinant() < 0.0 {
         mesh.flip();
     }
