@@ -20,8 +20,8 @@ struct Cli {
     /// convergence).
     #[arg(long, global = true, conflicts_with = "quiet")]
     verbose: bool,
-    /// Worker threads [default: one per core, or RAYON_NUM_THREADS]. The results are the
-    /// same, bit for bit, whatever the count.
+    /// Worker threads, at most four per core [default: one per core, or RAYON_NUM_THREADS].
+    /// The results are the same, bit for bit, whatever the count.
     #[arg(long, global = true, value_parser = clap::value_parser!(u16).range(1..))]
     threads: Option<u16>,
     #[command(subcommand)]
@@ -224,6 +224,18 @@ fn reporting_a_stop<T>(
 
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
     if let Some(threads) = cli.threads {
+        // Threads beyond the cores only share them: on 2 cores, 1024 threads took a phantom's
+        // segment-to-mesh from 3.2 s to 59 s, and 65535 hung even `nifti-info`.
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let most = 4 * cores;
+        if usize::from(threads) > most {
+            return Err(kneeprep::Error::Config(kneeprep::config::ConfigError {
+                path: "--threads".into(),
+                message: format!(
+                    "{threads} threads, expected 1 to {most} (four per core of the {cores} here)"
+                ),
+            }));
+        }
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads.into())
             .build_global()
@@ -477,8 +489,24 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
     Ok(())
 }
 
+/// Exit code of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, the shell's convention).
+const INTERRUPTED: i32 = 130;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Without the handler an interrupt would leave the temporary files being written behind.
+    let handler = ctrlc::set_handler(|| {
+        let removed = kneeprep::io::atomic::remove_in_flight();
+        eprintln!(
+            "kneeprep: interrupted; {removed} unfinished file(s) removed, finished ones kept"
+        );
+        std::process::exit(INTERRUPTED);
+    });
+    if let Err(e) = handler {
+        eprintln!(
+            "kneeprep: note: no interrupt handler ({e}); an interrupted run may leave .tmp-* files"
+        );
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

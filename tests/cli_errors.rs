@@ -368,6 +368,67 @@ fn points_off_their_bones_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Every file under `dir` whose name marks an unfinished atomic write.
+fn temp_files(dir: &Path) -> Vec<PathBuf> {
+    let mut found = vec![];
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if kneeprep::io::atomic::temp_target(&entry.file_name().to_string_lossy())
+                .is_some()
+            {
+                found.push(path);
+            }
+        }
+    }
+    found
+}
+
+/// Ctrl-C in the middle of a write: the unfinished file is removed, the finished ones stay,
+/// and the exit code says the run was interrupted (130).
+#[test]
+fn an_interrupted_run_leaves_no_unfinished_file() {
+    let dir = common::temp_dir("cli-interrupt");
+    let specimen = dir.join("specimen");
+    let (code, _, stderr) =
+        common::kneeprep(&["phantom", "--out", specimen.to_str().unwrap(), "--quiet"]);
+    assert_eq!(code, 0, "{stderr}");
+    let out = dir.join("out");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_kneeprep"))
+        .args(["--quiet", "all"])
+        .arg(specimen.join("pipeline.toml"))
+        .arg("--out")
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Interrupt as soon as a write is seen under way (the meshes' ASCII STLs take a while).
+    let seen = loop {
+        if !temp_files(&out).is_empty() {
+            break true;
+        }
+        if child.try_wait().unwrap().is_some() {
+            break false;
+        }
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    };
+    assert!(seen, "the run ended before any write was seen under way");
+    let status = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    assert_eq!(temp_files(&out), Vec::<PathBuf>::new());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn good_input_writes_everything_atomically_and_quiet_is_quiet() {
     let dir = common::temp_dir("cli-good");
@@ -516,6 +577,14 @@ fn the_thread_count_changes_no_output() {
     let (code, stderr, _) = run_with("0");
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("--threads"), "{stderr}");
+    // Far more threads than cores would only thrash (65535 hung): refused, with the bound.
+    let (code, stderr, out) = run_with("60000");
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("--threads: 60000 threads, expected 1 to") && stderr.contains("per core"),
+        "{stderr}"
+    );
+    assert!(!out.exists());
     let labels = specimen.join("labels.nii.gz");
     for threads in ["1", "3"] {
         let (code, stderr) = with_threads(

@@ -1,7 +1,34 @@
 //! Atomic output: every file is written to a temporary name in its own directory and renamed
 //! into place only when complete, so a failed or interrupted run never leaves a half file.
+//! The temporary files being written are listed, so that an interrupt (Ctrl-C, SIGTERM) can
+//! remove them before the process exits ([`remove_in_flight`]).
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The temporary files [`write_with`] is writing now.
+static IN_FLIGHT: Mutex<BTreeSet<PathBuf>> = Mutex::new(BTreeSet::new());
+
+fn in_flight() -> std::sync::MutexGuard<'static, BTreeSet<PathBuf>> {
+    // A panic elsewhere while the set was held leaves it intact; it is still the list.
+    IN_FLIGHT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Remove every temporary file being written, and hold the list until the process ends so
+/// that no further one is started: for an interrupt handler that then exits. Returns how many
+/// were removed.
+pub fn remove_in_flight() -> usize {
+    let guard = in_flight();
+    let removed = guard
+        .iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count();
+    std::mem::forget(guard);
+    removed
+}
 
 fn temp_path(path: &Path) -> PathBuf {
     let name = path
@@ -30,13 +57,13 @@ pub fn write_with(
         std::fs::create_dir_all(parent)?;
     }
     let tmp = temp_path(path);
-    match write(&tmp).and_then(|()| std::fs::rename(&tmp, path)) {
-        Ok(()) => Ok(()),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
+    in_flight().insert(tmp.clone());
+    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
     }
+    in_flight().remove(&tmp);
+    result
 }
 
 /// Write `bytes` to `path` atomically.
