@@ -94,6 +94,28 @@ fn bad_inputs_exit_2_with_a_clear_message() {
     });
     expect_bad_input(&dir, "zero.nii", femur, &["zero.nii", "dim[1] is 0"]);
 
+    write_raw_nii(&dir.join("negative.nii"), |b| {
+        b[44..46].copy_from_slice(&(-5i16).to_le_bytes())
+    });
+    write_raw_nii(&dir.join("huge.nii"), |b| {
+        for axis in 0..3 {
+            let at = 42 + 2 * axis;
+            b[at..at + 2].copy_from_slice(&4000i16.to_le_bytes());
+        }
+    });
+    expect_bad_input(
+        &dir,
+        "huge.nii",
+        femur,
+        &["huge.nii", "64000000000 voxels", "expected at most"],
+    );
+    expect_bad_input(
+        &dir,
+        "negative.nii",
+        femur,
+        &["negative.nii", "dim[2] is -5", "expected a positive size"],
+    );
+
     let four_d = ndarray::Array4::<u8>::zeros((4, 4, 4, 2));
     ::nifti::writer::WriterOptions::new(dir.join("4d.nii"))
         .write_nifti(&four_d)

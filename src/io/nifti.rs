@@ -65,19 +65,42 @@ pub fn unreadable(path: &Path, why: &str) -> NiftiReadError {
 }
 
 /// The file's bytes, gunzipped when they are gzip (detected by content).
+/// Most voxels a volume may have: 2²⁹ (5.4·10⁸), above a 0.2 mm isotropic scan of a 15 cm
+/// cube (4.2·10⁸); a knee MRI has 10⁷–10⁸. Decoded as f64 they take 4 GiB.
+const MAX_VOXELS: usize = 1 << 29;
+
+/// Most bytes a gzip stream may inflate to: the header and extensions, then `MAX_VOXELS` of
+/// the widest common datatype (8 bytes) — so that a stream of zeros (a "gzip bomb", or a
+/// wrong header) cannot take all memory.
+const MAX_INFLATED_BYTES: u64 = 1 << 20 | (MAX_VOXELS as u64 * 8);
+
 fn decompress<'b>(
     path: &Path,
     raw: &'b [u8],
 ) -> Result<std::borrow::Cow<'b, [u8]>, NiftiReadError> {
     if raw.starts_with(&GZIP_MAGIC) {
-        let mut out = Vec::with_capacity(raw.len() * 8);
-        MultiGzDecoder::new(raw)
-            .read_to_end(&mut out)
-            .map_err(|e| fail(path, format!("gzip stream is corrupt or truncated: {e}")))?;
-        Ok(out.into())
+        Ok(inflate_at_most(path, raw, MAX_INFLATED_BYTES)?.into())
     } else {
         Ok(raw.into())
     }
+}
+
+fn inflate_at_most(path: &Path, gz: &[u8], most: u64) -> Result<Vec<u8>, NiftiReadError> {
+    let mut out = Vec::with_capacity(gz.len() * 8);
+    MultiGzDecoder::new(gz)
+        .take(most + 1)
+        .read_to_end(&mut out)
+        .map_err(|e| fail(path, format!("gzip stream is corrupt or truncated: {e}")))?;
+    if out.len() as u64 > most {
+        return Err(fail(
+            path,
+            format!(
+                "gzip stream inflates to more than {most} bytes, expected a volume of at most \
+                 {MAX_VOXELS} voxels"
+            ),
+        ));
+    }
+    Ok(out)
 }
 
 /// Check what the `nifti` crate cannot tell us clearly: the format version and the magic.
@@ -127,6 +150,14 @@ pub fn read_header(path: &Path) -> Result<NiftiHeader, NiftiReadError> {
         .map_err(|e| fail(path, format!("invalid header: {e}")))
 }
 
+/// Why `dim[index]` is no size, if it is not: NIfTI-1 stores it as a signed short, which the
+/// nifti crate reads unsigned (−5 as 65531).
+fn nonpositive_dim(index: usize, value: u16) -> Option<String> {
+    let signed = value as i16;
+    (signed <= 0)
+        .then(|| format!("header field dim[{index}] is {signed}, expected a positive size"))
+}
+
 /// Spatial dimensions of a header, refusing what is not a single 3-D volume.
 pub fn spatial_dims(path: &Path, h: &NiftiHeader) -> Result<[usize; 3], NiftiReadError> {
     let rank = h.dim[0] as usize;
@@ -139,14 +170,8 @@ pub fn spatial_dims(path: &Path, h: &NiftiHeader) -> Result<[usize; 3], NiftiRea
     let mut dims = [1usize; 3];
     for (axis, d) in dims.iter_mut().enumerate().take(rank.min(3)) {
         let value = h.dim[axis + 1];
-        if value == 0 {
-            return Err(fail(
-                path,
-                format!(
-                    "header field dim[{}] is 0, expected a positive size",
-                    axis + 1
-                ),
-            ));
+        if let Some(message) = nonpositive_dim(axis + 1, value) {
+            return Err(fail(path, message));
         }
         *d = value as usize;
     }
@@ -281,16 +306,16 @@ fn parse_nifti_data(path: &Path, raw: &[u8]) -> Result<NiftiData, NiftiReadError
         ));
     }
     let shape: Vec<usize> = header.dim[1..=rank].iter().map(|&d| d as usize).collect();
-    if let Some(axis) = shape.iter().position(|&d| d == 0) {
-        return Err(fail(
-            path,
-            format!(
-                "header field dim[{}] is 0, expected a positive size",
-                axis + 1
-            ),
-        ));
+    if let Some(message) = (1..=rank).find_map(|a| nonpositive_dim(a, header.dim[a])) {
+        return Err(fail(path, message));
     }
     let voxel_count = shape.iter().product::<usize>();
+    if voxel_count > MAX_VOXELS {
+        return Err(fail(
+            path,
+            format!("dim {shape:?} holds {voxel_count} voxels, expected at most {MAX_VOXELS}"),
+        ));
+    }
     let bytes_per_voxel = (header.bitpix.max(8) as usize) / 8;
     let needed = header.vox_offset as usize + voxel_count * bytes_per_voxel;
     if bytes.len() < needed {
@@ -468,4 +493,24 @@ pub fn describe(path: &Path) -> Result<NiftiInfo, NiftiReadError> {
             .map(|v| v.iter().filter(|x| x.is_nan()).count()),
         warnings,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[test]
+    fn a_stream_inflating_past_the_bound_is_refused_without_reading_on() {
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+        gz.write_all(&vec![0u8; 10_000]).unwrap();
+        let gz = gz.finish().unwrap();
+        let path = Path::new("zeros.nii.gz");
+        assert_eq!(inflate_at_most(path, &gz, 10_000).unwrap().len(), 10_000);
+        let why = inflate_at_most(path, &gz, 9_999).unwrap_err().to_string();
+        assert!(
+            why.contains("zeros.nii.gz") && why.contains("inflates to more than 9999 bytes"),
+            "{why}"
+        );
+    }
 }
