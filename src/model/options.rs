@@ -21,6 +21,56 @@ pub struct ToeShape {
 }
 
 impl ToeShape {
+    /// Check that the nodes make a toe curve: the message names the key and the node.
+    pub fn validate(&self) -> Result<(), String> {
+        let (e, f) = (&self.elongation_fraction, &self.force_fraction);
+        if e.len() != f.len() {
+            return Err(format!(
+                "elongation_fraction has {} nodes and force_fraction {}, expected as many",
+                e.len(),
+                f.len()
+            ));
+        }
+        if e.len() < 4 {
+            return Err(format!(
+                "has {} nodes, expected at least 4 (an Akima spline)",
+                e.len()
+            ));
+        }
+        if e[0] != 0.0 || f[0] != 0.0 {
+            return Err(format!(
+                "starts at elongation_fraction {} and force_fraction {}, expected 0 and 0: no \
+                 force at the slack length",
+                e[0], f[0]
+            ));
+        }
+        if let Some(i) = (1..e.len()).find(|&i| !(e[i] > e[i - 1] && e[i].is_finite())) {
+            return Err(format!(
+                "elongation_fraction goes from {} to {} at node {i}, expected strictly increasing \
+                 finite values",
+                e[i - 1],
+                e[i]
+            ));
+        }
+        // The toe-only structures extrapolate the spline past Δt, so it must reach it.
+        let last = e[e.len() - 1];
+        if last < 1.0 {
+            return Err(format!(
+                "elongation_fraction ends at {last}, expected ≥ 1: the nodes must span the toe \
+                 region up to Δt"
+            ));
+        }
+        if let Some(i) = (1..f.len()).find(|&i| !(f[i] >= f[i - 1] && f[i].is_finite())) {
+            return Err(format!(
+                "force_fraction goes from {} to {} at node {i}, expected finite values that never \
+                 fall: a fibre's force grows with its elongation",
+                f[i - 1],
+                f[i]
+            ));
+        }
+        Ok(())
+    }
+
     /// The Blankevoort et al. (1991) quadratic toe f* = K u² / (2 Δt) at 11 nodes: it meets the
     /// linear region with the same force (K Δt / 2) and slope (K).
     pub fn blankevoort1991() -> Self {
@@ -300,18 +350,9 @@ impl ModelOptions {
                     TOE_SOURCES.join(", ")
                 ));
             }
-            let (e, f) = (&shape.elongation_fraction, &shape.force_fraction);
-            let increasing = e.windows(2).all(|w| w[1] > w[0]);
-            if e.len() != f.len() || e.len() < 4 || !increasing || e[0] != 0.0 || f[0] != 0.0 {
-                return Err(format!(
-                    "[model.toe.{key}]: expected ≥ 4 nodes, elongation_fraction strictly increasing from 0, force_fraction of the same length starting at 0"
-                ));
-            }
-            if f.iter().any(|v| !v.is_finite() || *v < 0.0) {
-                return Err(format!(
-                    "[model.toe.{key}] force_fraction: expected finite values ≥ 0"
-                ));
-            }
+            shape
+                .validate()
+                .map_err(|why| format!("[model.toe.{key}] {why}"))?;
         }
         if self.patellofemoral {
             return Err("[model] patellofemoral = true: the MPFL, LPFL and patellar tendon are not in the 45-fibre insertions catalogue yet, expected false".into());
@@ -362,5 +403,61 @@ mod tests {
         let mut elsewhere = resecting(&["ACL"]);
         elsewhere.stiffness_n_per_mm.insert("PCL".into(), 10.0);
         assert_eq!(elsewhere.validate(), Ok(()));
+    }
+
+    #[test]
+    fn a_toe_shape_says_which_node_is_wrong() {
+        let shape = |e: &[f64], f: &[f64]| ToeShape {
+            elongation_fraction: e.to_vec(),
+            force_fraction: f.to_vec(),
+        };
+        assert_eq!(ToeShape::blankevoort1991().validate(), Ok(()));
+        let digitised = shape(&[0.0, 0.3, 0.6, 1.0, 1.4], &[0.0, 0.02, 0.1, 0.5, 0.9]);
+        assert_eq!(digitised.validate(), Ok(()));
+        for (bad, needle) in [
+            (
+                shape(&[0.0, 0.5, 1.0], &[0.0, 0.1]),
+                "has 3 nodes and force_fraction 2",
+            ),
+            (
+                shape(&[0.0, 0.5, 1.0], &[0.0, 0.1, 0.5]),
+                "has 3 nodes, expected at least 4",
+            ),
+            (
+                shape(&[0.1, 0.3, 0.6, 1.0], &[0.0, 0.1, 0.2, 0.5]),
+                "starts at elongation_fraction 0.1",
+            ),
+            (
+                shape(&[0.0, 0.6, 0.3, 1.0], &[0.0, 0.1, 0.2, 0.5]),
+                "goes from 0.6 to 0.3 at node 2",
+            ),
+            (
+                shape(&[0.0, 0.3, f64::NAN, 1.0], &[0.0, 0.1, 0.2, 0.5]),
+                "goes from 0.3 to NaN",
+            ),
+            (
+                shape(&[0.0, 0.3, 0.6, 0.9], &[0.0, 0.1, 0.2, 0.5]),
+                "ends at 0.9, expected ≥ 1",
+            ),
+            (
+                shape(&[0.0, 0.3, 0.6, 1.0], &[0.0, 0.3, 0.2, 0.5]),
+                "force_fraction goes from 0.3 to 0.2 at node 2",
+            ),
+            (
+                shape(&[0.0, 0.3, 0.6, 1.0], &[0.0, 0.1, f64::INFINITY, 0.5]),
+                "goes from 0.1 to inf",
+            ),
+        ] {
+            let why = bad.validate().unwrap_err();
+            assert!(why.contains(needle), "{why:?} should contain {needle:?}");
+        }
+        let mut options = ModelOptions::default();
+        options
+            .toe
+            .insert("POL".into(), shape(&[0.0, 0.5, 1.0], &[0.0, 0.1, 0.5]));
+        assert!(options
+            .validate()
+            .unwrap_err()
+            .starts_with("[model.toe.POL] has 3 nodes"));
     }
 }
