@@ -360,12 +360,7 @@ fn the_left_knee_flexes_as_the_right_one_mirrored() {
 
 /// `kneeprep simulate` in `edited` on run `r`'s meshes with `model` as its `model.json`.
 fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value) -> SimulationRun {
-    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
-    std::fs::create_dir_all(edited.join("model")).unwrap();
-    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
-    }
+    write_edited(r, edited, model);
     kneeprep::pipeline::simulate::run_saved(
         edited,
         &r.out.join("resolved.toml"),
@@ -374,6 +369,16 @@ fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value)
         &common::QUIET,
     )
     .unwrap()
+}
+
+/// A run directory in `edited` with `model` as its `model.json` and the run's `model/`.
+fn write_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value) {
+    std::fs::write(edited.join("model.json"), model.to_string()).unwrap();
+    std::fs::create_dir_all(edited.join("model")).unwrap();
+    for e in std::fs::read_dir(r.out.join("model")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), edited.join("model").join(e.file_name())).unwrap();
+    }
 }
 
 /// `kneeprep simulate` on the run's `model.json` and `model/` gives `all --then-simulate`'s
@@ -472,6 +477,49 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
         acl(&stiff, 90)
     );
     assert!(acl(&stiff, 90) > 1.2 * acl(&saved, 90));
+}
+
+/// An insertion edited in `model.json` off its bone is refused before anything is simulated,
+/// naming the fibre end and the surface, as `kneeprep all` refuses one in `insertions.csv`.
+#[test]
+fn an_insertion_edited_off_its_bone_is_refused() {
+    let r = run();
+    let edited = common::temp_dir("simulation-insertion-off");
+    let mut model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
+    let (k, fibre) = model["fibres"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .find(|(_, f)| f["ends"][0]["surface"] == "femur")
+        .unwrap();
+    let name = fibre["name"].as_str().unwrap().to_string();
+    model["fibres"][k]["ends"][0]["point_mm"][0] = serde_json::json!(
+        model["fibres"][k]["ends"][0]["point_mm"][0]
+            .as_f64()
+            .unwrap()
+            + 50.0
+    );
+    write_edited(r, &edited, &model);
+    let Err(e) = kneeprep::pipeline::simulate::run_saved(
+        &edited,
+        &r.out.join("resolved.toml"),
+        &edited,
+        false,
+        &common::QUIET,
+    ) else {
+        panic!("simulated {name} with its femoral insertion 50 mm off the femur");
+    };
+    let message = e.to_string();
+    assert!(
+        message.contains(&format!("fibres[{k}] ({name}).ends[0].point_mm lies"))
+            && message.contains("from the femur surface")
+            && message.contains("max_insertion_distance_mm"),
+        "{message}"
+    );
+    assert_eq!(e.exit_code(), 2);
+    assert!(!edited.join("assessment.json").exists());
 }
 
 /// A slack length fixed in `model.json` (`"slack_rule": {"rule": "fixed"}`, its group taken
