@@ -223,19 +223,27 @@ fn reporting_a_stop<T>(
 }
 
 fn run(cli: Cli) -> Result<(), kneeprep::Error> {
+    // Threads beyond the cores only share them: on 2 cores, 1024 threads took a phantom's
+    // segment-to-mesh from 3.2 s to 59 s, and 65535 hung even `nifti-info`. Rayon's own
+    // variable is held to the same bound when it is the one that sets the count.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let most = 4 * cores;
+    let asked = match cli.threads {
+        Some(threads) => Some(("--threads", usize::from(threads))),
+        None => std::env::var("RAYON_NUM_THREADS")
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .map(|threads| ("RAYON_NUM_THREADS", threads)),
+    };
+    if let Some((source, threads)) = asked.filter(|(_, threads)| *threads > most) {
+        return Err(kneeprep::Error::Config(kneeprep::config::ConfigError {
+            path: source.into(),
+            message: format!(
+                "{threads} threads, expected 1 to {most} (four per core of the {cores} here)"
+            ),
+        }));
+    }
     if let Some(threads) = cli.threads {
-        // Threads beyond the cores only share them: on 2 cores, 1024 threads took a phantom's
-        // segment-to-mesh from 3.2 s to 59 s, and 65535 hung even `nifti-info`.
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let most = 4 * cores;
-        if usize::from(threads) > most {
-            return Err(kneeprep::Error::Config(kneeprep::config::ConfigError {
-                path: "--threads".into(),
-                message: format!(
-                    "{threads} threads, expected 1 to {most} (four per core of the {cores} here)"
-                ),
-            }));
-        }
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads.into())
             .build_global()

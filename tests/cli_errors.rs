@@ -607,6 +607,20 @@ fn the_thread_count_changes_no_output() {
         "{stderr}"
     );
     assert!(!out.exists());
+    let from_rayon = std::process::Command::new(env!("CARGO_BIN_EXE_kneeprep"))
+        .args([
+            "nifti-info",
+            specimen.join("labels.nii.gz").to_str().unwrap(),
+        ])
+        .env("RAYON_NUM_THREADS", "60000")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&from_rayon.stderr);
+    assert_eq!(from_rayon.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("RAYON_NUM_THREADS: 60000 threads, expected 1 to"),
+        "{stderr}"
+    );
     let labels = specimen.join("labels.nii.gz");
     for threads in ["1", "3"] {
         let (code, stderr) = with_threads(
