@@ -315,16 +315,22 @@ fn a_phantom_needs_finite_angles() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The default phantom specimen, written into `dir/specimen`.
+fn phantom_specimen(dir: &Path) -> PathBuf {
+    let specimen = dir.join("specimen");
+    let (code, _, stderr) =
+        common::kneeprep(&["phantom", "--out", specimen.to_str().unwrap(), "--quiet"]);
+    assert_eq!(code, 0, "{stderr}");
+    specimen
+}
+
 /// Landmarks in metres, or a thousand times too far out, stop coords with the landmark named,
 /// instead of a transepicondylar axis 0.09 mm or 87 m long; insertions off their bones stop
 /// the model with the insertions file named.
 #[test]
 fn points_off_their_bones_are_refused() {
     let dir = common::temp_dir("cli-point-units");
-    let specimen = dir.join("specimen");
-    let (code, _, stderr) =
-        common::kneeprep(&["phantom", "--out", specimen.to_str().unwrap(), "--quiet"]);
-    assert_eq!(code, 0, "{stderr}");
+    let specimen = phantom_specimen(&dir);
     // Scale the CSV's coordinates (its last three fields); give back the original text.
     let scale_csv = |path: &Path, scale: f64| {
         let good = std::fs::read_to_string(path).unwrap();
@@ -414,10 +420,7 @@ fn temp_files(dir: &Path) -> Vec<PathBuf> {
 #[test]
 fn an_interrupted_run_leaves_no_unfinished_file() {
     let dir = common::temp_dir("cli-interrupt");
-    let specimen = dir.join("specimen");
-    let (code, _, stderr) =
-        common::kneeprep(&["phantom", "--out", specimen.to_str().unwrap(), "--quiet"]);
-    assert_eq!(code, 0, "{stderr}");
+    let specimen = phantom_specimen(&dir);
     let out = dir.join("out");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_kneeprep"))
         .args(["--quiet", "all"])

@@ -115,53 +115,6 @@ pub fn run_saved(
     run(pipeline, &model, &geometry, out_dir, allow_uncalibrated, ui)
 }
 
-/// Single-precision STL coordinates of a knee (|x| < 200 mm) are rounded by at most 1e-5 mm:
-/// the distance `kneeprep all` checked may read this much larger from the written meshes.
-const STL_ROUNDING_MM: f64 = 1e-3;
-
-/// Check every fibre end against the surface the model says it lies on, as `kneeprep all`
-/// does: an insertion edited in `model.json` could otherwise hang in the air or sit deep in
-/// bone. The ends on a meniscus are checked when the model is built only: their surface, the
-/// whole meniscus, is not among the written parts.
-fn insertions_on_their_surfaces(
-    system: &System,
-    geometry: &ModelGeometry,
-    limit_mm: f64,
-) -> Result<(), String> {
-    let mut fields = std::collections::BTreeMap::new();
-    for (i, fibre) in system.model.fibres.iter().enumerate() {
-        for (j, end) in fibre.ends.iter().enumerate() {
-            let Some(part) = end.surface.as_deref() else {
-                continue;
-            };
-            if !fields.contains_key(part) {
-                // A contact surface lends its hierarchy; the others are built once.
-                let field = match system.contact_surface(part) {
-                    Some(surface) => Some(surface.distance_field()),
-                    None => geometry
-                        .parts
-                        .get(part)
-                        .and_then(crate::mesh::distance::DistanceField::new),
-                };
-                fields.insert(part, field);
-            }
-            let Some(field) = &fields[part] else {
-                continue;
-            };
-            let p = nalgebra::Point3::from(end.point_mm);
-            let distance_mm = (field.closest_point(&p) - p).norm();
-            if distance_mm > limit_mm + STL_ROUNDING_MM {
-                return Err(format!(
-                    "fibres[{i}] ({}).ends[{j}].point_mm lies {distance_mm:.2} mm from the {part} \
-                     surface, expected within {limit_mm} mm ([model] max_insertion_distance_mm)",
-                    fibre.name
-                ));
-            }
-        }
-    }
-    Ok(())
-}
-
 /// Whether two lists name the same structures, in any order.
 fn same_structures(a: &[String], b: &[String]) -> bool {
     let sorted = |list: &[String]| {
@@ -226,8 +179,12 @@ pub fn run(
     let options = &pipeline.simulate;
     let mut system =
         System::new(model, geometry).map_err(|m| Error::Simulation(SimulationError::Model(m)))?;
-    insertions_on_their_surfaces(&system, geometry, pipeline.model.max_insertion_distance_mm)
-        .map_err(|m| Error::Simulation(SimulationError::Model(m)))?;
+    through_bone::insertions_on_their_surfaces(
+        &system,
+        geometry,
+        pipeline.model.max_insertion_distance_mm,
+    )
+    .map_err(|m| Error::Simulation(SimulationError::Model(m)))?;
 
     let mut timings_s: Vec<(String, f64)> = vec![];
     let mut clock = std::time::Instant::now();

@@ -386,6 +386,19 @@ impl System {
         self.surface_index.get(part).map(|&i| &self.surfaces[i])
     }
 
+    /// The distance field of `part` (in its body's frame): a contact surface lends its
+    /// hierarchy, any other part of `geometry` has one built; `None` for a part in neither.
+    pub fn part_field(
+        &self,
+        part: &str,
+        geometry: &ModelGeometry,
+    ) -> Option<crate::mesh::distance::DistanceField> {
+        match self.contact_surface(part) {
+            Some(surface) => Some(surface.distance_field()),
+            None => crate::mesh::distance::DistanceField::new(geometry.parts.get(part)?),
+        }
+    }
+
     /// The reference configuration at flexion `flexion_rad`: everything as at extension.
     pub fn reference(&self, flexion_rad: f64) -> Configuration {
         Configuration {

@@ -6,6 +6,9 @@
 //! bone are not tested, since an insertion may lie that far inside its own bone
 //! ([`ModelOptions::insertion_skip_mm`]).
 //!
+//! Before any of it, [`insertions_on_their_surfaces`] checks that each fibre end still lies on
+//! its bone, as the model's build did.
+//!
 //! [`ModelOptions::insertion_skip_mm`]: crate::model::options::ModelOptions::insertion_skip_mm
 //!
 //! [`checks::deepest_in_bone`]: crate::model::checks::deepest_in_bone
@@ -36,6 +39,45 @@ pub struct FibreInBone {
 /// Bones as (part, the body it moves with).
 const BONES: [(&str, &str); 3] = [("femur", "femur"), ("tibia", "tibia"), ("fibula", "tibia")];
 
+/// Single-precision STL coordinates of a knee (|x| < 200 mm) are rounded by at most 1e-5 mm:
+/// the distance `kneeprep all` checked may read this much larger from the written meshes.
+const STL_ROUNDING_MM: f64 = 1e-3;
+
+/// Check every fibre end against the surface the model says it lies on, as `kneeprep all`
+/// does: an insertion edited in `model.json` could otherwise hang in the air or sit deep in
+/// bone. The ends on a meniscus are checked when the model is built only: their surface, the
+/// whole meniscus, is not among the written parts.
+pub fn insertions_on_their_surfaces(
+    system: &System,
+    geometry: &ModelGeometry,
+    limit_mm: f64,
+) -> Result<(), String> {
+    let mut fields = std::collections::BTreeMap::new();
+    for (i, fibre) in system.model.fibres.iter().enumerate() {
+        for (j, end) in fibre.ends.iter().enumerate() {
+            let Some(part) = end.surface.as_deref() else {
+                continue;
+            };
+            let field = fields
+                .entry(part)
+                .or_insert_with(|| system.part_field(part, geometry));
+            let Some(field) = field else {
+                continue;
+            };
+            let p = nalgebra::Point3::from(end.point_mm);
+            let distance_mm = (field.closest_point(&p) - p).norm();
+            if distance_mm > limit_mm + STL_ROUNDING_MM {
+                return Err(format!(
+                    "fibres[{i}] ({}).ends[{j}].point_mm lies {distance_mm:.2} mm from the {part} \
+                     surface, expected within {limit_mm} mm ([model] max_insertion_distance_mm)",
+                    fibre.name
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Each fibre's depth in bone at each output angle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BoneDepths {
@@ -55,14 +97,10 @@ pub fn bone_depths(
     skip_mm: f64,
 ) -> BoneDepths {
     let model = &system.model;
-    // A bone in contact (the bone guard's femur and tibia) lends its surface's hierarchy.
     let bones: Vec<(&str, &str, usize, DistanceField)> = BONES
         .par_iter()
         .filter_map(|&(part, body)| {
-            let field = match system.contact_surface(part) {
-                Some(surface) => surface.distance_field(),
-                None => DistanceField::new(geometry.parts.get(part)?)?,
-            };
+            let field = system.part_field(part, geometry)?;
             Some((part, body, model.body_index(body)?, field))
         })
         .collect();
