@@ -361,6 +361,11 @@ fn the_left_knee_flexes_as_the_right_one_mirrored() {
 /// `kneeprep simulate` in `edited` on run `r`'s meshes with `model` as its `model.json`.
 fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value) -> SimulationRun {
     write_edited(r, edited, model);
+    simulate_saved(r, edited).unwrap()
+}
+
+/// `kneeprep simulate` in `edited` with run `r`'s options, on what `edited` holds.
+fn simulate_saved(r: &Run, edited: &std::path::Path) -> Result<SimulationRun, kneeprep::Error> {
     kneeprep::pipeline::simulate::run_saved(
         edited,
         &r.out.join("resolved.toml"),
@@ -368,7 +373,6 @@ fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value)
         false,
         &common::QUIET,
     )
-    .unwrap()
 }
 
 /// A run directory in `edited` with `model` as its `model.json` and the run's `model/`.
@@ -502,13 +506,7 @@ fn an_insertion_edited_off_its_bone_is_refused() {
             + 50.0
     );
     write_edited(r, &edited, &model);
-    let Err(e) = kneeprep::pipeline::simulate::run_saved(
-        &edited,
-        &r.out.join("resolved.toml"),
-        &edited,
-        false,
-        &common::QUIET,
-    ) else {
+    let Err(e) = simulate_saved(r, &edited) else {
         panic!("simulated {name} with its femoral insertion 50 mm off the femur");
     };
     let message = e.to_string();
@@ -516,6 +514,36 @@ fn an_insertion_edited_off_its_bone_is_refused() {
         message.contains(&format!("fibres[{k}] ({name}).ends[0].point_mm lies"))
             && message.contains("from the femur surface")
             && message.contains("max_insertion_distance_mm"),
+        "{message}"
+    );
+    assert_eq!(e.exit_code(), 2);
+    assert!(!edited.join("assessment.json").exists());
+}
+
+/// A model part saved as binary STL with a NaN coordinate (binary STL stores any f32) is refused
+/// naming the file, the facet and what was expected. Before, the NaN vertex slipped through
+/// every contact query and the run exited 0.
+#[test]
+fn a_part_with_a_coordinate_that_is_not_a_number_is_refused() {
+    let r = run();
+    let edited = common::temp_dir("simulation-nan-part");
+    let model: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
+    write_edited(r, &edited, &model);
+    let part = edited.join("model/lateral_tibial_cartilage.stl");
+    let mut mesh = kneeprep::io::stl::read(&part).unwrap();
+    let corner = mesh.triangles[5][1] as usize;
+    mesh.vertices[corner].z = f64::NAN;
+    kneeprep::io::stl::write(&part, &mesh, "edited", kneeprep::io::stl::StlFormat::Binary).unwrap();
+    let Err(e) = simulate_saved(r, &edited) else {
+        panic!("simulated a contact surface with a NaN vertex");
+    };
+    let message = e.to_string();
+    assert!(
+        message.contains("lateral_tibial_cartilage.stl")
+            && message.contains("has the vertex (")
+            && message.contains("NaN")
+            && message.contains("expected finite coordinates (mm)"),
         "{message}"
     );
     assert_eq!(e.exit_code(), 2);
@@ -1256,7 +1284,8 @@ fn the_knee_flexes_about_a_line_near_the_flexion_axis() {
 /// demo phantom none lies deeper in a bone than the model's 0.5 mm tolerance before 20°, and in
 /// deep flexion the PCL's lines cross the femur — the protocol's fibres are straight, with no
 /// wrapping surface in the notch. Measured: PCL_4 3.93 mm deep at 116°, beyond 0.5 mm from
-/// 41°; the lateral anterior horn through the tibia from 25° (2.0 mm at 130°).
+/// 41°; the lateral anterior horn through the tibia from 25° (2.0 mm at 130°). The posterior
+/// capsule counts only while it is on.
 #[test]
 fn the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion() {
     let r = run();
@@ -1271,6 +1300,11 @@ fn the_sweep_finds_the_straight_pcl_through_the_femur_in_deep_flexion() {
             f.fibre, f.bone, f.depth_mm, f.at_deg, f.beyond_tolerance_from_deg
         );
         assert!(f.beyond_tolerance_from_deg.is_none_or(|deg| deg >= 20.0));
+        // Switched off above 31°, a capsule fibre's line is no fibre there: before it was
+        // left out, the demo listed PLC_C, PLC_L, PMC_C and PMC_L, deepest at 130°.
+        if f.fibre.starts_with("PMC") || f.fibre.starts_with("PLC") {
+            assert!(f.at_deg <= 31.0, "{f:?}");
+        }
     }
     let pcl = s
         .fibres_in_bone

@@ -80,9 +80,37 @@ pub fn read(path: &Path) -> std::io::Result<TriMesh> {
     parse(&std::fs::read(path)?)
 }
 
-/// An ASCII or binary STL's `bytes` as a mesh, identical vertices welded.
+/// An ASCII or binary STL's `bytes` as a mesh, identical vertices welded. A coordinate that is
+/// not a finite number is refused, naming the facet (binary STL stores any f32, NaN too; a
+/// NaN vertex would slip through the contact queries, every comparison with it false).
 pub fn parse(bytes: &[u8]) -> std::io::Result<TriMesh> {
-    let indexed = stl_io::read_stl(&mut std::io::Cursor::new(bytes))?;
+    let not_finite = |what: String| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{what}: expected finite coordinates (mm)"),
+        )
+    };
+    let indexed = stl_io::read_stl(&mut std::io::Cursor::new(bytes)).map_err(|e| {
+        // stl_io's ASCII reader refuses NaN and infinity itself, in words of its own.
+        if e.to_string().contains("finite") {
+            not_finite("a vertex coordinate is not a finite number".into())
+        } else {
+            e
+        }
+    })?;
+    let finite = |v: usize| (0..3).all(|a| indexed.vertices[v][a].is_finite());
+    if let Some((facet, v)) = indexed
+        .faces
+        .iter()
+        .enumerate()
+        .find_map(|(i, f)| f.vertices.iter().find(|&&v| !finite(v)).map(|&v| (i, v)))
+    {
+        let [x, y, z] = [0, 1, 2].map(|a| indexed.vertices[v][a]);
+        return Err(not_finite(format!(
+            "facet {} (counting from 1) has the vertex ({x}, {y}, {z})",
+            facet + 1
+        )));
+    }
     Ok(TriMesh {
         vertices: indexed
             .vertices
@@ -115,5 +143,33 @@ mod tests {
             assert!((measure::signed_volume(&back) - 1.0).abs() < 1e-9);
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_coordinate_that_is_not_a_number_is_refused_in_either_format() {
+        let cube = measure::tests::unit_cube();
+        for (bad, shown) in [(f64::NAN, "NaN"), (f64::INFINITY, "inf")] {
+            let mut broken = cube.clone();
+            let corner = broken.triangles[4][1] as usize;
+            broken.vertices[corner].y = bad;
+            let binary = parse(&encode(&broken, "cube", StlFormat::Binary)).unwrap_err();
+            assert_eq!(binary.kind(), std::io::ErrorKind::InvalidData);
+            let message = binary.to_string();
+            assert!(
+                message.contains("expected finite coordinates (mm)"),
+                "{message}"
+            );
+            assert!(message.contains(shown), "{message}");
+            let first = cube
+                .triangles
+                .iter()
+                .position(|t| t.contains(&(corner as u32)));
+            assert!(
+                message.contains(&format!("facet {} ", first.unwrap() + 1)),
+                "{message}"
+            );
+            let ascii = parse(&encode(&broken, "cube", StlFormat::Ascii)).unwrap_err();
+            assert!(ascii.to_string().contains("not a finite number"), "{ascii}");
+        }
     }
 }

@@ -17,6 +17,7 @@ use rayon::prelude::*;
 
 use super::flexion::FlexionRow;
 use super::system::System;
+use crate::mechanics::ligament::capsule_switch;
 use crate::mesh::distance::DistanceField;
 use crate::model::checks::{bone_body, deepest_in_bone, Bone};
 use crate::model::ModelGeometry;
@@ -84,12 +85,14 @@ pub struct BoneDepths {
     /// The bones tested (part names).
     pub bones: Vec<String>,
     /// Per output row, per fibre (the model's order): its depth (mm) in the bone it lies
-    /// deepest in, 0 when in none, and that bone's index in `bones`.
+    /// deepest in, 0 when in none, and that bone's index in `bones`. A posterior capsule fibre
+    /// switched off (above 31°, [`capsule_switch`]) is in none: it carries no force there and
+    /// stands for no tissue, so its line is not a fibre through bone.
     pub by_row: Vec<Vec<(f64, usize)>>,
 }
 
-/// Each fibre's depth in bone at each of `rows`; bones absent from `geometry` or from the
-/// model's bodies are not tested.
+/// Each fibre's depth in bone at each of `rows` ([`BoneDepths::by_row`]); bones absent from
+/// `geometry` or from the model's bodies are not tested.
 pub fn bone_depths(
     system: &System,
     geometry: &ModelGeometry,
@@ -109,12 +112,16 @@ pub fn bone_depths(
         .par_iter()
         .map(|row| {
             let poses = system.poses(&row.configuration);
+            let capsule_off = capsule_switch(row.flexion_deg.to_radians()).0 == 0.0;
             system
                 .fibre_ends(&row.configuration)
                 .into_iter()
                 .enumerate()
                 .map(|(f, [a, b])| {
                     let mut deepest = (0.0, 0);
+                    if capsule_off && model.fibres[f].capsule {
+                        return deepest;
+                    }
                     for (k, (part, body, index, field)) in bones.iter().enumerate() {
                         let body_from_world = poses[*index].inverse();
                         let (depth, _) = deepest_in_bone(
