@@ -483,41 +483,44 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
     assert!(acl(&stiff, 90) > 1.2 * acl(&saved, 90));
 }
 
-/// An insertion edited in `model.json` off its bone is refused before anything is simulated,
-/// naming the fibre end and the surface, as `kneeprep all` refuses one in `insertions.csv`.
+/// An insertion edited in `model.json` off its bone, or off its meniscus wedge, is refused
+/// before anything is simulated, naming the fibre end and the surface, as `kneeprep all`
+/// refuses one in `insertions.csv`: a femoral end moved 50 mm, and a meniscal horn's end moved
+/// 6 mm proximally (4.75 mm from its wedge on the demo; before, ends on a meniscus were not
+/// checked here).
 #[test]
 fn an_insertion_edited_off_its_bone_is_refused() {
     let r = run();
-    let edited = common::temp_dir("simulation-insertion-off");
-    let mut model: serde_json::Value =
+    let model: serde_json::Value =
         serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
-    let (k, fibre) = model["fibres"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .enumerate()
-        .find(|(_, f)| f["ends"][0]["surface"] == "femur")
-        .unwrap();
-    let name = fibre["name"].as_str().unwrap().to_string();
-    model["fibres"][k]["ends"][0]["point_mm"][0] = serde_json::json!(
-        model["fibres"][k]["ends"][0]["point_mm"][0]
-            .as_f64()
+    for (surface, axis, by_mm) in [("femur", 0, 50.0), ("medial_meniscus", 2, 6.0)] {
+        let (k, fibre) = model["fibres"]
+            .as_array()
             .unwrap()
-            + 50.0
-    );
-    write_edited(r, &edited, &model);
-    let Err(e) = simulate_saved(r, &edited) else {
-        panic!("simulated {name} with its femoral insertion 50 mm off the femur");
-    };
-    let message = e.to_string();
-    assert!(
-        message.contains(&format!("fibres[{k}] ({name}).ends[0].point_mm lies"))
-            && message.contains("from the femur surface")
-            && message.contains("max_insertion_distance_mm"),
-        "{message}"
-    );
-    assert_eq!(e.exit_code(), 2);
-    assert!(!edited.join("assessment.json").exists());
+            .iter()
+            .enumerate()
+            .find(|(_, f)| f["ends"][0]["surface"] == surface)
+            .unwrap();
+        let name = fibre["name"].as_str().unwrap().to_string();
+        let body = fibre["ends"][0]["body"].as_str().unwrap().to_string();
+        let mut edited_model = model.clone();
+        let coordinate = &mut edited_model["fibres"][k]["ends"][0]["point_mm"][axis];
+        *coordinate = serde_json::json!(coordinate.as_f64().unwrap() + by_mm);
+        let edited = common::temp_dir(&format!("simulation-insertion-off-{surface}"));
+        write_edited(r, &edited, &edited_model);
+        let Err(e) = simulate_saved(r, &edited) else {
+            panic!("simulated {name} with its {body} end {by_mm} mm off");
+        };
+        let message = e.to_string();
+        assert!(
+            message.contains(&format!("fibres[{k}] ({name}).ends[0].point_mm lies"))
+                && message.contains(&format!("from the {body} surface"))
+                && message.contains("max_insertion_distance_mm"),
+            "{message}"
+        );
+        assert_eq!(e.exit_code(), 2);
+        assert!(!edited.join("assessment.json").exists());
+    }
 }
 
 /// A model part saved as binary STL with a NaN coordinate (binary STL stores any f32) is refused

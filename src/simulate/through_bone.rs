@@ -46,8 +46,8 @@ const STL_ROUNDING_MM: f64 = 1e-3;
 
 /// Check every fibre end against the surface the model says it lies on, as `kneeprep all`
 /// does: an insertion edited in `model.json` could otherwise hang in the air or sit deep in
-/// bone. The ends on a meniscus are checked when the model is built only: their surface, the
-/// whole meniscus, is not among the written parts.
+/// bone. An end on a meniscus is checked against its wedge, the body `kneeprep all` bound it
+/// to within the same limit: the whole meniscus is not among the written parts.
 pub fn insertions_on_their_surfaces(
     system: &System,
     geometry: &ModelGeometry,
@@ -56,8 +56,13 @@ pub fn insertions_on_their_surfaces(
     let mut fields = std::collections::BTreeMap::new();
     for (i, fibre) in system.model.fibres.iter().enumerate() {
         for (j, end) in fibre.ends.iter().enumerate() {
-            let Some(part) = end.surface.as_deref() else {
+            let Some(surface) = end.surface.as_deref() else {
                 continue;
+            };
+            let part = if geometry.parts.contains_key(surface) {
+                surface
+            } else {
+                end.body.as_str()
             };
             let field = fields
                 .entry(part)
