@@ -362,9 +362,19 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let comparison = pipeline::compare::run(&a, &b, &out)?;
             let names = ["varus", "internal", "medial", "anterior", "proximal"];
             for (name, d) in names.iter().zip(&comparison.kinematics) {
+                let trend = if d.trend_a_per_10deg.is_finite() {
+                    format!(
+                        "per 10° of flexion A {:+.3}, B {:+.3}",
+                        d.trend_a_per_10deg, d.trend_b_per_10deg
+                    )
+                } else {
+                    "no trend over a single shared angle".to_string()
+                };
                 println!(
-                    "{name}: RMS {:.3} over {} samples; per 10° of flexion A {:+.3}, B {:+.3}",
-                    d.rms, d.samples, d.trend_a_per_10deg, d.trend_b_per_10deg
+                    "{name}: RMS {:.3} over {} {}; {trend}",
+                    d.rms,
+                    d.samples,
+                    if d.samples == 1 { "sample" } else { "samples" }
                 );
             }
             if let Some(ligaments) = &comparison.ligaments {

@@ -55,6 +55,33 @@ fn read_csv(file: &Path) -> Result<CsvLines, Error> {
     Ok((header, rows))
 }
 
+/// `rows` (each with its line number) sorted by flexion, their first value; a flexion angle
+/// given twice is refused, naming both lines: which of the two a comparison would take is
+/// arbitrary, and a trend over one repeated angle has no slope.
+fn sorted_by_flexion<R: AsRef<[f64]>>(
+    file: &Path,
+    mut rows: Vec<(usize, R)>,
+) -> Result<Vec<R>, Error> {
+    if rows.len() < 2 {
+        return Err(bad(file, "expected at least two rows".into()));
+    }
+    rows.sort_by(|a, b| a.1.as_ref()[0].total_cmp(&b.1.as_ref()[0]));
+    if let Some(pair) = rows
+        .windows(2)
+        .find(|w| w[0].1.as_ref()[0] == w[1].1.as_ref()[0])
+    {
+        let (first, second) = (pair[0].0.min(pair[1].0), pair[0].0.max(pair[1].0));
+        return Err(bad(
+            file,
+            format!(
+                "line {second}: flexion {} repeats line {first}'s, expected each angle once",
+                pair[0].1.as_ref()[0]
+            ),
+        ));
+    }
+    Ok(rows.into_iter().map(|(_, r)| r).collect())
+}
+
 /// The kinematics table at `path` (a run directory or a CSV): rows of the six coordinates,
 /// sorted by flexion.
 pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
@@ -93,12 +120,9 @@ pub fn read_table(path: &Path) -> Result<(PathBuf, Vec<[f64; 6]>), Error> {
                     )
                 })?;
         }
-        rows.push(row);
+        rows.push((*line, row));
     }
-    if rows.len() < 2 {
-        return Err(bad(&file, "expected at least two rows".into()));
-    }
-    rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    let rows = sorted_by_flexion(&file, rows)?;
     Ok((file, rows))
 }
 
@@ -126,7 +150,8 @@ pub struct Difference {
     pub rms: f64,
     /// A's rows inside B's flexion range.
     pub samples: usize,
-    /// Least-squares slope of A against flexion over those rows, per 10° of flexion.
+    /// Least-squares slope of A against flexion over those rows, per 10° of flexion; NaN when
+    /// they share one angle only (empty in `compare.csv`).
     pub trend_a_per_10deg: f64,
     /// The same for B, interpolated at the same angles: the coupled motions compared.
     pub trend_b_per_10deg: f64,
@@ -241,13 +266,9 @@ fn read_ligament_forces(file: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Err
                     })
             })
             .collect::<Result<Vec<f64>, Error>>()?;
-        rows.push(row);
+        rows.push((*line, row));
     }
-    if rows.len() < 2 {
-        return Err(bad(file, "expected at least two rows".into()));
-    }
-    rows.sort_by(|a, b| a[0].total_cmp(&b[0]));
-    Ok((structures, rows))
+    Ok((structures, sorted_by_flexion(file, rows)?))
 }
 
 /// How one structure's force differs between two runs over the femur rotations they share.
@@ -470,10 +491,20 @@ fn compare_kinematics(a: &Path, b: &Path, out_dir: &Path) -> Result<Vec<Differen
     );
     for (k, d) in differences.iter().enumerate() {
         let (column, unit) = COLUMNS[k + 1];
+        let trend = |t: f64| {
+            if t.is_finite() {
+                format!("{t:.6}")
+            } else {
+                String::new()
+            }
+        };
         let _ = writeln!(
             csv,
-            "{column},{unit},{:.6},{},{:.6},{:.6}",
-            d.rms, d.samples, d.trend_a_per_10deg, d.trend_b_per_10deg
+            "{column},{unit},{:.6},{},{},{}",
+            d.rms,
+            d.samples,
+            trend(d.trend_a_per_10deg),
+            trend(d.trend_b_per_10deg)
         );
     }
     let path = out_dir.join("compare.csv");
@@ -551,9 +582,43 @@ mod tests {
             "{message}"
         );
         assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
-        // Overlapping by one angle is enough.
+        // Overlapping by one angle is enough; its trend, with no slope, is left empty.
         let c = table("c.csv", 4.0);
-        assert_eq!(run(&a, &c, &out).unwrap().kinematics[0].samples, 1);
+        let one = run(&a, &c, &out).unwrap();
+        assert_eq!(one.kinematics[0].samples, 1);
+        assert!(one.kinematics[0].trend_a_per_10deg.is_nan());
+        let written = std::fs::read_to_string(out.join("compare.csv")).unwrap();
+        assert!(
+            written.contains("\nvarus_deg,deg,0.000000,1,,\n"),
+            "{written}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_flexion_angle_given_twice_is_refused_naming_both_lines() {
+        let dir =
+            std::env::temp_dir().join(format!("kneeprep-compare-twice-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let kinematics = dir.join("k.csv");
+        std::fs::write(
+            &kinematics,
+            format!("{TABLE_HEADER}\n0,0,0,0,0,0\n2,0,0,0,0,0\n1,0,0,0,0,0\n2,1,0,0,0,0\n"),
+        )
+        .unwrap();
+        let message = read_table(&kinematics).unwrap_err().to_string();
+        assert!(
+            message.contains("k.csv")
+                && message.contains("line 5: flexion 2 repeats line 3's, expected each angle once"),
+            "{message}"
+        );
+        let forces = dir.join("ligament_forces.csv");
+        std::fs::write(&forces, "flexion_deg,ACL_N\n0,1\n0,2\n").unwrap();
+        let message = read_ligament_forces(&forces).unwrap_err().to_string();
+        assert!(
+            message.contains("line 3: flexion 0 repeats line 2's"),
+            "{message}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
