@@ -91,9 +91,12 @@ pub fn parse(bytes: &[u8]) -> std::io::Result<TriMesh> {
         )
     };
     let indexed = stl_io::read_stl(&mut std::io::Cursor::new(bytes)).map_err(|e| {
-        // stl_io's ASCII reader refuses NaN and infinity itself, in words of its own.
+        // stl_io's ASCII reader refuses NaN and infinity itself, in words of its own; its
+        // binary reader says only that the buffer ran out.
         if e.to_string().contains("finite") {
             not_finite("a vertex coordinate is not a finite number".into())
+        } else if e.kind() == std::io::ErrorKind::UnexpectedEof {
+            cut_short(bytes).unwrap_or(e)
         } else {
             e
         }
@@ -125,6 +128,33 @@ pub fn parse(bytes: &[u8]) -> std::io::Result<TriMesh> {
     })
 }
 
+/// Why a binary STL ran out early: its header's triangle count against its length (84 bytes
+/// of header and count, then 50 a triangle); `None` if they agree.
+fn cut_short(bytes: &[u8]) -> Option<std::io::Error> {
+    let message = match bytes.get(80..84) {
+        None => format!(
+            "the file has {} bytes: expected an ASCII STL or a binary one of at least 84",
+            bytes.len()
+        ),
+        Some(count) => {
+            let triangles = u32::from_le_bytes(count.try_into().ok()?);
+            let expected = 84 + 50 * u64::from(triangles);
+            if expected == bytes.len() as u64 {
+                return None;
+            }
+            format!(
+                "its header gives {triangles} triangles, {expected} bytes in all, and the file \
+                 has {}: expected a whole binary STL",
+                bytes.len()
+            )
+        }
+    };
+    Some(std::io::Error::new(
+        std::io::ErrorKind::InvalidData,
+        message,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -143,6 +173,20 @@ mod tests {
             assert!((measure::signed_volume(&back) - 1.0).abs() < 1e-9);
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_binary_stl_cut_short_says_how_many_bytes_it_should_have() {
+        let bytes = encode(&measure::tests::unit_cube(), "cube", StlFormat::Binary);
+        assert_eq!(bytes.len(), 84 + 50 * 12);
+        let message = parse(&bytes[..400]).unwrap_err().to_string();
+        assert!(
+            message
+                .contains("its header gives 12 triangles, 684 bytes in all, and the file has 400"),
+            "{message}"
+        );
+        let message = parse(&bytes[..50]).unwrap_err().to_string();
+        assert!(message.contains("the file has 50 bytes"), "{message}");
     }
 
     #[test]
