@@ -364,6 +364,17 @@ fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value)
     simulate_saved(r, edited).unwrap()
 }
 
+/// The message of `kneeprep simulate` refusing what `edited` holds (`what`, for the panic if it
+/// does not): an input error (exit 2), before any output is written.
+fn refused(r: &Run, edited: &std::path::Path, what: &str) -> String {
+    let Err(e) = simulate_saved(r, edited) else {
+        panic!("simulated {what}");
+    };
+    assert_eq!(e.exit_code(), 2, "{e}");
+    assert!(!edited.join("assessment.json").exists());
+    e.to_string()
+}
+
 /// `kneeprep simulate` in `edited` with run `r`'s options, on what `edited` holds.
 fn simulate_saved(r: &Run, edited: &std::path::Path) -> Result<SimulationRun, kneeprep::Error> {
     kneeprep::pipeline::simulate::run_saved(
@@ -508,18 +519,17 @@ fn an_insertion_edited_off_its_bone_is_refused() {
         *coordinate = serde_json::json!(coordinate.as_f64().unwrap() + by_mm);
         let edited = common::temp_dir(&format!("simulation-insertion-off-{surface}"));
         write_edited(r, &edited, &edited_model);
-        let Err(e) = simulate_saved(r, &edited) else {
-            panic!("simulated {name} with its {body} end {by_mm} mm off");
-        };
-        let message = e.to_string();
+        let message = refused(
+            r,
+            &edited,
+            &format!("{name} with its {body} end {by_mm} mm off"),
+        );
         assert!(
             message.contains(&format!("fibres[{k}] ({name}).ends[0].point_mm lies"))
                 && message.contains(&format!("from the {body} surface"))
                 && message.contains("max_insertion_distance_mm"),
             "{message}"
         );
-        assert_eq!(e.exit_code(), 2);
-        assert!(!edited.join("assessment.json").exists());
     }
 }
 
@@ -538,10 +548,7 @@ fn a_part_with_a_coordinate_that_is_not_a_number_is_refused() {
     let corner = mesh.triangles[5][1] as usize;
     mesh.vertices[corner].z = f64::NAN;
     kneeprep::io::stl::write(&part, &mesh, "edited", kneeprep::io::stl::StlFormat::Binary).unwrap();
-    let Err(e) = simulate_saved(r, &edited) else {
-        panic!("simulated a contact surface with a NaN vertex");
-    };
-    let message = e.to_string();
+    let message = refused(r, &edited, "a contact surface with a NaN vertex");
     assert!(
         message.contains("lateral_tibial_cartilage.stl")
             && message.contains("has the vertex (")
@@ -549,8 +556,6 @@ fn a_part_with_a_coordinate_that_is_not_a_number_is_refused() {
             && message.contains("expected finite coordinates (mm)"),
         "{message}"
     );
-    assert_eq!(e.exit_code(), 2);
-    assert!(!edited.join("assessment.json").exists());
 }
 
 /// A slack length fixed in `model.json` (`"slack_rule": {"rule": "fixed"}`, its group taken

@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::Side;
 use crate::mechanics::akima::Akima;
 use crate::mechanics::contact::ContactParams;
-use crate::mechanics::ligament::{Fibre, FibreLaw};
+use crate::mechanics::ligament::{capsule_switch, Fibre, FibreLaw};
 use crate::mechanics::wedge_joint::WedgeStiffness;
 use crate::mesh::TriMesh;
 
@@ -161,6 +161,12 @@ pub struct FibreElement {
 }
 
 impl FibreElement {
+    /// Whether the fibre is on at femur rotation `flexion_deg`: always, but for a posterior
+    /// capsule fibre, which [`capsule_switch`] turns fully off above 31°.
+    pub fn is_on_at(&self, flexion_deg: f64) -> bool {
+        !self.capsule || capsule_switch(flexion_deg.to_radians()).0 > 0.0
+    }
+
     /// The force law with slack length `slack_length_mm`.
     pub fn law_with_slack(&self, slack_length_mm: f64) -> Fibre {
         Fibre {

@@ -9,7 +9,6 @@
 
 use serde::Serialize;
 
-use crate::mechanics::ligament::capsule_switch;
 use crate::simulate::calibration::Calibration;
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
@@ -52,9 +51,7 @@ pub struct PeakStrain {
 fn peak_strains(system: &System, rows: &[FlexionRow]) -> Vec<PeakStrain> {
     let mut peaks: Vec<PeakStrain> = vec![];
     for (i, fibre) in system.model.fibres.iter().enumerate() {
-        let on =
-            |r: &&FlexionRow| !fibre.capsule || capsule_switch(r.flexion_deg.to_radians()).0 > 0.0;
-        for r in rows.iter().filter(on) {
+        for r in rows.iter().filter(|r| fibre.is_on_at(r.flexion_deg)) {
             let strain_percent =
                 100.0 * (r.evaluation.fibre_length_mm[i] / fibre.slack_length_mm - 1.0);
             let candidate = PeakStrain {

@@ -17,7 +17,6 @@ use rayon::prelude::*;
 
 use super::flexion::FlexionRow;
 use super::system::System;
-use crate::mechanics::ligament::capsule_switch;
 use crate::mesh::distance::DistanceField;
 use crate::model::checks::{bone_body, deepest_in_bone, Bone};
 use crate::model::ModelGeometry;
@@ -91,7 +90,7 @@ pub struct BoneDepths {
     pub bones: Vec<String>,
     /// Per output row, per fibre (the model's order): its depth (mm) in the bone it lies
     /// deepest in, 0 when in none, and that bone's index in `bones`. A posterior capsule fibre
-    /// switched off (above 31°, [`capsule_switch`]) is in none: it carries no force there and
+    /// switched off (above 31°, [`is_on_at`](crate::model::FibreElement::is_on_at)) is in none: it carries no force there and
     /// stands for no tissue, so its line is not a fibre through bone.
     pub by_row: Vec<Vec<(f64, usize)>>,
 }
@@ -117,14 +116,13 @@ pub fn bone_depths(
         .par_iter()
         .map(|row| {
             let poses = system.poses(&row.configuration);
-            let capsule_off = capsule_switch(row.flexion_deg.to_radians()).0 == 0.0;
             system
                 .fibre_ends(&row.configuration)
                 .into_iter()
                 .enumerate()
                 .map(|(f, [a, b])| {
                     let mut deepest = (0.0, 0);
-                    if capsule_off && model.fibres[f].capsule {
+                    if !model.fibres[f].is_on_at(row.flexion_deg) {
                         return deepest;
                     }
                     for (k, (part, body, index, field)) in bones.iter().enumerate() {
