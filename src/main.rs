@@ -84,7 +84,8 @@ enum Command {
     ///
     /// The table whose flexion runs one way, as a run's does, is interpolated at the other's
     /// angles, so a measured trial that flexes and extends may be A or B. Two run directories
-    /// also have their ligament forces and where their menisci sit compared.
+    /// also have their ligament forces and where their menisci sit compared; a table that
+    /// one of them lacks (a run of an earlier version) is named as not compared.
     Compare {
         /// Run directory or kinematics CSV.
         a: PathBuf,
@@ -398,6 +399,9 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                         d.rms_n
                     );
                 }
+            }
+            for lack in &comparison.not_compared {
+                println!("not compared: {lack}");
             }
             if let Some(menisci) = &comparison.menisci {
                 let largest = menisci

@@ -1063,6 +1063,27 @@ fn compare_overlays_two_tables_with_their_rms_difference() {
     assert_eq!(row("LCL")[1], "both");
     assert!((row("LCL")[2].parse::<f64>().unwrap() - 1.0).abs() < 1e-6);
     assert_eq!(row("PCL")[2].parse::<f64>().unwrap(), 0.0);
+    assert!(!stdout.contains("not compared"), "{stdout}");
+
+    // A run of an earlier version, without meniscus_positions.csv: said, not passed over.
+    std::fs::remove_file(b.join("meniscus_positions.csv")).unwrap();
+    let (code, stdout, stderr) = common::kneeprep(&[
+        "compare",
+        r.out.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        dir.join("older").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains(&format!(
+            "not compared: {} has no meniscus_positions.csv",
+            b.display()
+        )) && !stdout.contains("menisci:")
+            && stdout.contains("ligament forces:"),
+        "{stdout}"
+    );
+    assert!(!dir.join("older/compare_menisci.csv").exists());
 
     std::fs::write(b.join("ligament_forces.csv"), "flexion_deg,ACL\n0,1\n1,2\n").unwrap();
     let (code, _, stderr) = common::kneeprep(&[

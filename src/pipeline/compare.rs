@@ -651,6 +651,26 @@ pub struct Comparison {
     pub ligaments: Option<Vec<LigamentDifference>>,
     /// Where the menisci sit, when A and B are both run directories that say.
     pub menisci: Option<Vec<PositionDifference>>,
+    /// Of two run directories, each table that one of them lacks (a run of an earlier
+    /// version, or one stopped before its outputs), so not compared: `<dir> has no <file>`.
+    pub not_compared: Vec<String>,
+}
+
+/// `<dir> has no <file>` for each of two run directories `a` and `b` that lacks one of the
+/// tables compared beyond the kinematics; nothing unless both are directories.
+fn lacking(a: &Path, b: &Path) -> Vec<String> {
+    if !(a.is_dir() && b.is_dir()) {
+        return Vec::new();
+    }
+    ["ligament_forces.csv", "meniscus_positions.csv"]
+        .iter()
+        .flat_map(|file| {
+            [a, b]
+                .into_iter()
+                .filter(move |dir| !dir.join(file).is_file())
+                .map(move |dir| format!("{} has no {file}", dir.display()))
+        })
+        .collect()
 }
 
 /// Compare `a` and `b`; write the plots and the tables into `out_dir`.
@@ -665,6 +685,7 @@ pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Comparison, Error> {
         b_turns: table_b.course.turn(),
         ligaments,
         menisci,
+        not_compared: lacking(a, b),
     })
 }
 
