@@ -750,10 +750,18 @@ fn an_edited_model_out_of_range_is_refused_naming_the_field() {
     let written: serde_json::Value =
         serde_json::from_slice(&std::fs::read(r.out.join("model.json")).unwrap()).unwrap();
     type Edit = fn(&mut serde_json::Value);
-    let cases: [(Edit, &str); 8] = [
+    let cases: [(Edit, &str); 10] = [
         (
             |m| m["fibres"][0]["stiffness_n_per_mm"] = (-5.0).into(),
-            "fibres[0] (sMCL_Prox_A).stiffness_n_per_mm is -5, expected a positive number",
+            "fibres[0] (sMCL_Prox_A).stiffness_n_per_mm is -5, expected a positive stiffness up to 1e6",
+        ),
+        (
+            |m| m["contacts"][0]["params"]["stiffness"] = 1e300.into(),
+            "contacts[0] (medial_tibiofemoral).params.stiffness is 1e300, expected a positive stiffness up to 1e6",
+        ),
+        (
+            |m| m["wedge_joints"][0]["stiffness"]["kxy_n_per_mm"] = (-2e6).into(),
+            "wedge_joints[0] (lateral_meniscus_joint_01_02).stiffness.kxy_n_per_mm is -2000000, expected a coupling within ±1e6",
         ),
         (
             |m| m["loads"]["compression_n"] = (-10.0).into(),

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::ligaments;
+use super::{ligaments, validate};
 
 /// A toe-region shape, dimensionless: elongation as a fraction of Δt and force as a fraction
 /// of K·Δt, so one shape serves every fibre of a structure whatever its length. Replace it
@@ -289,6 +289,16 @@ impl ModelOptions {
                 Err(format!("[model] {key} is {v}, expected a positive number"))
             }
         };
+        // As `model.json` is held to: what the pipeline builds, `simulate` must take.
+        let at_most = |key: &str, v: f64, max: f64| {
+            positive(key, v)?;
+            if v <= max {
+                Ok(())
+            } else {
+                Err(format!("[model] {key} is {v:e}, expected at most {max:e}"))
+            }
+        };
+        let stiffness = |key: &str, v: f64| at_most(key, v, validate::MAX_STIFFNESS);
         if !(self.toe_strain > 0.0 && self.toe_strain <= 0.2) {
             return Err(format!(
                 "[model] toe_strain is {}, expected 0 < strain ≤ 0.2",
@@ -304,7 +314,7 @@ impl ModelOptions {
         positive("through_bone_tolerance_mm", self.through_bone_tolerance_mm)?;
         positive("smcl_sphere_diameter_mm", self.smcl_sphere_diameter_mm)?;
         positive("smcl_sphere_mass_kg", self.smcl_sphere_mass_kg)?;
-        positive(
+        stiffness(
             "smcl_sphere_spring_n_per_mm",
             self.smcl_sphere_spring_n_per_mm,
         )?;
@@ -315,9 +325,9 @@ impl ModelOptions {
             ));
         }
         let c = &self.contact;
-        positive("contact.cartilage_stiffness", c.cartilage_stiffness)?;
-        positive("contact.meniscus_stiffness", c.meniscus_stiffness)?;
-        positive("contact.exponent", c.exponent)?;
+        stiffness("contact.cartilage_stiffness", c.cartilage_stiffness)?;
+        stiffness("contact.meniscus_stiffness", c.meniscus_stiffness)?;
+        at_most("contact.exponent", c.exponent, validate::MAX_EXPONENT)?;
         positive("contact.damping_depth_mm", c.damping_depth_mm)?;
         positive("contact.search_mm", c.search_mm)?;
         if c.damping_n_s_per_mm < 0.0 {
@@ -329,7 +339,7 @@ impl ModelOptions {
                     "[model.stiffness_n_per_mm] {key}: expected a fibre or structure name of the catalogue"
                 ));
             }
-            positive(&format!("stiffness_n_per_mm.{key}"), *k)?;
+            stiffness(&format!("stiffness_n_per_mm.{key}"), *k)?;
         }
         for (key, l0) in &self.fixed_slack_length_mm {
             if !crate::model::ligaments::FIBRES
@@ -383,6 +393,30 @@ mod tests {
         );
         let twice = resecting(&["PCL", "PCL"]).validate().unwrap_err();
         assert!(twice.contains("\"PCL\" twice"), "{twice}");
+    }
+
+    #[test]
+    fn stiffnesses_and_the_exponent_have_the_ceilings_model_json_has() {
+        let mut options = ModelOptions::default();
+        options.contact.cartilage_stiffness = 1e300;
+        assert_eq!(
+            options.validate().unwrap_err(),
+            "[model] contact.cartilage_stiffness is 1e300, expected at most 1e6"
+        );
+        let mut options = ModelOptions::default();
+        options.contact.exponent = 12.0;
+        assert_eq!(
+            options.validate().unwrap_err(),
+            "[model] contact.exponent is 1.2e1, expected at most 1e1"
+        );
+        let mut options = ModelOptions::default();
+        options.stiffness_n_per_mm.insert("PCL".into(), 2e6);
+        assert!(options
+            .validate()
+            .unwrap_err()
+            .starts_with("[model] stiffness_n_per_mm.PCL is 2e6"));
+        options.stiffness_n_per_mm.insert("PCL".into(), 1e6);
+        assert_eq!(options.validate(), Ok(()));
     }
 
     #[test]

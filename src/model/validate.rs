@@ -71,7 +71,7 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
         // A toe-only fibre's curve is its spline alone (its K, 0 in the model, is unused).
         match f.law {
             FibreLaw::ToeOnly => {
-                non_negative(&format!("{at}.stiffness_n_per_mm"), f.stiffness_n_per_mm)?;
+                toe_only_stiffness(&format!("{at}.stiffness_n_per_mm"), f.stiffness_n_per_mm)?;
                 if f.toe.is_none() {
                     return Err(format!(
                         "{at}.toe is missing, expected the spline of a toe-only fibre"
@@ -79,7 +79,7 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
                 }
             }
             FibreLaw::ToeAndLinear | FibreLaw::Linear => {
-                positive(&format!("{at}.stiffness_n_per_mm"), f.stiffness_n_per_mm)?
+                stiffness(&format!("{at}.stiffness_n_per_mm"), f.stiffness_n_per_mm)?
             }
         }
         checks(
@@ -133,7 +133,7 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
         checks(
             &at,
             &[
-                ("stiffness_n_per_mm", s.stiffness_n_per_mm, positive),
+                ("stiffness_n_per_mm", s.stiffness_n_per_mm, stiffness),
                 ("damping_n_s_per_mm", s.damping_n_s_per_mm, non_negative),
                 ("rest_length_mm", s.rest_length_mm, non_negative),
             ],
@@ -156,15 +156,15 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
         checks(
             &format!("{at}.stiffness"),
             &[
-                ("kxx_n_per_mm", k.kxx_n_per_mm, positive),
-                ("kyy_n_per_mm", k.kyy_n_per_mm, positive),
-                ("kzz_n_per_mm", k.kzz_n_per_mm, positive),
-                ("txx_n_mm_per_rad", k.txx_n_mm_per_rad, positive),
-                ("tyy_n_mm_per_rad", k.tyy_n_mm_per_rad, positive),
-                ("tzz_n_mm_per_rad", k.tzz_n_mm_per_rad, positive),
-                ("kxy_n_per_mm", k.kxy_n_per_mm, finite),
-                ("kyz_n_per_mm", k.kyz_n_per_mm, finite),
-                ("kxz_n_per_mm", k.kxz_n_per_mm, finite),
+                ("kxx_n_per_mm", k.kxx_n_per_mm, stiffness),
+                ("kyy_n_per_mm", k.kyy_n_per_mm, stiffness),
+                ("kzz_n_per_mm", k.kzz_n_per_mm, stiffness),
+                ("txx_n_mm_per_rad", k.txx_n_mm_per_rad, stiffness),
+                ("tyy_n_mm_per_rad", k.tyy_n_mm_per_rad, stiffness),
+                ("tzz_n_mm_per_rad", k.tzz_n_mm_per_rad, stiffness),
+                ("kxy_n_per_mm", k.kxy_n_per_mm, coupling),
+                ("kyz_n_per_mm", k.kyz_n_per_mm, coupling),
+                ("kxz_n_per_mm", k.kxz_n_per_mm, coupling),
             ],
         )?;
         non_negative(&format!("{at}.damping_s"), w.damping_s)?;
@@ -186,8 +186,8 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
         checks(
             &format!("{at}.params"),
             &[
-                ("stiffness", p.stiffness, positive),
-                ("exponent", p.exponent, positive),
+                ("stiffness", p.stiffness, stiffness),
+                ("exponent", p.exponent, exponent),
                 (
                     "max_damping_n_s_per_mm",
                     p.max_damping_n_s_per_mm,
@@ -286,6 +286,63 @@ fn non_negative(field: &str, value: f64) -> Result<(), String> {
         .ok_or_else(|| format!("{field} is {value}, expected zero or more"))
 }
 
+/// The stiffest element a model may have, in its own unit (N/mm, N·mm/rad, and for a contact
+/// N/mm^e: its force at 1 mm of depth): 10⁴ times the protocol's stiffest (cartilage contact
+/// 250, fibres 180), beyond any soft tissue. Past it an edited number is a slip, not a model:
+/// at 10³⁰⁰ the forces overflow to infinity, and the sweep failed at 0° naming other elements.
+pub const MAX_STIFFNESS: f64 = 1e6;
+/// The largest IMPACT exponent ([`exponent`]).
+pub const MAX_EXPONENT: f64 = 10.0;
+
+fn stiffness(field: &str, value: f64) -> Result<(), String> {
+    (value.is_finite() && value > 0.0 && value <= MAX_STIFFNESS)
+        .then_some(())
+        .ok_or_else(|| {
+            format!(
+                "{field} is {}, expected a positive stiffness up to {MAX_STIFFNESS:e}",
+                shown(value)
+            )
+        })
+}
+
+/// A toe-only fibre's K is unused (0 in a written model), but bounded as any stiffness.
+fn toe_only_stiffness(field: &str, value: f64) -> Result<(), String> {
+    if value == 0.0 {
+        Ok(())
+    } else {
+        stiffness(field, value)
+    }
+}
+
+/// A wedge joint's cross terms may be negative, within the same ceiling.
+fn coupling(field: &str, value: f64) -> Result<(), String> {
+    (value.is_finite() && value.abs() <= MAX_STIFFNESS)
+        .then_some(())
+        .ok_or_else(|| {
+            format!(
+                "{field} is {}, expected a coupling within ±{MAX_STIFFNESS:e}",
+                shown(value)
+            )
+        })
+}
+
+/// `value` as written, or in scientific notation where that would run to many digits.
+fn shown(value: f64) -> String {
+    if value.is_finite() && value.abs() >= 1e7 {
+        format!("{value:e}")
+    } else {
+        value.to_string()
+    }
+}
+
+/// The IMPACT exponent e, the protocol's 2.2: up to [`MAX_EXPONENT`], 10, past which the 3 mm of the search depth
+/// would multiply the stiffness by over 5·10⁴ — no contact law of tissue.
+fn exponent(field: &str, value: f64) -> Result<(), String> {
+    (value.is_finite() && value > 0.0 && value <= MAX_EXPONENT)
+        .then_some(())
+        .ok_or_else(|| format!("{field} is {value}, expected an exponent above 0, up to 10"))
+}
+
 fn unit_vector(field: &str, v: &[f64; 3]) -> Result<(), String> {
     let norm = Vector3::from(*v).norm();
     ((norm - 1.0).abs() <= UNIT_TOLERANCE)
@@ -318,6 +375,15 @@ mod tests {
         );
         assert!(positive("x", 0.0).is_err() && positive("x", f64::NAN).is_err());
         assert!(non_negative("x", 0.0).is_ok() && non_negative("x", -1e-9).is_err());
+        assert_eq!(
+            stiffness("contacts[0] (medial_tibiofemoral).params.stiffness", 1e300).unwrap_err(),
+            "contacts[0] (medial_tibiofemoral).params.stiffness is 1e300, expected a positive \
+             stiffness up to 1e6"
+        );
+        assert!(stiffness("x", 1e6).is_ok() && stiffness("x", 0.0).is_err());
+        assert!(toe_only_stiffness("x", 0.0).is_ok() && toe_only_stiffness("x", 1e7).is_err());
+        assert!(coupling("x", -50.0).is_ok() && coupling("x", -2e6).is_err());
+        assert!(exponent("x", 2.2).is_ok() && exponent("x", 11.0).is_err());
         assert!(unit_vector("x", &[0.0, 1.0, 0.0]).is_ok());
         assert!(unit_vector("x", &[0.0, 2.0, 0.0])
             .unwrap_err()
