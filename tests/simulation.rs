@@ -761,7 +761,7 @@ fn an_edited_model_out_of_range_is_refused_naming_the_field() {
         ),
         (
             |m| m["wedge_joints"][0]["stiffness"]["kxy_n_per_mm"] = (-2e6).into(),
-            "wedge_joints[0] (lateral_meniscus_joint_01_02).stiffness.kxy_n_per_mm is -2000000, expected a coupling within ±1e6",
+            "wedge_joints[0] (lateral_meniscus_joint_01_02).stiffness.kxy_n_per_mm is -2e6, expected a coupling within ±1e6",
         ),
         (
             |m| m["loads"]["compression_n"] = (-10.0).into(),

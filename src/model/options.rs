@@ -295,7 +295,11 @@ impl ModelOptions {
             if v <= max {
                 Ok(())
             } else {
-                Err(format!("[model] {key} is {v:e}, expected at most {max:e}"))
+                Err(format!(
+                    "[model] {key} is {}, expected at most {}",
+                    validate::shown(v),
+                    validate::shown(max)
+                ))
             }
         };
         let stiffness = |key: &str, v: f64| at_most(key, v, validate::MAX_STIFFNESS);
@@ -407,7 +411,7 @@ mod tests {
         options.contact.exponent = 12.0;
         assert_eq!(
             options.validate().unwrap_err(),
-            "[model] contact.exponent is 1.2e1, expected at most 1e1"
+            "[model] contact.exponent is 12, expected at most 10"
         );
         let mut options = ModelOptions::default();
         options.stiffness_n_per_mm.insert("PCL".into(), 2e6);

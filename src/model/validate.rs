@@ -291,7 +291,7 @@ fn non_negative(field: &str, value: f64) -> Result<(), String> {
 /// 250, fibres 180), beyond any soft tissue. Past it an edited number is a slip, not a model:
 /// at 10³⁰⁰ the forces overflow to infinity, and the sweep failed at 0° naming other elements.
 pub const MAX_STIFFNESS: f64 = 1e6;
-/// The largest IMPACT exponent ([`exponent`]).
+/// The largest IMPACT exponent e a contact may have (the protocol's is 2.2).
 pub const MAX_EXPONENT: f64 = 10.0;
 
 fn stiffness(field: &str, value: f64) -> Result<(), String> {
@@ -299,8 +299,9 @@ fn stiffness(field: &str, value: f64) -> Result<(), String> {
         .then_some(())
         .ok_or_else(|| {
             format!(
-                "{field} is {}, expected a positive stiffness up to {MAX_STIFFNESS:e}",
-                shown(value)
+                "{field} is {}, expected a positive stiffness up to {}",
+                shown(value),
+                shown(MAX_STIFFNESS)
             )
         })
 }
@@ -320,27 +321,30 @@ fn coupling(field: &str, value: f64) -> Result<(), String> {
         .then_some(())
         .ok_or_else(|| {
             format!(
-                "{field} is {}, expected a coupling within ±{MAX_STIFFNESS:e}",
-                shown(value)
+                "{field} is {}, expected a coupling within ±{}",
+                shown(value),
+                shown(MAX_STIFFNESS)
             )
         })
 }
 
-/// `value` as written, or in scientific notation where that would run to many digits.
-fn shown(value: f64) -> String {
-    if value.is_finite() && value.abs() >= 1e7 {
+/// `value` as written, or in scientific notation from a million up (`1e6`, not `1000000`).
+pub(crate) fn shown(value: f64) -> String {
+    if value.is_finite() && value.abs() >= 1e6 {
         format!("{value:e}")
     } else {
         value.to_string()
     }
 }
 
-/// The IMPACT exponent e, the protocol's 2.2: up to [`MAX_EXPONENT`], 10, past which the 3 mm of the search depth
-/// would multiply the stiffness by over 5·10⁴ — no contact law of tissue.
+/// The IMPACT exponent e, the protocol's 2.2: up to [`MAX_EXPONENT`], past which the 3 mm of
+/// the search depth would multiply the stiffness by over 5·10⁴ — no contact law of tissue.
 fn exponent(field: &str, value: f64) -> Result<(), String> {
     (value.is_finite() && value > 0.0 && value <= MAX_EXPONENT)
         .then_some(())
-        .ok_or_else(|| format!("{field} is {value}, expected an exponent above 0, up to 10"))
+        .ok_or_else(|| {
+            format!("{field} is {value}, expected an exponent above 0, up to {MAX_EXPONENT}")
+        })
 }
 
 fn unit_vector(field: &str, v: &[f64; 3]) -> Result<(), String> {
