@@ -297,10 +297,8 @@ pub fn run(
         Method::Dynamic => dynamics::sweep(&system, &start, &sweep, &options.dynamic, &progress),
     }
     .map_err(|source| {
-        Error::Simulation(SimulationError::Flexion {
-            source,
-            hint: stop_hint(options),
-        })
+        let hint = stop_hint(options, source.newton_step_mm);
+        Error::Simulation(SimulationError::Flexion { source, hint })
     })?;
     bar.finish_and_clear();
     timings_s.push(lap("passive flexion"));
@@ -412,13 +410,32 @@ fn checks_summary(checks: &[sanity::Check]) -> String {
     line
 }
 
-/// What to try when a sweep stops, for its error message. A quasi-static sweep stops where no
-/// equilibrium lies near the last one, as where a meniscus snaps through; damping the wedges
-/// more, or integrating the motion, carries it past (both did on lenhart2015 with another
-/// flexion axis, which had stopped at 119.9°). An integration stops where its smallest step
-/// cannot follow the motion: a smaller one can (on lenhart2015 with the PCL resected, which
-/// stops at 4.4° quasi-statically and at 5.8° with 6 halvings, 10 carried it to 130°).
-fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
+/// What to try when a sweep stops, for its error message, from the full Newton step there
+/// (`newton_step_mm`). Short ([`flexion::KINK_STEP_MM`]), the solve sits at a kink of the
+/// contact force with an equilibrium that near, and a larger noise floor accepts the point:
+/// on lenhart2015 with `[mesh] presmooth_sigma_voxels = 0.6`, which stopped at 116.5° with a
+/// step of 0.0003 mm (and at 117.0° dynamically), a factor of 20 carried the sweep to 130° with
+/// four rows marked noise-limited, its path within 0.11° RMS (internal rotation) and 0.04 mm of
+/// the pipeline's. Through the condyle spheres with the wedges' damping at 3 N·s/mm the sweep
+/// stops at 119.9° with a step of 0.0008 mm; there a factor of 20 moved the stop only to
+/// 119.95°, and a damping of 6 (or the dynamic method) carried it past. So the method's own
+/// suggestion follows in either case: a quasi-static sweep's, more damping of the wedges or
+/// integrating the motion; an integration's, a smaller smallest step (on lenhart2015 with the
+/// PCL resected, which stops at 4.4° quasi-statically and at 5.8° with 6 halvings, 10 carried
+/// it to 130°).
+fn stop_hint(
+    options: &crate::simulate::options::SimulateOptions,
+    newton_step_mm: Option<f64>,
+) -> String {
+    let noise_floor = if newton_step_mm.is_some_and(|d| d < flexion::KINK_STEP_MM) {
+        format!(
+            ". A larger noise floor ([simulate.statics] noise_floor_factor, {} now) accepts \
+             such a point, marked noise_limited in convergence.csv",
+            options.statics.noise_floor_factor
+        )
+    } else {
+        String::new()
+    };
     let suggestion = match options.method {
         Method::QuasiStatic => format!(
             ". If something snaps through there, more damping of the wedges ([simulate] \
@@ -432,8 +449,8 @@ fn stop_hint(options: &crate::simulate::options::SimulateOptions) -> String {
         ),
     };
     format!(
-        "{suggestion}; `kneeprep simulate RUN --pipeline P.toml --out DIR` tries other \
-         [simulate] options on the model in RUN, without rebuilding it"
+        "{noise_floor}{suggestion}; `kneeprep simulate RUN --pipeline P.toml --out DIR` tries \
+         other [simulate] options on the model in RUN, without rebuilding it"
     )
 }
 
@@ -487,18 +504,32 @@ mod tests {
     #[test]
     fn a_stopped_sweep_suggests_damping_dynamics_or_smaller_steps() {
         let options = SimulateOptions::default();
-        let hint = stop_hint(&options);
+        let hint = stop_hint(&options, Some(0.2));
         assert!(
             hint.contains("wedge_damping_n_s_per_mm, 3 now") && hint.contains("\"dynamic\""),
             "{hint}"
         );
         let dynamic = SimulateOptions {
             method: Method::Dynamic,
-            ..options
+            ..options.clone()
         };
-        let hint = stop_hint(&dynamic);
+        let hint = stop_hint(&dynamic, None);
         assert!(hint.contains("max_halvings, 6 now"), "{hint}");
         assert!(hint.ends_with("without rebuilding it"), "{hint}");
+        assert!(!hint.contains("noise_floor_factor"), "{hint}");
+        // Stopped at a kink, with an equilibrium 0.0003 mm away: the noise floor first.
+        let hint = stop_hint(&options, Some(0.0003));
+        assert!(
+            hint.starts_with(
+                ". A larger noise floor ([simulate.statics] noise_floor_factor, 10 now)"
+            ) && hint.contains("wedge_damping_n_s_per_mm, 3 now"),
+            "{hint}"
+        );
+        let hint = stop_hint(&dynamic, Some(0.0003));
+        assert!(
+            hint.contains("noise_floor_factor") && hint.contains("max_halvings"),
+            "{hint}"
+        );
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub struct FlexionRow {
 /// A step that did not converge: the error that stops a sweep or, in
 /// [`FlexionRow::retried`], one retried at half the increment.
 #[derive(Debug, Clone, thiserror::Error)]
-#[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, after halving the step to {increment_deg:.4}°); largest forces: {}", dominant.join(", "))]
+#[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, after halving the step to {increment_deg:.4}°); largest forces: {}{}", dominant.join(", "), newton_step(*newton_step_mm))]
 pub struct FlexionError {
     pub angle_deg: f64,
     pub worst: String,
@@ -59,6 +59,30 @@ pub struct FlexionError {
     pub moment_residual_n_mm: f64,
     pub increment_deg: f64,
     pub dominant: Vec<String>,
+    /// See [`statics::NotConverged::newton_step_mm`].
+    pub newton_step_mm: Option<f64>,
+}
+
+/// A stop whose full Newton step is shorter than this (mm) is read as a kink of the contact
+/// force, not as a snap-through. Every lenhart2015 stop measured had one under 0.002 mm (the
+/// step of the equation the increment solves, its wedges' damping included): 0.0003 mm with
+/// `[mesh] presmooth_sigma_voxels = 0.6` (0.0001 mm dynamically), 0.0008 mm through the
+/// condyle spheres with the wedges' damping at 3 N·s/mm, 0.0013 mm on surfaces extracted on a
+/// 0.6 mm grid. The bound lies well above those and well below the 0.5 mm a step is capped at.
+pub const KINK_STEP_MM: f64 = 0.05;
+
+/// The Newton step of a stop, for its message: how far the equilibrium is, and what a short
+/// step means.
+fn newton_step(newton_step_mm: Option<f64>) -> String {
+    match newton_step_mm {
+        Some(d) if d < KINK_STEP_MM => format!(
+            "; the full Newton step from there is {d:.4} mm (rotations at 10 mm): an \
+             equilibrium lies that near, but the residual does not fall along the step — a \
+             kink of the vertex-based contact force"
+        ),
+        Some(d) => format!("; the full Newton step from there is {d:.3} mm (rotations at 10 mm)"),
+        None => String::new(),
+    }
 }
 
 impl FlexionRow {
@@ -99,6 +123,7 @@ impl FlexionError {
             moment_residual_n_mm: e.moment_residual_n_mm,
             increment_deg,
             dominant: e.dominant,
+            newton_step_mm: e.newton_step_mm,
         }
     }
 }
@@ -418,4 +443,41 @@ pub fn contact_groups(system: &System, evaluation: &Evaluation) -> Vec<(&'static
         ("meniscus_femur_N", sum(K::MeniscusFemur, None)),
         ("bone_guard_N", sum(K::BoneGuard, None)),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FlexionError;
+
+    #[test]
+    fn a_stop_says_how_far_its_newton_step_would_go_and_what_a_short_one_means() {
+        let stop = |newton_step_mm| {
+            FlexionError {
+                angle_deg: 116.547,
+                worst: "tibia rotation about Z (-16.178)".into(),
+                force_residual_n: 0.543,
+                moment_residual_n_mm: 16.178,
+                increment_deg: 0.015625,
+                dominant: vec!["medial_tibiofemoral 214.1 N".into()],
+                newton_step_mm,
+            }
+            .to_string()
+        };
+        let at_a_kink = stop(Some(0.0126));
+        assert!(
+            at_a_kink.ends_with(
+                "largest forces: medial_tibiofemoral 214.1 N; the full Newton step from there \
+                 is 0.0126 mm (rotations at 10 mm): an equilibrium lies that near, but the \
+                 residual does not fall along the step — a kink of the vertex-based contact \
+                 force"
+            ),
+            "{at_a_kink}"
+        );
+        let far = stop(Some(0.8));
+        assert!(
+            far.ends_with("the full Newton step from there is 0.800 mm (rotations at 10 mm)"),
+            "{far}"
+        );
+        assert!(stop(None).ends_with("largest forces: medial_tibiofemoral 214.1 N"));
+    }
 }

@@ -125,7 +125,31 @@ pub struct NotConverged {
     pub force_residual_n: f64,
     pub moment_residual_n_mm: f64,
     pub dominant: Vec<String>,
+    /// How far the full Newton step from where the solve stopped would go (mm; its largest
+    /// entry, rotations × 10 mm); `None` where its matrix is singular. Short, an equilibrium
+    /// lies that near but the residual does not fall along the step: a kink of the
+    /// vertex-based contact force. Long, none lies near.
+    pub newton_step_mm: Option<f64>,
 }
+
+/// The largest entry of a step in x (mm), rotations counted at `ROTATION_SCALE_MM`.
+fn longest(delta: &DVector<f64>, rotational: &[bool]) -> f64 {
+    delta
+        .iter()
+        .zip(rotational)
+        .map(|(d, rot)| {
+            if *rot {
+                d.abs() * ROTATION_SCALE_MM
+            } else {
+                d.abs()
+            }
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The length a rotation (rad) counts as in a step and a moment (N·mm) in the merit: its
+/// motion or force 10 mm from the axis.
+const ROTATION_SCALE_MM: f64 = 10.0;
 
 /// Which entries of x and R are rotations / moments.
 fn rotational(system: &System, freedom: TibiaFreedom) -> Vec<bool> {
@@ -282,7 +306,6 @@ pub fn solve_with_step(
     hint: Option<DMatrix<f64>>,
     retriable: bool,
 ) -> Result<Equilibrium, NotConverged> {
-    const ROTATION_SCALE_MM: f64 = 10.0;
     let rot = rotational(system, freedom);
     let interior = system.wedge_coordinates(freedom);
     let with_step = |r: DVector<f64>, c: &Configuration| match step {
@@ -346,9 +369,20 @@ pub fn solve_with_step(
             jacobian,
         }
     };
-    let not_converged = |r: &DVector<f64>, evaluation: &Evaluation, iterations: usize| {
+    let not_converged = |r: &DVector<f64>,
+                         evaluation: &Evaluation,
+                         iterations: usize,
+                         jacobian: Option<&DMatrix<f64>>| {
         let (force_residual_n, moment_residual_n_mm) = residual_sizes(r, &rot);
+        let newton_step_mm = jacobian.and_then(|j| {
+            let j = match step {
+                Some(s) => s.jacobian(j),
+                None => j.clone(),
+            };
+            bordered::solve(&j, &(-r), &interior).map(|delta| longest(&delta, &rot))
+        });
         NotConverged {
+            newton_step_mm,
             worst: worst(system, r, &rot, freedom),
             iterations,
             evaluations: evaluations.get(),
@@ -377,7 +411,7 @@ pub fn solve_with_step(
                 jacobian,
             ))
         } else {
-            Err(not_converged(r, &evaluation, iterations))
+            Err(not_converged(r, &evaluation, iterations, jacobian.as_ref()))
         }
     };
     // Whether every residual entry beyond its tolerance changes sign from `r` to `after`.
@@ -468,17 +502,7 @@ pub fn solve_with_step(
                 continue;
             };
             // Cap the step.
-            let largest = delta
-                .iter()
-                .zip(&rot)
-                .map(|(d, rot)| {
-                    if *rot {
-                        d.abs() * ROTATION_SCALE_MM
-                    } else {
-                        d.abs()
-                    }
-                })
-                .fold(0.0, f64::max);
+            let largest = longest(&delta, &rot);
             let cap = (options.max_step_mm / largest.max(1e-300)).min(1.0);
             let delta = delta * cap;
             // A step this short that does not reduce the residual is no progress, and a larger
