@@ -21,8 +21,9 @@
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
 //!   smallest allowed size exceeded the error tolerance on the way to it), `retried_steps`
 //!   and `last_retried`: how many steps on the way did not converge and were retried at half
-//!   the increment, and the last one's angle, increment, residual, its largest coordinate and
-//!   the largest forces (quoted); drawn as `plots/convergence.png`;
+//!   the increment, and the last one's angle, increment, residual, its largest coordinate,
+//!   the largest forces and the full Newton step's length (quoted); drawn as
+//!   `plots/convergence.png`;
 //! - `contact_points.csv`: where the femur bears on each plateau, the medial and lateral
 //!   tibiofemoral centres of pressure in TibCS (`medial_anterior_mm,medial_lateral_mm,…`,
 //!   anterior positive on either side; empty while a plateau carries no force);

@@ -186,10 +186,13 @@ pub fn convergence(rows: &[FlexionRow]) -> String {
 }
 
 /// A retried step in a sentence: where, at what increment, the coordinate with the largest
-/// residual and the largest forces then.
+/// residual, the largest forces then and how far the full Newton step from there went.
 fn retried_step(e: &flexion::FlexionError) -> String {
+    let newton = e
+        .newton_step_mm
+        .map_or(String::new(), |d| format!("; full Newton step {d:.2e} mm"));
     format!(
-        "at {:.4}° in {:.4}°: {:.3} N, {:.3} N·mm, largest at {}; largest forces {}",
+        "at {:.4}° in {:.4}°: {:.3} N, {:.3} N·mm, largest at {}; largest forces {}{newton}",
         e.angle_deg,
         e.increment_deg,
         e.force_residual_n,
@@ -197,4 +200,30 @@ fn retried_step(e: &flexion::FlexionError) -> String {
         e.worst,
         e.dominant.join("; ")
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::retried_step;
+    use crate::simulate::flexion::FlexionError;
+
+    #[test]
+    fn a_retried_step_names_its_newton_step_when_there_was_one() {
+        let mut e = FlexionError {
+            angle_deg: 119.875,
+            worst: "tibia x (0.6)".into(),
+            force_residual_n: 0.6,
+            moment_residual_n_mm: 15.4,
+            increment_deg: 0.25,
+            dominant: vec!["PCL_4 61.4 N".into(), "LCL 20.0 N".into()],
+            newton_step_mm: Some(8.1e-4),
+        };
+        assert_eq!(
+            retried_step(&e),
+            "at 119.8750° in 0.2500°: 0.600 N, 15.400 N·mm, largest at tibia x (0.6); largest \
+             forces PCL_4 61.4 N; LCL 20.0 N; full Newton step 8.10e-4 mm"
+        );
+        e.newton_step_mm = None;
+        assert!(retried_step(&e).ends_with("LCL 20.0 N"));
+    }
 }
