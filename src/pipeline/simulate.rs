@@ -428,7 +428,7 @@ fn stop_hint(
     options: &crate::simulate::options::SimulateOptions,
     newton_step_mm: Option<f64>,
 ) -> String {
-    let noise_floor = if newton_step_mm.is_some_and(|d| d < flexion::KINK_STEP_MM) {
+    let noise_floor = if flexion::at_a_kink(newton_step_mm) {
         format!(
             ". A larger noise floor ([simulate.statics] noise_floor_factor, {} now) accepts \
              such a point, marked noise_limited in convergence.csv",

@@ -71,11 +71,16 @@ pub struct FlexionError {
 /// 0.6 mm grid. The bound lies well above those and well below the 0.5 mm a step is capped at.
 pub const KINK_STEP_MM: f64 = 0.05;
 
+/// Whether a stop with this full Newton step (`newton_step_mm`) sits at a kink.
+pub fn at_a_kink(newton_step_mm: Option<f64>) -> bool {
+    newton_step_mm.is_some_and(|d| d < KINK_STEP_MM)
+}
+
 /// The Newton step of a stop, for its message: how far the equilibrium is, and what a short
 /// step means.
 fn newton_step(newton_step_mm: Option<f64>) -> String {
     match newton_step_mm {
-        Some(d) if d < KINK_STEP_MM => format!(
+        Some(d) if at_a_kink(newton_step_mm) => format!(
             "; the full Newton step from there is {d:.4} mm (rotations at 10 mm): an \
              equilibrium lies that near, but the residual does not fall along the step — a \
              kink of the vertex-based contact force"
