@@ -287,8 +287,8 @@ fn non_negative(field: &str, value: f64) -> Result<(), String> {
 }
 
 /// The stiffest element a model may have, in its own unit (N/mm, N·mm/rad, and for a contact
-/// N/mm^e: its force at 1 mm of depth): 10⁴ times the protocol's stiffest (cartilage contact
-/// 250, fibres 180), beyond any soft tissue. Past it an edited number is a slip, not a model:
+/// N/mm^e: its force at 1 mm of depth): 4000 times the protocol's stiffest (cartilage contact
+/// 250; fibres 180), beyond any soft tissue. Past it an edited number is a slip, not a model:
 /// at 10³⁰⁰ the forces overflow to infinity, and the sweep failed at 0° naming other elements.
 pub const MAX_STIFFNESS: f64 = 1e6;
 /// The largest IMPACT exponent e a contact may have (the protocol's is 2.2).

@@ -495,17 +495,38 @@ pub fn ligament_differences(a: &RunTable, b: &RunTable) -> Vec<LigamentDifferenc
         .collect()
 }
 
+/// `file` in each of `a` and `b`, when both are run directories that have it. Where both are
+/// run directories, each that lacks it is added to `not_compared` as `<dir> has no <file>`.
+fn in_both_runs(
+    a: &Path,
+    b: &Path,
+    file: &str,
+    not_compared: &mut Vec<String>,
+) -> Option<[PathBuf; 2]> {
+    if !(a.is_dir() && b.is_dir()) {
+        return None;
+    }
+    let lacking: Vec<String> = [a, b]
+        .iter()
+        .filter(|dir| !dir.join(file).is_file())
+        .map(|dir| format!("{} has no {file}", dir.display()))
+        .collect();
+    let both = lacking.is_empty();
+    not_compared.extend(lacking);
+    both.then(|| [a, b].map(|dir| dir.join(file)))
+}
+
 /// [`ligament_differences`] of two run directories, with their plot and table in `out_dir`;
-/// `None` unless both are directories with a `ligament_forces.csv`.
+/// `None` unless both are directories with a `ligament_forces.csv` (see [`in_both_runs`]).
 fn compare_ligaments(
     a: &Path,
     b: &Path,
     out_dir: &Path,
+    not_compared: &mut Vec<String>,
 ) -> Result<Option<Vec<LigamentDifference>>, Error> {
-    let [file_a, file_b] = [a, b].map(|p| p.join("ligament_forces.csv"));
-    if !(a.is_dir() && b.is_dir() && file_a.is_file() && file_b.is_file()) {
+    let Some([file_a, file_b]) = in_both_runs(a, b, "ligament_forces.csv", not_compared) else {
         return Ok(None);
-    }
+    };
     let (table_a, table_b) = (
         read_ligament_forces(&file_a)?,
         read_ligament_forces(&file_b)?,
@@ -593,16 +614,17 @@ pub fn position_differences(a: &RunTable, b: &RunTable) -> Vec<PositionDifferenc
 }
 
 /// [`position_differences`] of two run directories' `meniscus_positions.csv`, with their
-/// plot and table in `out_dir`; `None` unless both are directories with that file.
+/// plot and table in `out_dir`; `None` unless both are directories with that file (see
+/// [`in_both_runs`]).
 fn compare_menisci(
     a: &Path,
     b: &Path,
     out_dir: &Path,
+    not_compared: &mut Vec<String>,
 ) -> Result<Option<Vec<PositionDifference>>, Error> {
-    let [file_a, file_b] = [a, b].map(|p| p.join("meniscus_positions.csv"));
-    if !(a.is_dir() && b.is_dir() && file_a.is_file() && file_b.is_file()) {
+    let Some([file_a, file_b]) = in_both_runs(a, b, "meniscus_positions.csv", not_compared) else {
         return Ok(None);
-    }
+    };
     let what = "<meniscus>_<direction>_mm, a position in mm";
     let (table_a, table_b) = (
         read_run_table(&file_a, "_mm", what, true)?,
@@ -656,36 +678,20 @@ pub struct Comparison {
     pub not_compared: Vec<String>,
 }
 
-/// `<dir> has no <file>` for each of two run directories `a` and `b` that lacks one of the
-/// tables compared beyond the kinematics; nothing unless both are directories.
-fn lacking(a: &Path, b: &Path) -> Vec<String> {
-    if !(a.is_dir() && b.is_dir()) {
-        return Vec::new();
-    }
-    ["ligament_forces.csv", "meniscus_positions.csv"]
-        .iter()
-        .flat_map(|file| {
-            [a, b]
-                .into_iter()
-                .filter(move |dir| !dir.join(file).is_file())
-                .map(move |dir| format!("{} has no {file}", dir.display()))
-        })
-        .collect()
-}
-
 /// Compare `a` and `b`; write the plots and the tables into `out_dir`.
 pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Comparison, Error> {
     let (table_a, table_b) = (read_table(a)?, read_table(b)?);
     let interpolated = interpolated(&table_a, &table_b)?;
     let kinematics = compare_kinematics((a, &table_a), (b, &table_b), interpolated, out_dir)?;
-    let ligaments = compare_ligaments(a, b, out_dir)?;
-    let menisci = compare_menisci(a, b, out_dir)?;
+    let mut not_compared = Vec::new();
+    let ligaments = compare_ligaments(a, b, out_dir, &mut not_compared)?;
+    let menisci = compare_menisci(a, b, out_dir, &mut not_compared)?;
     Ok(Comparison {
         kinematics,
         b_turns: table_b.course.turn(),
         ligaments,
         menisci,
-        not_compared: lacking(a, b),
+        not_compared,
     })
 }
 
