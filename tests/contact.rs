@@ -337,43 +337,100 @@ fn a_warm_cache_gives_the_cold_answer_as_two_bodies_close_in() {
 
 /// A sphere whose underside has two lowest points 4.6 mm apart with a saddle 0.12 mm higher
 /// between them (r = 10 mm, raised by 0.8 exp(−x²/8) mm below its equator).
-fn two_bumps() -> ContactSurface {
+/// A sphere whose underside is raised along the y axis, leaving two bumps at ±x; with `tilt`
+/// the one at +x is the shallower.
+fn two_bumps_tilted(tilt: f64) -> ContactSurface {
     let mut mesh = icosphere(Point3::origin(), 10.0, 5);
     for p in &mut mesh.vertices {
         if p.z < 0.0 {
-            p.z += 0.8 * (-p.x * p.x / 8.0).exp();
+            p.z += 0.8 * (-p.x * p.x / 8.0).exp() + tilt * p.x;
         }
     }
     ContactSurface::new(mesh).unwrap()
 }
 
-/// Pressed onto a plane, the two bumps make two patches that join into one as the saddle
-/// sinks in; the force grows without a jump through the join (it would drop by half, the
-/// bumps being alike, if the joined patch counted only its deepest point at once),
-/// and once the join is 0.05 mm deep it is the one patch's k δ^e.
-#[test]
-fn two_patches_join_without_a_jump_in_the_force() {
-    let (bumps, plane) = (two_bumps(), slab(-5.0, 0.0));
-    let lowest = bumps
+fn two_bumps() -> ContactSurface {
+    two_bumps_tilted(0.0)
+}
+
+/// The contact of `surface` pressed `depth` (mm) past its lowest vertex into `plane`, the top
+/// of a slab at z = 0, with the protocol's cartilage stiffness.
+fn pressed_into(
+    plane: &ContactSurface,
+    surface: &ContactSurface,
+    depth: f64,
+    cache: &mut ContactCache,
+) -> Contact {
+    let lowest = surface
         .mesh
         .vertices
         .iter()
         .map(|p| p.z)
         .fold(f64::INFINITY, f64::min);
-    let params = ContactParams::protocol(250.0);
+    evaluate(
+        surface,
+        &at(0.0, 0.0, -lowest - depth),
+        plane,
+        &at(0.0, 0.0, 0.0),
+        &ContactParams::protocol(250.0),
+        cache,
+    )
+}
+
+/// Pressed onto a plane, two bumps of unequal depth make two patches that join into one: the
+/// force and its moment about the y axis change continuously through the join — pressing in
+/// steps a quarter as long makes the largest change between steps about a quarter as large,
+/// where a jump would stay. (Before each counted part of a patch took its own point, the
+/// joined patch's one depth²-weighted point carried the shallower bump's force across at once:
+/// the moment jumped by 0.8 N·mm, sixteen times its change per step.)
+#[test]
+fn two_unequal_patches_join_without_a_jump_in_force_or_moment() {
+    let (bumps, plane) = (two_bumps_tilted(0.01), slab(-5.0, 0.0));
+    // The largest change of force and moment between steps of `step` mm over 0.1–0.3 mm of
+    // pressing, and the number of patches at each step.
+    let largest_changes = |step: f64| {
+        let mut cache = ContactCache::default();
+        let (mut previous, mut largest, mut counts) = (None::<[f64; 2]>, [0.0f64; 2], vec![]);
+        let steps = (0.2 / step).round() as usize;
+        for k in 0..=steps {
+            let c = pressed_into(&plane, &bumps, 0.1 + k as f64 * step, &mut cache);
+            counts.push(c.patches.len());
+            let now = [c.force_on_a[2], c.moment_on_a[1]];
+            if let Some(before) = previous {
+                for i in 0..2 {
+                    largest[i] = largest[i].max((now[i] - before[i]).abs());
+                }
+            }
+            previous = Some(now);
+        }
+        (largest, counts)
+    };
+    let (coarse, counts) = largest_changes(2e-3);
+    assert!(counts.contains(&2) && counts.contains(&1), "{counts:?}");
+    let (fine, _) = largest_changes(5e-4);
+    for (i, name) in ["force (N)", "moment (N·mm)"].iter().enumerate() {
+        assert!(
+            fine[i] < coarse[i] / 2.5,
+            "{name}: largest change {} per 2 µm step, {} per 0.5 µm",
+            coarse[i],
+            fine[i]
+        );
+    }
+}
+
+/// Pressed onto a plane, the two bumps make two patches that join into one as the saddle
+/// sinks in; the force grows without a jump through the join (it would drop by half, the
+/// bumps being alike, if the joined patch counted only its deepest point at once),
+/// and once the join is 0.1 mm deep it is the one patch's k δ^e.
+#[test]
+fn two_patches_join_without_a_jump_in_the_force() {
+    let (bumps, plane) = (two_bumps(), slab(-5.0, 0.0));
     let mut cache = ContactCache::default();
     let (mut previous, mut largest_step, mut patch_counts) = (None, 0.0f64, vec![]);
     let mut steps = vec![];
     for step in 0..=150 {
         let depth = 0.02 + step as f64 * 2e-3;
-        let c = evaluate(
-            &bumps,
-            &at(0.0, 0.0, -lowest - depth),
-            &plane,
-            &at(0.0, 0.0, 0.0),
-            &params,
-            &mut cache,
-        );
+        let c = pressed_into(&plane, &bumps, depth, &mut cache);
         patch_counts.push(c.patches.len());
         let f = c.force_on_a[2];
         if let Some(p) = previous {
@@ -382,7 +439,7 @@ fn two_patches_join_without_a_jump_in_the_force() {
             largest_step = largest_step.max(change.abs());
         }
         previous = Some(f);
-        if depth > 0.12 + 0.05 + 0.01 {
+        if depth > 0.12 + 0.1 + 0.01 {
             assert_eq!(c.patches.len(), 1);
             let p = &c.patches[0];
             assert!(

@@ -2326,8 +2326,9 @@ fn with_the_condyle_spheres_axis(pipeline: &Pipeline, through_tea: &SimulationRu
     assert!(internal.abs() < 0.7 * tea_internal.abs() && varus.abs() < 0.5 * tea_varus.abs());
 }
 
-/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.038° and 0.014 mm
-/// at most (2026-12-15; 0.040° and 0.016 mm before stalled solves gave up early), where the snap of the medial meniscus at 119° had moved the path by
+/// The whole 0–130° sweep again in half the increment (0.25°): measured 0.082° and 0.032 mm
+/// at most (2026-12-22, the contact force continuous; 0.038° and 0.014 mm on 2026-12-15, 0.040°
+/// and 0.016 mm before stalled solves gave up early), where the snap of the medial meniscus at 119° had moved the path by
 /// 0.056 mm while joining contact patches made the force jump.
 fn halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
     pipeline: &Pipeline,
@@ -2606,9 +2607,9 @@ fn differences(
 
 /// The dynamic method (BDF, protocol damping, the tibia's mass) against the quasi-static
 /// run of the same calibrated demo model, over the whole range, with the bounds:
-/// kinematics within 0.5° and 0.2 mm, every structure within max(5 %, 1 N). Measured: 0.047°,
-/// 0.032 mm; the largest force difference 0.53 N under its bound (MM coronary, 5.56 vs
-/// 6.04 N at 3°). (Before the phantom's tibia could run on cartilage at the back of the
+/// kinematics within 0.5° and 0.2 mm, every structure within max(5 %, 1 N). Measured: 0.048°,
+/// 0.029 mm; the largest force difference 0.54 N under its bound (MM coronary, 5.56 vs
+/// 6.02 N at 3°). (Before the phantom's tibia could run on cartilage at the back of the
 /// condyles, its femur jammed on the tibial bone from about 100° and the two parted there.)
 #[test]
 fn the_dynamic_method_agrees_with_the_quasi_static_one() {

@@ -7,20 +7,21 @@
 //! in its body, so the direction turns smoothly with the poses. The direction to the nearest
 //! point of the other surface would jump wherever that point moves from one face to another —
 //! on a cartilage sheet's rim, from the top face to the side wall — and with it the moment.
-//! Penetrating vertices of both meshes are grouped into connected patches (mesh adjacency on
-//! each side; across the sides, a vertex and the penetrating corners of its nearest triangle of
-//! the other mesh), and each
-//! patch — one connected intersection, as ADAMS takes it — carries one force
+//! Penetrating vertices ("hits") of both meshes are grouped into connected intersections
+//! (mesh adjacency on each side; across the sides, hits whose points lie within two edges, see
+//! [`LINK_REACH_EDGES`]). Each one — one connected intersection, as ADAMS takes it —
+//! carries one force
 //!
 //! F = k δ^e + STEP(δ, 0, 0, d, c_max) · δ̇    (never negative; [`impact`] with x = −δ),
 //!
-//! δ the patch's largest vertex depth (mm), δ̇ its growth rate from the bodies' velocities
-//! (mm/s), along the patch normal n (the depth²-weighted mean of its vertices' normals) at the
-//! depth²-weighted mean point. Both choices are continuous in the poses: a vertex enters a patch
-//! with zero depth and zero weight, so the force does not jump as a body moves. So is the join
-//! of two patches: for the first 0.05 mm of depth of the vertices that join them, the shallower
-//! one's k δ^e is still counted, fading out (`Group::force_depth`). k (N/mm^e), e, c_max
-//! (N·s/mm) and d (mm) are the protocol's IMPACT parameters.
+//! δ its largest vertex depth (mm), δ̇ its growth rate from the bodies' velocities (mm/s),
+//! along the depth²-weighted mean of its hits' normals, at their depth²-weighted mean point.
+//! Where two intersections have just joined, the shallower one's force is still counted,
+//! fading out over the first 0.1 mm of depth of the link that joined them, at its own point
+//! and along its own normal ([`merge_tree`]). Every choice is continuous in the poses: a vertex
+//! enters with zero depth and zero weight, a link with zero weight, and two intersections join
+//! or split without a jump in force or moment. k (N/mm^e), e, c_max (N·s/mm) and d (mm) are
+//! the protocol's IMPACT parameters.
 //!
 //! Speed, none of it changing an answer: a sweep visits only the vertices inside the other
 //! mesh's bounding sphere (a kiddo k-d tree of each mesh's vertices), and of those projects only
@@ -45,6 +46,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::impact::impact;
+use super::merge_tree;
 use crate::mesh::adjacency::Adjacency;
 use crate::mesh::{measure, TriMesh};
 
@@ -90,6 +92,8 @@ pub struct ContactSurface {
     radius: f64,
     /// The vertices (body frame), for finding those near another surface without visiting all.
     vertex_tree: ImmutableKdTree<f64, 3>,
+    /// The mean length of its edges (mm): how near the hits of two meshes must lie to be linked.
+    edge_mm: f64,
 }
 
 impl ContactSurface {
@@ -113,7 +117,10 @@ impl ContactSurface {
             .fold(0.0, f64::max);
         let points: Vec<[f64; 3]> = mesh.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
         let vertex_tree = ImmutableKdTree::new_from_slice(&points).ok()?;
+        let edges = crate::mesh::adjacency::mean_edge_length(&mesh.vertices, &adjacency);
+        let edge_mm = edges.iter().sum::<f64>() / edges.len() as f64;
         Some(Self {
+            edge_mm,
             mesh,
             parry,
             adjacency,
@@ -314,9 +321,12 @@ impl BodyState {
     }
 }
 
-/// One contact patch. The force acts on A along +`normal_on_a`, on B opposite.
+/// One contact patch: a counted part of an intersection ([`merge_tree`]), the whole of it
+/// unless a shallow link has just joined it to another. The force acts on A along
+/// +`normal_on_a`, on B opposite.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Patch {
+    /// Its deepest vertex's depth (mm).
     pub depth_mm: f64,
     pub depth_rate_mm_per_s: f64,
     pub force_n: f64,
@@ -324,6 +334,7 @@ pub struct Patch {
     pub stiffness_n_per_mm: f64,
     pub point_mm: [f64; 3],
     pub normal_on_a: [f64; 3],
+    /// How many penetrating vertices it holds, wholly or in part.
     pub vertices: usize,
 }
 
@@ -506,7 +517,8 @@ struct Hit {
     on_a: bool,
     vertex: u32,
     depth: f64,
-    /// World frame.
+    /// Midway between the vertex and the other surface, world frame: the two sides of one
+    /// intersection meet on its mid-surface.
     point: Point3<f64>,
     /// Direction of the force on A, world frame.
     normal_on_a: Vector3<f64>,
@@ -514,8 +526,6 @@ struct Hit {
     /// point of the other surface there: ∂depth/∂(vertex position) = −`toward_surface`.
     into_point: Point3<f64>,
     toward_surface: Vector3<f64>,
-    /// The other surface's triangle nearest to the vertex.
-    triangle: u32,
 }
 
 /// One evaluation's penetrating vertices and patches, frozen: [`evaluate_linearised`] moves
@@ -526,7 +536,7 @@ struct Hit {
 #[derive(Debug, Clone, Default)]
 pub struct Linearisation {
     hits: Vec<Hit>,
-    groups: Vec<Group>,
+    intersections: Vec<merge_tree::Intersection>,
 }
 
 /// Evaluate the contact between `a` and `b`. Pass the same `cache` between calls for a pair.
@@ -571,9 +581,15 @@ pub fn evaluate_linearisable(
         search,
         false,
     ));
-    let groups = patches(a, b, &hits, &mut cache.slots);
-    let contact = forces(&hits, &groups, state_a, state_b, params);
-    (contact, Linearisation { hits, groups })
+    let intersections = intersections(a, b, &hits, &mut cache.slots);
+    let contact = forces(&hits, &intersections, state_a, state_b, params);
+    (
+        contact,
+        Linearisation {
+            hits,
+            intersections,
+        },
+    )
 }
 
 /// The contact at new states of the bodies with the penetrating set of `frozen` (see
@@ -609,11 +625,10 @@ pub fn evaluate_linearised(
                 h.on_a,
                 q,
                 h.toward_surface,
-                h.triangle,
             )
         })
         .collect();
-    forces(&hits, &frozen.groups, state_a, state_b, params)
+    forces(&hits, &frozen.intersections, state_a, state_b, params)
 }
 
 /// The candidates that may be inside now (indices): inside when last projected, or nearer the
@@ -632,34 +647,43 @@ fn near(candidates: &[Candidate], from: &ContactSurface, now: &Isometry3<f64>) -
         .collect()
 }
 
-/// Patch forces from the penetrating vertices grouped into `groups`.
+/// The forces of the counted parts of each intersection ([`merge_tree`]): part p pushes with
+/// k δ_p^e (δ_p^e = φ_p, its counted depth), along the δ²·m-weighted mean normal of its hits, at
+/// their δ²·m-weighted mean point.
 fn forces(
     hits: &[Hit],
-    groups: &[Group],
+    intersections: &[merge_tree::Intersection],
     state_a: &BodyState,
     state_b: &BodyState,
     params: &ContactParams,
 ) -> Contact {
     let origin_a = Point3::from(state_a.world_from_body.translation.vector);
+    let depths: Vec<f64> = hits.iter().map(|h| h.depth).collect();
     let mut total_force = Vector3::zeros();
     let mut total_moment = Vector3::zeros();
-    let patches: Vec<Patch> = groups
+    let patches: Vec<Patch> = intersections
         .iter()
-        .filter_map(|group| {
-            let members = &group.members;
-            let depth = members.iter().map(|&h| hits[h].depth).fold(0.0, f64::max);
-            let (mut wsum, mut n, mut x) = (0.0, Vector3::zeros(), Vector3::zeros());
-            for &h in members {
-                let w = hits[h].depth * hits[h].depth;
+        .flat_map(|intersection| &intersection.parts)
+        .filter_map(|part| {
+            let (mut wsum, mut n, mut x, mut held) = (0.0, Vector3::zeros(), Vector3::zeros(), 0);
+            for member in &part.members {
+                let hit = &hits[member.hit];
+                let w = hit.depth * hit.depth * member.membership(&depths);
+                if w > 0.0 {
+                    held += 1;
+                }
                 wsum += w;
-                n += w * hits[h].normal_on_a;
-                x += w * hits[h].point.coords;
+                n += w * hit.normal_on_a;
+                x += w * hit.point.coords;
             }
             let normal = n.try_normalize(0.0)?;
             let point = Point3::from(x / wsum);
             let rate = -(state_a.velocity_at(&point) - state_b.velocity_at(&point)).dot(&normal);
+            let counted = part
+                .counted_depth_power(&depths, params.exponent)
+                .powf(1.0 / params.exponent);
             let (force, dforce_dx, _) = impact(
-                -group.force_depth(hits, params.exponent),
+                -counted,
                 -rate,
                 0.0,
                 params.stiffness,
@@ -671,13 +695,13 @@ fn forces(
             total_force += f;
             total_moment += (point - origin_a).cross(&f);
             Some(Patch {
-                depth_mm: depth,
+                depth_mm: depths[part.peak],
                 depth_rate_mm_per_s: rate,
                 force_n: force,
                 stiffness_n_per_mm: -dforce_dx,
                 point_mm: point.coords.into(),
                 normal_on_a: normal.into(),
-                vertices: members.len(),
+                vertices: held,
             })
         })
         .collect();
@@ -698,7 +722,7 @@ fn forces(
 }
 
 /// A penetrating vertex `v` (at `p` in its body's frame) of `from`, `depth` deep; at
-/// `into_point` in the other body's frame, nearest to its `triangle`.
+/// `into_point` in the other body's frame.
 #[allow(clippy::too_many_arguments)]
 fn hit(
     from: &ContactSurface,
@@ -709,7 +733,6 @@ fn hit(
     on_a: bool,
     into_point: Point3<f64>,
     toward_surface: Vector3<f64>,
-    triangle: u32,
 ) -> Hit {
     // Out of the other body: back along this vertex's own inward normal.
     let out = -(state_from.world_from_body.rotation * from.normals[v as usize]);
@@ -721,7 +744,6 @@ fn hit(
         normal_on_a: if on_a { out } else { -out },
         into_point,
         toward_surface,
-        triangle,
     }
 }
 
@@ -750,17 +772,7 @@ fn side_hits(
                     depth,
                     toward_surface,
                 } => (
-                    Some(hit(
-                        from,
-                        state_from,
-                        v,
-                        p,
-                        depth,
-                        on_a,
-                        q,
-                        toward_surface,
-                        hint,
-                    )),
+                    Some(hit(from, state_from, v, p, depth, on_a, q, toward_surface)),
                     0.0,
                 ),
                 Depth::Outside { clearance } => (None, clearance),
@@ -781,105 +793,79 @@ fn side_hits(
         .collect()
 }
 
-/// One patch: its hits, and the peaks of the depth over them that its force counts.
-#[derive(Debug, Clone, Default)]
-struct Group {
-    members: Vec<usize>,
-    /// Each counted peak (a hit) and the links at which its part of the patch joined a deeper
-    /// part, shallowest last; the patch's own deepest hit has none.
-    peaks: Vec<(usize, Vec<Link>)>,
-}
+/// How far apart (in the meshes' longer mean edge) the points of two hits on opposite meshes
+/// may lie to be linked: the two sides of one intersection interleave on its mid-surface, a
+/// hit of one within about an edge of a hit of the other. With 2, the sweep got through every
+/// shipped lenhart2015 pipeline; with 1.5 the 0.8 mm map's stopped at 108.4° (the 0.4 mm one
+/// took 1295 evaluations against 1368 with 2, which has more links to sort); with 1 the 0.4 mm
+/// one took 1518.
+const LINK_REACH_EDGES: f64 = 2.0;
 
-/// Two hits joined: neighbours on one mesh (weight 1), or a hit and a corner of its nearest
-/// triangle of the other mesh, weighted by the barycentric coordinate of its nearest point
-/// there for that corner. Its depth is the weight times its shallower end's depth, so a link
-/// across the meshes appears and vanishes with zero depth as the nearest point slides from one
-/// triangle to the next.
-#[derive(Debug, Clone, Copy)]
-struct Link {
-    ends: [usize; 2],
-    weight: f64,
-}
-
-impl Link {
-    fn depth(&self, hits: &[Hit]) -> f64 {
-        self.weight * hits[self.ends[0]].depth.min(hits[self.ends[1]].depth)
+/// The links between every hit of A and the hits of B whose points lie within `reach` (mm),
+/// weighted (1 − (d / reach)²)² by their distance d. B's hits are sorted by the grid cell
+/// (`reach` wide) they lie in, z fastest, so that the cells of one column of the 3 × 3 × 3
+/// around an A hit are one run, found by a binary search.
+fn links_across(hits: &[Hit], reach: f64) -> Vec<merge_tree::Link> {
+    let on_b: Vec<usize> = (0..hits.len()).filter(|&o| !hits[o].on_a).collect();
+    let Some(lo) = on_b.iter().map(|&o| hits[o].point).reduce(|l, p| l.inf(&p)) else {
+        return vec![];
+    };
+    // Cells counted from one below the lowest, so that a neighbour's index is never negative
+    // for a B hit and an A hit left of every B hit finds nothing.
+    let cell = |p: &Point3<f64>| ((p - lo) / reach).map(|c| (c.floor() + 1.0).max(0.0) as u64);
+    const BITS: u32 = 21;
+    let key = |c: Vector3<u64>| (c.x << (2 * BITS)) | (c.y << BITS) | c.z;
+    let mut binned: Vec<(u64, usize)> = on_b
+        .iter()
+        .map(|&o| (key(cell(&hits[o].point)), o))
+        .collect();
+    binned.sort_unstable();
+    let mut across = vec![];
+    for (h, hit) in hits.iter().enumerate().filter(|(_, h)| h.on_a) {
+        let c = cell(&hit.point);
+        if c.iter().any(|&k| k >= (1 << BITS) - 1) {
+            continue;
+        }
+        for dx in 0..3 {
+            for dy in 0..3 {
+                if c.x + dx == 0 || c.y + dy == 0 {
+                    continue;
+                }
+                let column = Vector3::new(c.x + dx - 1, c.y + dy - 1, c.z.saturating_sub(1));
+                let first = binned.partition_point(|&(k, _)| k < key(column));
+                let last = key(Vector3::new(column.x, column.y, c.z + 1));
+                for &(_, o) in binned[first..].iter().take_while(|&&(k, _)| k <= last) {
+                    let rho2 = (hit.point - hits[o].point).norm_squared() / (reach * reach);
+                    if rho2 < 1.0 {
+                        across.push(merge_tree::Link {
+                            ends: [h, o],
+                            weight: (1.0 - rho2) * (1.0 - rho2),
+                        });
+                    }
+                }
+            }
+        }
     }
+    across
 }
 
-/// A link's depth (mm, [`Link::depth`]) beyond which the part it joins to a deeper part counts
-/// no more (see [`Group::force_depth`]).
-const MERGED_AT_MM: f64 = 0.05;
-
-/// How much of a part's force is still counted once the link that joined it to a deeper part
-/// is `bridge` (mm) deep: 1 when just joined, falling smoothly to 0 at [`MERGED_AT_MM`].
-fn still_counted(bridge: f64) -> f64 {
-    let x = (1.0 - bridge / MERGED_AT_MM).max(0.0);
-    x * x
-}
-
-impl Group {
-    /// The depth δ (mm) of the IMPACT force k δ^e of this patch: its deepest hit's, and, while
-    /// a part joined it through a shallow link, that part's share too —
-    /// δ^e = Σ over peaks δ_p^e · Π over its links w(link depth), w of [`still_counted`].
-    /// Two patches that meet through a vertex at zero depth thus carry at first the sum of their
-    /// forces, and one force by the time the link is 0.05 mm deep: the force does not jump as
-    /// patches join or split (a jump that left the solver no equilibrium to find), and a patch
-    /// whose parts are joined deeper than that carries the one force of ADAMS' IMPACT.
-    fn force_depth(&self, hits: &[Hit], exponent: f64) -> f64 {
-        let sum: f64 = self
-            .peaks
-            .iter()
-            .map(|(peak, links)| {
-                let share: f64 = links
-                    .iter()
-                    .map(|link| still_counted(link.depth(hits)))
-                    .product();
-                hits[*peak].depth.powf(exponent) * share
-            })
-            .sum();
-        sum.powf(1.0 / exponent)
-    }
-}
-
-/// The barycentric coordinates of `q` in the triangle `corners` (clamped to 0–1: `q` lies on
-/// it, up to rounding).
-fn barycentric(q: &Point3<f64>, corners: [Point3<f64>; 3]) -> [f64; 3] {
-    let (e1, e2, d) = (
-        corners[1] - corners[0],
-        corners[2] - corners[0],
-        q - corners[0],
-    );
-    let (d11, d12, d22) = (e1.dot(&e1), e1.dot(&e2), e2.dot(&e2));
-    let (d1, d2) = (d.dot(&e1), d.dot(&e2));
-    let det = d11 * d22 - d12 * d12;
-    if det <= 0.0 {
-        return [1.0 / 3.0; 3];
-    }
-    let v = ((d22 * d1 - d12 * d2) / det).clamp(0.0, 1.0);
-    let w = ((d11 * d2 - d12 * d1) / det).clamp(0.0, 1.0);
-    [(1.0 - v - w).max(0.0), v, w]
-}
-
-/// Group hits into patches: connected on each mesh, and across the meshes where a hit's
-/// nearest triangle of the other surface has a penetrating corner ([`Link`]). The two sides of
-/// one intersection meet along its rim, where the hits of one side lie on the triangles of the
-/// other whose corners are its hits; two separate intersections stay separate however near.
-/// (A rule joining groups whose extents come within their depth counted the two sides of one
-/// meniscus–cartilage intersection twice while the coarser wedge mesh kept them apart, and
-/// halved the force when they met: 11.7 → 5.9 N in one step on lenhart2015.)
-///
-/// The parts of a patch are joined as in a merge tree: the hits taken deepest first, each
-/// joining its deeper neighbours on its mesh, and each link across the meshes at its depth;
-/// of two parts the one with the shallower peak joins the other, and the links through which
-/// each peak joined are recorded for [`Group::force_depth`]. Deterministic order (by first
-/// hit).
-fn patches(
+/// The connected intersections of the `hits` ([`merge_tree::intersections`]): hits are linked
+/// to their neighbours on their own mesh and to the hits of the other mesh whose points lie
+/// within reach r = [`LINK_REACH_EDGES`] × the longer mean edge, weighted (1 − (d / r)²)² by
+/// their distance d. A hit's point is midway between its vertex and the other surface, so the
+/// two sides of one intersection meet on its mid-surface; a link appears at zero weight as two
+/// hits come within reach. (Links to the corners of a hit's nearest triangle of the other mesh
+/// jumped where that nearest point jumped from one face to another, deep inside a thin
+/// wedge: 0.018 → 0.092 mm for one link on lenhart2015, the meniscus force 8.8 → 6.2 N in 3 nm
+/// of motion. A rule joining groups whose extents came within their depth counted the two sides
+/// of one meniscus–cartilage intersection twice while the coarser wedge mesh kept them apart,
+/// and halved the force when they met: 11.7 → 5.9 N in one step.)
+fn intersections(
     a: &ContactSurface,
     b: &ContactSurface,
     hits: &[Hit],
     slots: &mut [Vec<u32>; 2],
-) -> Vec<Group> {
+) -> Vec<merge_tree::Intersection> {
     // Per vertex of each mesh, its hit (`NO_HIT` if none): set here and cleared before
     // returning, so that a lookup costs no hashing and the scratch no allocation.
     const NO_HIT: u32 = u32::MAX;
@@ -893,12 +879,11 @@ fn patches(
     // Each hit's neighbours on its mesh, flat: those of hit h at starts[h]..starts[h + 1].
     let mut starts: Vec<usize> = Vec::with_capacity(hits.len() + 1);
     let mut neighbours: Vec<usize> = Vec::with_capacity(hits.len() * 6);
-    let mut across: Vec<(f64, Link)> = vec![];
-    for (h, hit) in hits.iter().enumerate() {
-        let (surface, own, other_surface, other) = if hit.on_a {
-            (a, &slots[0], b, &slots[1])
+    for hit in hits {
+        let (surface, own) = if hit.on_a {
+            (a, &slots[0])
         } else {
-            (b, &slots[1], a, &slots[0])
+            (b, &slots[1])
         };
         starts.push(neighbours.len());
         neighbours.extend(
@@ -910,136 +895,15 @@ fn patches(
                 .filter(|&o| o != NO_HIT)
                 .map(|o| o as usize),
         );
-        if let Some(corners) = other_surface.mesh.triangles.get(hit.triangle as usize) {
-            let nearest = hit.into_point + hit.toward_surface * hit.depth;
-            let weights = barycentric(
-                &nearest,
-                corners.map(|c| other_surface.mesh.vertices[c as usize]),
-            );
-            for (c, weight) in corners.iter().zip(weights) {
-                let o = other[*c as usize];
-                if o != NO_HIT {
-                    let link = Link {
-                        ends: [h, o as usize],
-                        weight,
-                    };
-                    across.push((link.depth(hits), link));
-                }
-            }
-        }
     }
     starts.push(neighbours.len());
     for hit in hits {
         slots[side(hit.on_a)][hit.vertex as usize] = NO_HIT;
     }
-    let mut order: Vec<usize> = (0..hits.len()).collect();
-    // Both orders are total (ties broken by index, or between identical links), so an
-    // unstable sort gives the one result.
-    order.sort_unstable_by(|&x, &y| hits[y].depth.total_cmp(&hits[x].depth).then(x.cmp(&y)));
-    across.sort_unstable_by(|x, y| {
-        y.0.total_cmp(&x.0)
-            .then(x.1.ends.cmp(&y.1.ends))
-            .then(x.1.weight.total_cmp(&y.1.weight))
-    });
-    // The deeper of two peaks; of equal ones the earlier hit.
-    let deeper = |x: usize, y: usize| {
-        if hits[x].depth > hits[y].depth || (hits[x].depth == hits[y].depth && x < y) {
-            x
-        } else {
-            y
-        }
-    };
-    let mut parent: Vec<usize> = (0..hits.len()).collect();
-    fn find(parent: &mut [usize], mut x: usize) -> usize {
-        while parent[x] != x {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        x
-    }
-    // Per root (a part's deepest hit): the peaks counted with their links.
-    let mut counted: Vec<Vec<(usize, Vec<Link>)>> = vec![vec![]; hits.len()];
-    // The part rooted at `younger` joins the one at `elder` through `link`.
-    let join = |counted: &mut Vec<Vec<(usize, Vec<Link>)>>,
-                parent: &mut Vec<usize>,
-                elder: usize,
-                younger: usize,
-                link: Link| {
-        let mut joining = std::mem::take(&mut counted[younger]);
-        if still_counted(link.depth(hits)) > 0.0 {
-            for (_, chain) in &mut joining {
-                chain.push(link);
-            }
-            counted[elder].extend(joining);
-        }
-        parent[younger] = elder;
-    };
-    // Two parts join through a link across the meshes, if they are two.
-    let join_across =
-        |counted: &mut Vec<Vec<(usize, Vec<Link>)>>, parent: &mut Vec<usize>, link: Link| {
-            let (r0, r1) = (find(parent, link.ends[0]), find(parent, link.ends[1]));
-            if r0 != r1 {
-                let elder = deeper(r0, r1);
-                let younger = if elder == r0 { r1 } else { r0 };
-                join(counted, parent, elder, younger, link);
-            }
-        };
-    let mut active = vec![false; hits.len()];
-    let mut touched: Vec<(usize, usize)> = vec![];
-    let mut next_across = 0;
-    for &v in &order {
-        // The links across the meshes deeper than v first (both their ends are active).
-        while next_across < across.len() && across[next_across].0 > hits[v].depth {
-            join_across(&mut counted, &mut parent, across[next_across].1);
-            next_across += 1;
-        }
-        active[v] = true;
-        // The parts v touches on its mesh, each with the neighbour through which it does.
-        touched.clear();
-        for &u in &neighbours[starts[v]..starts[v + 1]] {
-            if active[u] && u != v {
-                let r = find(&mut parent, u);
-                if !touched.iter().any(|&(t, _)| t == r) {
-                    touched.push((r, u));
-                }
-            }
-        }
-        let Some(elder) = touched.iter().map(|&(r, _)| r).reduce(deeper) else {
-            // A peak: a new part.
-            counted[v].push((v, vec![]));
-            continue;
-        };
-        parent[v] = elder;
-        // v is a saddle of every other part it touches: they join the deepest.
-        for &(r, u) in &touched {
-            if r != elder {
-                let link = Link {
-                    ends: [u, v],
-                    weight: 1.0,
-                };
-                join(&mut counted, &mut parent, elder, r, link);
-            }
-        }
-    }
-    for &(_, link) in &across[next_across..] {
-        join_across(&mut counted, &mut parent, link);
-    }
-    let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> =
-        std::collections::BTreeMap::new();
-    for h in 0..hits.len() {
-        let root = find(&mut parent, h);
-        by_root.entry(root).or_default().push(h);
-    }
-    by_root
-        .into_values()
-        .map(|members| {
-            let root = find(&mut parent, members[0]);
-            Group {
-                peaks: std::mem::take(&mut counted[root]),
-                members,
-            }
-        })
-        .collect()
+    let reach = LINK_REACH_EDGES * a.edge_mm.max(b.edge_mm);
+    let across = links_across(hits, reach);
+    let depths: Vec<f64> = hits.iter().map(|h| h.depth).collect();
+    merge_tree::intersections(&depths, &starts, &neighbours, across)
 }
 
 #[cfg(test)]

@@ -5,5 +5,6 @@ pub mod akima;
 pub mod contact;
 pub mod impact;
 pub mod ligament;
+pub mod merge_tree;
 pub mod step;
 pub mod wedge_joint;

@@ -412,23 +412,18 @@ fn checks_summary(checks: &[sanity::Check]) -> String {
 }
 
 /// What to try when a sweep stops, for its error message, from the full Newton step there
-/// (`newton_step_mm`). Short ([`flexion::KINK_STEP_MM`]), the solve sits at a kink of the
-/// contact force with an equilibrium that near, and a larger noise floor accepts the point:
-/// on lenhart2015 with `[mesh] presmooth_sigma_voxels = 0.6`, which stopped at 116.5° with a
-/// step of 0.0003 mm (and at 117.0° dynamically), a factor of 20 carried the sweep to 130° with
-/// four rows marked noise-limited, its path within 0.11° RMS (internal rotation) and 0.04 mm of
-/// the pipeline's. Through the condyle spheres with the wedges' damping at 3 N·s/mm the sweep
-/// stops at 119.9° with a step of 0.0008 mm; there a factor of 20 moved the stop only to
-/// 119.95°, and a damping of 6 (or the dynamic method) carried it past. So the method's own
-/// suggestion follows in either case: a quasi-static sweep's, more damping of the wedges or
-/// integrating the motion; an integration's, a smaller smallest step (on lenhart2015 with the
-/// PCL resected, which stops at 4.4° quasi-statically and at 5.8° with 6 halvings, 10 carried
-/// it to 130°).
+/// (`newton_step_mm`). Short ([`flexion::SHORT_STEP_MM`]), an equilibrium lies that near, and a
+/// larger noise floor accepts the point (marked noise-limited). The method's own suggestion
+/// follows in either case: a quasi-static sweep's, more damping of the wedges or integrating
+/// the motion (on lenhart2015 through the condyle spheres, a damping of 6 N·s/mm carries the
+/// sweep past the stop at 119.9° with 3); an integration's, a smaller smallest step (on
+/// lenhart2015 with the PCL resected, which stopped at 4.4° quasi-statically and at 5.8° with 6
+/// halvings, 10 carried it to 130°).
 fn stop_hint(
     options: &crate::simulate::options::SimulateOptions,
     newton_step_mm: Option<f64>,
 ) -> String {
-    let noise_floor = if flexion::at_a_kink(newton_step_mm) {
+    let noise_floor = if flexion::is_short(newton_step_mm) {
         format!(
             ". A larger noise floor ([simulate.statics] noise_floor_factor, {} now) accepts \
              such a point, marked noise_limited in convergence.csv",
@@ -518,7 +513,7 @@ mod tests {
         assert!(hint.contains("max_halvings, 6 now"), "{hint}");
         assert!(hint.ends_with("without rebuilding it"), "{hint}");
         assert!(!hint.contains("noise_floor_factor"), "{hint}");
-        // Stopped at a kink, with an equilibrium 0.0003 mm away: the noise floor first.
+        // Stopped with an equilibrium 0.0003 mm away: the noise floor first.
         let hint = stop_hint(&options, Some(0.0003));
         assert!(
             hint.starts_with(

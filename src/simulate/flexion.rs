@@ -63,27 +63,27 @@ pub struct FlexionError {
     pub newton_step_mm: Option<f64>,
 }
 
-/// A stop whose full Newton step is shorter than this (mm) is read as a kink of the contact
-/// force, not as a snap-through. Every lenhart2015 stop measured had one under 0.002 mm (the
-/// step of the equation the increment solves, its wedges' damping included): 0.0003 mm with
-/// `[mesh] presmooth_sigma_voxels = 0.6` (0.0001 mm dynamically), 0.0008 mm through the
-/// condyle spheres with the wedges' damping at 3 N·s/mm, 0.0013 mm on surfaces extracted on a
-/// 0.6 mm grid. The bound lies well above those and well below the 0.5 mm a step is capped at.
-pub const KINK_STEP_MM: f64 = 0.05;
+/// A stop whose full Newton step is shorter than this (mm) is read as a steep change of the
+/// contact force near an equilibrium, not as a snap-through. On lenhart2015 through the condyle
+/// spheres with the wedges' damping at 3 N·s/mm the sweep stops at 119.9° with a step of
+/// 0.013 mm (the step of the equation the increment solves, its wedges' damping included).
+/// Before the contact force was continuous, stops with steps of 0.0003–0.0013 mm sat on its
+/// jumps (`mechanics::merge_tree`). The bound lies well below the 0.5 mm a step is capped at.
+pub const SHORT_STEP_MM: f64 = 0.05;
 
-/// Whether a stop with this full Newton step (`newton_step_mm`) sits at a kink.
-pub fn at_a_kink(newton_step_mm: Option<f64>) -> bool {
-    newton_step_mm.is_some_and(|d| d < KINK_STEP_MM)
+/// Whether the full Newton step of a stop (`newton_step_mm`) is short: an equilibrium near.
+pub fn is_short(newton_step_mm: Option<f64>) -> bool {
+    newton_step_mm.is_some_and(|d| d < SHORT_STEP_MM)
 }
 
 /// The Newton step of a stop, for its message: how far the equilibrium is, and what a short
 /// step means.
 fn newton_step(newton_step_mm: Option<f64>) -> String {
     match newton_step_mm {
-        Some(d) if at_a_kink(newton_step_mm) => format!(
+        Some(d) if is_short(newton_step_mm) => format!(
             "; the full Newton step from there is {d:.4} mm (rotations at 10 mm): an \
-             equilibrium lies that near, but the residual does not fall along the step — a \
-             kink of the vertex-based contact force"
+             equilibrium lies that near, but the residual does not fall along the step — the \
+             contact force changes steeply there"
         ),
         Some(d) => format!("; the full Newton step from there is {d:.3} mm (rotations at 10 mm)"),
         None => String::new(),
@@ -468,15 +468,15 @@ mod tests {
             }
             .to_string()
         };
-        let at_a_kink = stop(Some(0.0126));
+        let short = stop(Some(0.0126));
         assert!(
-            at_a_kink.ends_with(
+            short.ends_with(
                 "largest forces: medial_tibiofemoral 214.1 N; the full Newton step from there \
                  is 0.0126 mm (rotations at 10 mm): an equilibrium lies that near, but the \
-                 residual does not fall along the step — a kink of the vertex-based contact \
-                 force"
+                 residual does not fall along the step — the contact force changes steeply \
+                 there"
             ),
-            "{at_a_kink}"
+            "{short}"
         );
         let far = stop(Some(0.8));
         assert!(

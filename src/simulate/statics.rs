@@ -42,7 +42,7 @@ pub struct StaticsOptions {
     pub max_iterations: usize,
     /// When no step reduces the residual, a solution within this many tolerances is accepted
     /// and marked noise-limited: the vertex-based contact is piecewise smooth (a vertex crossing
-    /// a surface; two patches joining, which fade into one over 0.05 mm), so its force has a
+    /// a surface; two patches joining, which fade into one over 0.1 mm), so its force has a
     /// granularity of a few hundredths of a newton. Default 10.
     pub noise_floor_factor: f64,
     /// A point is also accepted (and marked noise-limited) when the full Newton step from it is
@@ -127,8 +127,8 @@ pub struct NotConverged {
     pub dominant: Vec<String>,
     /// How far the full Newton step from where the solve stopped would go (mm; its largest
     /// entry, rotations × 10 mm); `None` where its matrix is singular. Short, an equilibrium
-    /// lies that near but the residual does not fall along the step: a kink of the
-    /// vertex-based contact force. Long, none lies near.
+    /// lies that near but the residual does not fall along the step: the contact force changes
+    /// steeply there. Long, none lies near.
     pub newton_step_mm: Option<f64>,
 }
 
