@@ -278,6 +278,13 @@ impl Pipeline {
                 "[mesh] presmooth_sigma_voxels is {sigma}, expected 0 to 3 voxels"
             ));
         }
+        let grid = self.mesh.grid_mm;
+        expect(
+            grid == 0.0 || (0.1..=5.0).contains(&grid),
+            "[mesh] grid_mm",
+            grid,
+            "0 (the mask's voxel grid) or 0.1 to 5 mm",
+        )?;
         if self.specimen.name.is_empty()
             || self
                 .specimen

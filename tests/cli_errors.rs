@@ -227,6 +227,10 @@ fn out_of_range_keys_are_named_with_what_was_expected() {
             "[frames.femur]\nproximal_section_inset_mm = -1.0",
             "[frames.femur] proximal_section_inset_mm is -1, expected 0 to 20 mm",
         ),
+        (
+            "[mesh]\ngrid_mm = 0.05",
+            "[mesh] grid_mm is 0.05, expected 0 (the mask's voxel grid) or 0.1 to 5 mm",
+        ),
         ("[cut]\nsnap_mm = -1.0", "[cut] snap_mm is -1"),
         ("[cut]\nsliver_fraction = 2.0", "[cut] sliver_fraction is 2"),
         (

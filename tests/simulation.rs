@@ -2017,27 +2017,15 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     let Some(_) = common::shared_data() else {
         return;
     };
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml");
-    let pipeline = Pipeline::load(&path).unwrap();
-    let out = common::temp_dir("simulation-lenhart");
-    let ui = Ui {
-        quiet: true,
-        verbose: false,
-    };
-    let started = std::time::Instant::now();
-    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
-    let model_s = started.elapsed().as_secs_f64();
-    let started = std::time::Instant::now();
-    let sim = kneeprep::pipeline::simulate::run(
-        &pipeline,
-        &stage.model,
-        &stage.geometry,
-        &out,
-        false,
-        &ui,
-    )
-    .unwrap();
-    let simulation_s = started.elapsed().as_secs_f64();
+    let Built {
+        path,
+        pipeline,
+        out,
+        stage,
+        sim,
+        model_s,
+        simulation_s,
+    } = build_and_simulate("lenhart2015.toml", "simulation-lenhart");
     assert!(sim.calibration.converged);
     // No meniscal pair is left over the limit; a tibiofemoral one may be, bearing the
     // compression (the lateral one carries 10.18 N), and the assessment says so.
@@ -2633,4 +2621,106 @@ fn halving_the_dynamic_error_tolerance_changes_the_kinematics_by_less_than_01_de
     let (deg, mm, _) = differences(system, &full, &half, 0.0..=30.0);
     eprintln!("dynamic error tolerance 1e-3 vs 5e-4, 0–30°: {deg:.4}°, {mm:.4} mm");
     assert!(deg < 0.1 && mm < 0.05);
+}
+
+/// A pipeline of `pipelines/` run in a temporary directory: its model built, then simulated,
+/// and the seconds each took.
+struct Built {
+    path: PathBuf,
+    pipeline: Pipeline,
+    out: PathBuf,
+    stage: ModelStage,
+    sim: SimulationRun,
+    model_s: f64,
+    simulation_s: f64,
+}
+
+fn build_and_simulate(file: &str, dir: &str) -> Built {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("pipelines")
+        .join(file);
+    let pipeline = Pipeline::load(&path).unwrap();
+    let out = common::temp_dir(dir);
+    let ui = Ui {
+        quiet: true,
+        verbose: false,
+    };
+    let started = std::time::Instant::now();
+    let stage = kneeprep::pipeline::model::run(&pipeline, &path, &out, &ui).unwrap();
+    let model_s = started.elapsed().as_secs_f64();
+    let started = std::time::Instant::now();
+    let sim = kneeprep::pipeline::simulate::run(
+        &pipeline,
+        &stage.model,
+        &stage.geometry,
+        &out,
+        false,
+        &ui,
+    )
+    .unwrap();
+    Built {
+        simulation_s: started.elapsed().as_secs_f64(),
+        model_s,
+        sim,
+        stage,
+        out,
+        pipeline,
+        path,
+    }
+}
+
+/// The rows of a kinematics CSV by femur rotation (its last column, whole degrees).
+fn kinematics_by_angle(path: &std::path::Path) -> std::collections::BTreeMap<String, Vec<f64>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|line| {
+            let fields: Vec<&str> = line.split(',').collect();
+            let (angle, values) = fields.split_last().unwrap();
+            (
+                angle.to_string(),
+                values.iter().map(|v| v.parse().unwrap()).collect(),
+            )
+        })
+        .collect()
+}
+
+/// `pipelines/lenhart2015_grid0p6.toml`: the 0.4 mm map's surfaces extracted on a 0.6 mm grid
+/// give fewer contact vertices, and the sweep reaches 130° in fewer evaluations (1025 measured
+/// against the native surfaces' 1368; passive flexion 10.8 s against 32.7 s) along a path
+/// within 0.5° and 0.7 mm of theirs (measured 0.37° and 0.55 mm, in medial translation near
+/// 120°). Needs ../shared.
+#[test]
+fn lenhart2015_on_a_0p6_mm_grid_follows_the_native_path_in_fewer_evaluations() {
+    let Some(_) = common::shared_data() else {
+        return;
+    };
+    let Built {
+        pipeline, out, sim, ..
+    } = build_and_simulate("lenhart2015_grid0p6.toml", "simulation-lenhart-grid");
+    assert_eq!(pipeline.mesh.grid_mm, 0.6);
+    assert!(sim.calibration.converged);
+    assert_eq!(sim.rows.len(), 131);
+    let evaluations: usize = sim.rows.iter().map(|r| r.evaluations).sum();
+    assert!(evaluations < 1200, "{evaluations} evaluations");
+    let native = kinematics_by_angle(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures/golden/lenhart2015/kinematics.csv"),
+    );
+    let grid = kinematics_by_angle(&out.join("kinematics.csv"));
+    let (mut deg, mut mm) = (0.0f64, 0.0f64);
+    for (angle, g) in &grid {
+        let n = &native[angle];
+        for c in 1..6 {
+            let d = (g[c] - n[c]).abs();
+            if c < 3 {
+                deg = deg.max(d);
+            } else {
+                mm = mm.max(d);
+            }
+        }
+    }
+    eprintln!("lenhart2015 on a 0.6 mm grid: {evaluations} evaluations, path within {deg:.3}° and {mm:.3} mm of the native surfaces'");
+    assert!(deg < 0.5 && mm < 0.7, "{deg:.3}°, {mm:.3} mm");
 }

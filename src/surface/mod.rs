@@ -14,6 +14,7 @@
 pub mod distance_transform;
 pub mod gaussian;
 pub mod marching_cubes;
+pub mod resample;
 pub mod wrap;
 
 use nalgebra::{Matrix4, Point3};
@@ -100,6 +101,11 @@ pub struct SurfaceOptions {
     pub presmooth_sigma_voxels: f64,
     /// Tissues that may consist of several pieces. Default `["tibial_cartilage"]`.
     pub multi_component_tissues: Vec<Tissue>,
+    /// The spacing (mm) of the grid the isosurface is extracted on, the same along every axis:
+    /// the blurred mask is resampled onto it (trilinear), and `presmooth_sigma_voxels` counts
+    /// its steps. Coarser, it gives fewer, larger triangles of the same regular shapes (the
+    /// contact's cost grows with their number). Default 0: the mask's own voxel grid.
+    pub grid_mm: f64,
 }
 
 impl Default for SurfaceOptions {
@@ -108,6 +114,7 @@ impl Default for SurfaceOptions {
             stl: crate::io::stl::StlFormat::Ascii,
             presmooth_sigma_voxels: 0.5,
             multi_component_tissues: vec![Tissue::TibialCartilage],
+            grid_mm: 0.0,
         }
     }
 }
@@ -221,12 +228,20 @@ fn extract_one(
         return Err(SurfaceError::EmptyAfterWrap { tissue, voxels });
     }
 
-    // Padding: room for the closing ball, the blur kernel and one empty layer.
+    // The extraction grid's step in mask voxels, per axis (1 on the mask's own grid).
+    let step: [f64; 3] = std::array::from_fn(|a| {
+        if options.grid_mm > 0.0 {
+            options.grid_mm / spacing[a]
+        } else {
+            1.0
+        }
+    });
     let sigma = options.presmooth_sigma_voxels;
+    // Padding: room for the closing ball, the blur kernel and one empty layer of either grid.
     let pad: [i64; 3] = std::array::from_fn(|a| {
         ((wrap_options.gap_closing_mm / 2.0) / spacing[a]).ceil() as i64
-            + (3.0 * sigma).ceil() as i64
-            + 2
+            + (3.0 * sigma * step[a]).ceil() as i64
+            + 2 * step[a].ceil() as i64
     });
     let origin: [i64; 3] = std::array::from_fn(|a| lo[a] as i64 - pad[a]);
     let bdims: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a] + 1 + 2 * pad[a] as usize);
@@ -282,14 +297,27 @@ fn extract_one(
     drop((mask, others));
 
     let mut field: Vec<f32> = wrapped.iter().map(|&m| f32::from(u8::from(m))).collect();
-    gaussian::blur(&mut field, bdims, [sigma; 3]);
-    let mut mesh = marching_cubes::marching_cubes(
-        &marching_cubes::Field {
-            dims: bdims,
-            values: &field,
-        },
-        0.5,
-    );
+    gaussian::blur(&mut field, bdims, step.map(|s| sigma * s));
+    let mut mesh = if options.grid_mm > 0.0 {
+        let (dims, values) = resample::trilinear(&field, bdims, step);
+        let mut mesh = marching_cubes::marching_cubes(
+            &marching_cubes::Field {
+                dims,
+                values: &values,
+            },
+            0.5,
+        );
+        mesh.map_vertices(|p| Point3::new(p.x * step[0], p.y * step[1], p.z * step[2]));
+        mesh
+    } else {
+        marching_cubes::marching_cubes(
+            &marching_cubes::Field {
+                dims: bdims,
+                values: &field,
+            },
+            0.5,
+        )
+    };
     let offset = nalgebra::Vector3::new(origin[0] as f64, origin[1] as f64, origin[2] as f64);
     mesh.map_vertices(|p| seg.scanner_from_voxel.transform_point(&(p + offset)));
     if mesh.triangles.is_empty() {
