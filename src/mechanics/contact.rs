@@ -8,8 +8,8 @@
 //! point of the other surface would jump wherever that point moves from one face to another —
 //! on a cartilage sheet's rim, from the top face to the side wall — and with it the moment.
 //! Penetrating vertices ("hits") of both meshes are grouped into connected intersections
-//! (mesh adjacency on each side; across the sides, hits whose points lie within two edges, see
-//! [`LINK_REACH_EDGES`]). Each one — one connected intersection, as ADAMS takes it —
+//! (mesh adjacency on each side; across the sides, hits whose points lie within two mean
+//! edges, `LINK_REACH_EDGES`). Each one — one connected intersection, as ADAMS takes it —
 //! carries one force
 //!
 //! F = k δ^e + STEP(δ, 0, 0, d, c_max) · δ̇    (never negative; [`impact`] with x = −δ),

@@ -41,6 +41,9 @@ impl Link {
 }
 
 /// The depth of a link (mm) from which a part it joins to a deeper one is no longer counted.
+/// With 0.05 (and links within two edges) lenhart2015's sweep on surfaces extracted on a
+/// 0.6 mm grid stopped at 109.1°; with 0.1 it reaches 130°, and the native surfaces' path
+/// lies within 0.13° and 0.1 mm of the one with 0.05.
 pub const MERGED_AT_MM: f64 = 0.1;
 
 /// w(λ): how much of a part is still counted once the link that ended it is `level` (mm) deep.
