@@ -221,9 +221,9 @@ impl Forest<'_> {
     }
 }
 
-/// The connected intersections of hits at `depths` (mm): `neighbours[starts[h]..starts[h + 1]]` are the hits
-/// next to hit h on its own mesh (joined at the shallower one's depth), `across` the links
-/// between the two meshes. Deterministic: ties in depth are broken by index.
+/// The connected intersections of hits at `depths` (mm): `neighbours[starts[h]..starts[h + 1]]`
+/// are the hits next to hit h on its own mesh (joined at the shallower one's depth), `across`
+/// the links between the two meshes. Deterministic: ties in depth are broken by index.
 pub fn intersections(
     depths: &[f64],
     starts: &[usize],
