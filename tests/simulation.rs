@@ -2670,18 +2670,13 @@ fn build_and_simulate(file: &str, dir: &str) -> Built {
 }
 
 /// The rows of a kinematics CSV by femur rotation (its last column, whole degrees).
-fn kinematics_by_angle(path: &std::path::Path) -> std::collections::BTreeMap<String, Vec<f64>> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|line| {
-            let fields: Vec<&str> = line.split(',').collect();
-            let (angle, values) = fields.split_last().unwrap();
-            (
-                angle.to_string(),
-                values.iter().map(|v| v.parse().unwrap()).collect(),
-            )
+fn kinematics_by_angle(path: &std::path::Path) -> std::collections::BTreeMap<i64, Vec<f64>> {
+    csv(path)
+        .1
+        .into_iter()
+        .map(|mut row| {
+            let angle = row.pop().unwrap();
+            (angle.round() as i64, row)
         })
         .collect()
 }
