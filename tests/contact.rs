@@ -382,7 +382,7 @@ fn pressed_into(
 /// steps a quarter as long makes the largest change between steps about a quarter as large,
 /// where a jump would stay. (Before each counted part of a patch took its own point, the
 /// joined patch's one depth²-weighted point carried the shallower bump's force across at once:
-/// the moment jumped by 0.8 N·mm, sixteen times its change per step.)
+/// the moment's largest change was 0.90 N·mm per 2 µm step and 0.91 N·mm per 0.5 µm.)
 #[test]
 fn two_unequal_patches_join_without_a_jump_in_force_or_moment() {
     let (bumps, plane) = (two_bumps_tilted(0.01), slab(-5.0, 0.0));

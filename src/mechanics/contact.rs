@@ -856,8 +856,8 @@ fn links_across(hits: &[Hit], reach: f64) -> Vec<merge_tree::Link> {
 /// two sides of one intersection meet on its mid-surface; a link appears at zero weight as two
 /// hits come within reach. (Links to the corners of a hit's nearest triangle of the other mesh
 /// jumped where that nearest point jumped from one face to another, deep inside a thin
-/// wedge: 0.018 → 0.092 mm for one link on lenhart2015, the meniscus force 8.8 → 6.2 N in 3 nm
-/// of motion. A rule joining groups whose extents came within their depth counted the two sides
+/// wedge: 0.018 → 0.092 mm for one link on lenhart2015, a meniscus wedge's force 7.6 → 6.4 N
+/// within 3 nm of motion. A rule joining groups whose extents came within their depth counted the two sides
 /// of one meniscus–cartilage intersection twice while the coarser wedge mesh kept them apart,
 /// and halved the force when they met: 11.7 → 5.9 N in one step.)
 fn intersections(

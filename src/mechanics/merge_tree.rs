@@ -97,10 +97,9 @@ impl Part {
     }
 }
 
-/// One connected intersection: every hit in it and its counted parts, the deepest first.
+/// One connected intersection: its counted parts, the deepest first.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Intersection {
-    pub hits: Vec<usize>,
     pub parts: Vec<Part>,
 }
 
@@ -310,9 +309,7 @@ pub fn intersections(
                     .total_cmp(&depths[x.peak])
                     .then(x.peak.cmp(&y.peak))
             });
-            let mut hits = growing.hits;
-            hits.sort_unstable();
-            intersections.push(Intersection { hits, parts });
+            intersections.push(Intersection { parts });
         }
     }
     intersections

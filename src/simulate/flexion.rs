@@ -67,8 +67,8 @@ pub struct FlexionError {
 /// contact force near an equilibrium, not as a snap-through. On lenhart2015 through the condyle
 /// spheres with the wedges' damping at 3 N·s/mm the sweep stops at 119.9° with a step of
 /// 0.013 mm (the step of the equation the increment solves, its wedges' damping included).
-/// Before the contact force was continuous, stops with steps of 0.0003–0.0013 mm sat on its
-/// jumps (`mechanics::merge_tree`). The bound lies well below the 0.5 mm a step is capped at.
+/// Before the contact force was continuous, stops had steps of 0.0003–0.0013 mm; the one
+/// probed (0.0003 mm) sat on a jump of the force (`mechanics::merge_tree`). The bound lies well below the 0.5 mm a step is capped at.
 pub const SHORT_STEP_MM: f64 = 0.05;
 
 /// Whether the full Newton step of a stop (`newton_step_mm`) is short: an equilibrium near.

@@ -298,28 +298,25 @@ fn extract_one(
 
     let mut field: Vec<f32> = wrapped.iter().map(|&m| f32::from(u8::from(m))).collect();
     gaussian::blur(&mut field, bdims, step.map(|s| sigma * s));
-    let mut mesh = if options.grid_mm > 0.0 {
-        let (dims, values) = resample::trilinear(&field, bdims, step);
-        let mut mesh = marching_cubes::marching_cubes(
-            &marching_cubes::Field {
-                dims,
-                values: &values,
-            },
-            0.5,
-        );
-        mesh.map_vertices(|p| Point3::new(p.x * step[0], p.y * step[1], p.z * step[2]));
-        mesh
+    let (dims, values) = if options.grid_mm > 0.0 {
+        resample::trilinear(&field, bdims, step)
     } else {
-        marching_cubes::marching_cubes(
-            &marching_cubes::Field {
-                dims: bdims,
-                values: &field,
-            },
-            0.5,
-        )
+        (bdims, field)
     };
+    let mut mesh = marching_cubes::marching_cubes(
+        &marching_cubes::Field {
+            dims,
+            values: &values,
+        },
+        0.5,
+    );
     let offset = nalgebra::Vector3::new(origin[0] as f64, origin[1] as f64, origin[2] as f64);
-    mesh.map_vertices(|p| seg.scanner_from_voxel.transform_point(&(p + offset)));
+    // On the mask's own grid every step is 1, and the scaling leaves a vertex as it is.
+    mesh.map_vertices(|p| {
+        let on_mask_grid = Point3::new(p.x * step[0], p.y * step[1], p.z * step[2]);
+        seg.scanner_from_voxel
+            .transform_point(&(on_mask_grid + offset))
+    });
     if mesh.triangles.is_empty() {
         // A speck thinner than the blur: nowhere does the blurred mask reach the half level.
         return Err(SurfaceError::NoSurface {
