@@ -34,8 +34,12 @@
 //! earlier sweep found far out of reach (looking 3 mm beyond the reach to know how far); and
 //! each projection starts from the triangle that answered for that vertex last time, whose
 //! distance bounds the hierarchy search (a point inside has every enclosing box at distance
-//! zero, so without a bound the search wanders). Tested: warm and cold caches agree bit for bit
-//! along a path and as two bodies close in; hinted and unhinted projections agree.
+//! zero, so without a bound the search wanders). A candidate's projection is answered without
+//! the hierarchy while its [`Neighbourhood`] — the other surface's triangles within its distance
+//! plus 0.25 mm of where it was — certifies the nearest point ([`super::local_projection`]); on
+//! lenhart2015 that answered 87 % of them. Tested: warm and cold caches agree bit for bit along
+//! a path and as two bodies close in; hinted and unhinted projections agree; a certified answer
+//! is the hierarchy's.
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -46,6 +50,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::impact::impact;
+use super::local_projection::Neighbourhood;
 use super::merge_tree;
 use crate::mesh::adjacency::Adjacency;
 use crate::mesh::{measure, TriMesh};
@@ -146,12 +151,10 @@ impl ContactSurface {
     /// than it. The hint becomes the answer's triangle.
     fn project(&self, p: &Point3<f64>, max_dist: f64, hint: &mut u32) -> Option<PointProjection> {
         let q = Vector::new(p.x, p.y, p.z);
-        let bound = if (*hint as usize) < self.mesh.triangles.len() {
-            let to_hint = self.parry.triangle(*hint).distance_to_local_point(q, false);
+        let bound = match self.hinted_distance(p, *hint) {
             // Relative slack: the triangle's own projection may round differently in the search.
-            max_dist.min(to_hint * (1.0 + 1e-9) + 1e-9)
-        } else {
-            max_dist
+            Some(to_hint) => max_dist.min(to_hint * (1.0 + 1e-9) + 1e-9),
+            None => max_dist,
         };
         let projection = self
             .parry
@@ -162,18 +165,49 @@ impl ContactSurface {
 
     /// Where a point is, searched to `search` (`hint`: see [`Self::project`]): inside, with its
     /// depth (the distance to the nearest surface point) and the unit direction to that point;
-    /// or outside, by at least a clearance.
-    fn penetration(&self, p: &Point3<f64>, search: f64, hint: &mut u32) -> Depth {
+    /// or outside, by at least a clearance. `near` is the point's [`Neighbourhood`] on this
+    /// surface; where it no longer certifies the answer, a new one is gathered and returned.
+    fn penetration(
+        &self,
+        p: &Point3<f64>,
+        search: f64,
+        hint: &mut u32,
+        near: &Neighbourhood,
+    ) -> (Depth, Option<Neighbourhood>) {
         let outside_box = self.distance_to_bounds(p);
         if outside_box > search {
-            return Depth::Outside {
-                clearance: outside_box,
-            };
+            let clearance = outside_box;
+            return (Depth::Outside { clearance }, None);
         }
-        let Some(proj) = self.project(p, search, hint) else {
-            return Depth::Outside { clearance: search };
+        let mut gathered = None;
+        let nearest = near.nearest(&self.parry, p).or_else(|| {
+            let radius = self.hinted_distance(p, *hint)? + GATHER_MARGIN_MM;
+            if radius > GATHER_MAX_MM {
+                return None;
+            }
+            gathered
+                .insert(Neighbourhood::gather(&self.parry, p, radius))
+                .nearest(&self.parry, p)
+        });
+        let proj = match nearest {
+            Some(n) => {
+                *hint = n.triangle;
+                n.projection
+            }
+            None => match self.project(p, search, hint) {
+                Some(proj) => proj,
+                None => return (Depth::Outside { clearance: search }, gathered),
+            },
         };
+        (Self::depth(p, &proj, search), gathered)
+    }
+
+    /// [`Self::penetration`]'s answer from the projection of `p` onto the surface.
+    fn depth(p: &Point3<f64>, proj: &PointProjection, search: f64) -> Depth {
         let to_surface = proj.point - Vector::new(p.x, p.y, p.z);
+        if to_surface.length() > search {
+            return Depth::Outside { clearance: search };
+        }
         let distance = to_surface.length();
         if !proj.is_inside || distance == 0.0 {
             return Depth::Outside {
@@ -185,6 +219,15 @@ impl ContactSurface {
             depth: distance,
             toward_surface: Vector3::new(u.x, u.y, u.z),
         }
+    }
+
+    /// The distance (mm) from `p` to triangle `hint`, `None` if it is no triangle.
+    fn hinted_distance(&self, p: &Point3<f64>, hint: u32) -> Option<f64> {
+        ((hint as usize) < self.mesh.triangles.len()).then(|| {
+            self.parry
+                .triangle(hint)
+                .distance_to_local_point(Vector::new(p.x, p.y, p.z), false)
+        })
     }
 
     /// The distance (mm) from `p` to the mesh's bounding box, 0 inside it: a lower bound on its
@@ -375,6 +418,10 @@ pub struct ContactCache {
     b_from_a: Option<Isometry3<f64>>,
     candidates_a: Vec<Candidate>,
     candidates_b: Vec<Candidate>,
+    /// Per candidate of A (of B), the other surface's triangles near it (see
+    /// [`ContactSurface::penetration`]), carried from sweep to sweep while it stays a candidate.
+    near_a: Vec<Neighbourhood>,
+    near_b: Vec<Neighbourhood>,
     /// Per vertex of A (of B), the other surface's triangle nearest to it when it was last
     /// projected, `u32::MAX` if never: a search hint only (see [`ContactSurface::project`]).
     hints_a: Vec<u32>,
@@ -396,6 +443,13 @@ struct Candidate {
     clearance: f64,
     at: Point3<f64>,
 }
+
+/// How much wider than its distance to the other surface a vertex's [`Neighbourhood`] is
+/// gathered (mm): the motion it certifies.
+const GATHER_MARGIN_MM: f64 = 0.25;
+
+/// The widest neighbourhood gathered (mm); a vertex farther out is projected by the hierarchy.
+const GATHER_MAX_MM: f64 = 1.0;
 
 /// Relative motion (mm) that a candidate sweep covers: vertices outside the other surface by
 /// up to this much, or inside it up to the search depth plus this much, are candidates. Since
@@ -444,22 +498,37 @@ impl ContactCache {
         search: f64,
     ) {
         let a_from_b = b_from_a.inverse();
-        self.candidates_a = reachable(a, b, b_from_a, search, &mut self.hints_a, &mut self.far_a);
-        self.candidates_b = reachable(b, a, &a_from_b, search, &mut self.hints_b, &mut self.far_b);
+        (self.candidates_a, self.near_a) = reachable(
+            a,
+            b,
+            b_from_a,
+            search,
+            (&mut self.hints_a, &mut self.far_a),
+            (&self.candidates_a, &self.near_a),
+        );
+        (self.candidates_b, self.near_b) = reachable(
+            b,
+            a,
+            &a_from_b,
+            search,
+            (&mut self.hints_b, &mut self.far_b),
+            (&self.candidates_b, &self.near_b),
+        );
         self.b_from_a = Some(*b_from_a);
     }
 }
 
 /// The vertices of `from` that are candidates against `into` (see
-/// [`ContactSurface::within_reach`]).
+/// [`ContactSurface::within_reach`]) and their neighbourhoods on `into`, each kept from
+/// `previous` (the last sweep's candidates, in vertex order, and theirs).
 fn reachable(
     from: &ContactSurface,
     into: &ContactSurface,
     into_from_from: &Isometry3<f64>,
     search: f64,
-    hints: &mut Vec<u32>,
-    far: &mut Vec<Far>,
-) -> Vec<Candidate> {
+    (hints, far): (&mut Vec<u32>, &mut Vec<Far>),
+    previous: (&[Candidate], &[Neighbourhood]),
+) -> (Vec<Candidate>, Vec<Neighbourhood>) {
     hints.resize(from.mesh.vertices.len(), u32::MAX);
     far.resize(from.mesh.vertices.len(), Far::default());
     // A point within reach is inside `into` or within the margin of it, so within `into`'s
@@ -490,6 +559,7 @@ fn reachable(
             (clearance, hint, p)
         })
         .collect();
+    let mut previous = previous.0.iter().zip(previous.1).peekable();
     near.iter()
         .zip(found)
         .filter_map(|(&v, (clearance, hint, at))| {
@@ -497,11 +567,19 @@ fn reachable(
             match clearance {
                 Ok(clearance) => {
                     far[v as usize] = Far::default();
-                    Some(Candidate {
-                        vertex: v,
-                        clearance,
-                        at,
-                    })
+                    while previous.next_if(|(c, _)| c.vertex < v).is_some() {}
+                    let neighbourhood = previous
+                        .next_if(|(c, _)| c.vertex == v)
+                        .map(|(_, n)| *n)
+                        .unwrap_or_default();
+                    Some((
+                        Candidate {
+                            vertex: v,
+                            clearance,
+                            at,
+                        },
+                        neighbourhood,
+                    ))
                 }
                 Err(known) => {
                     far[v as usize] = known;
@@ -509,7 +587,7 @@ fn reachable(
                 }
             }
         })
-        .collect()
+        .unzip()
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -568,7 +646,7 @@ pub fn evaluate_linearisable(
     let mut hits = side_hits(
         (a, state_a),
         (b, state_b),
-        &mut cache.candidates_a,
+        (&mut cache.candidates_a, &mut cache.near_a),
         &mut cache.hints_a,
         search,
         true,
@@ -576,7 +654,7 @@ pub fn evaluate_linearisable(
     hits.extend(side_hits(
         (b, state_b),
         (a, state_a),
-        &mut cache.candidates_b,
+        (&mut cache.candidates_b, &mut cache.near_b),
         &mut cache.hints_b,
         search,
         false,
@@ -753,21 +831,23 @@ fn hit(
 fn side_hits(
     (from, state_from): (&ContactSurface, &BodyState),
     (into, state_into): (&ContactSurface, &BodyState),
-    candidates: &mut [Candidate],
+    (candidates, neighbourhoods): (&mut [Candidate], &mut [Neighbourhood]),
     hints: &mut [u32],
     search: f64,
     on_a: bool,
 ) -> Vec<Hit> {
     let into_from_from = state_into.world_from_body.inverse() * state_from.world_from_body;
     let which = near(candidates, from, &into_from_from);
-    let found: Vec<(Option<Hit>, u32, f64, Point3<f64>)> = which
+    type Found = (Option<Hit>, u32, f64, Point3<f64>, Option<Neighbourhood>);
+    let found: Vec<Found> = which
         .par_iter()
         .map(|&i| {
             let v = candidates[i].vertex;
             let p = from.mesh.vertices[v as usize];
             let q = into_from_from * p;
             let mut hint = hints[v as usize];
-            let (hit, clearance) = match into.penetration(&q, search, &mut hint) {
+            let (depth, gathered) = into.penetration(&q, search, &mut hint, &neighbourhoods[i]);
+            let (hit, clearance) = match depth {
                 Depth::Inside {
                     depth,
                     toward_surface,
@@ -777,17 +857,20 @@ fn side_hits(
                 ),
                 Depth::Outside { clearance } => (None, clearance),
             };
-            (hit, hint, clearance, q)
+            (hit, hint, clearance, q, gathered)
         })
         .collect();
     which
         .iter()
         .zip(found)
-        .filter_map(|(&i, (hit, hint, clearance, at))| {
+        .filter_map(|(&i, (hit, hint, clearance, at, gathered))| {
             let c = &mut candidates[i];
             hints[c.vertex as usize] = hint;
             c.clearance = clearance;
             c.at = at;
+            if let Some(gathered) = gathered {
+                neighbourhoods[i] = gathered;
+            }
             hit
         })
         .collect()

@@ -5,6 +5,7 @@ pub mod akima;
 pub mod contact;
 pub mod impact;
 pub mod ligament;
+pub mod local_projection;
 pub mod merge_tree;
 pub mod step;
 pub mod wedge_joint;
