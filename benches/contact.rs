@@ -5,6 +5,12 @@
 //! Baseline in the same run: each evaluation with a cold cache (a full candidate sweep), as a
 //! solver's first call pays it; then the warm case, a solver's next step (femur 1 µm further).
 //!
+//! Then the projection of the medial meniscus's vertices inside the femoral cartilage at that
+//! pose (up to 1.7 mm deep), 20 µm on from where they were last projected (a Newton step's
+//! motion), on the femoral cartilage: baseline parry's hierarchy search bounded by the last answer's distance,
+//! as the contact's fallback does; against it the neighbourhood gathered at the last position
+//! (`mechanics::local_projection`), which must certify every one of them, and the gathering.
+//!
 //! `cargo bench --bench contact`
 
 use std::path::Path;
@@ -14,9 +20,13 @@ use kneeprep::config::Pipeline;
 use kneeprep::mechanics::contact::{
     evaluate, BodyState, ContactCache, ContactParams, ContactSurface,
 };
+use kneeprep::mechanics::local_projection::Neighbourhood;
 use kneeprep::progress::Ui;
 use kneeprep::tissue::Tissue;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::math::Vector;
+use parry3d_f64::query::PointQuery;
+use parry3d_f64::shape::{TriMesh as ParryMesh, TriMeshFlags};
 
 fn bench(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -116,7 +126,91 @@ fn bench(c: &mut Criterion) {
         })
     });
     group.finish();
+    projections(c, &mm, &fc);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+fn projections(c: &mut Criterion, meniscus: &ContactSurface, femoral: &ContactSurface) {
+    let to_parry = |v: &Point3<f64>| Vector::new(v.x, v.y, v.z);
+    let femoral = ParryMesh::with_flags(
+        femoral.mesh.vertices.iter().map(to_parry).collect(),
+        femoral.mesh.triangles.clone(),
+        TriMeshFlags::ORIENTED,
+    )
+    .unwrap();
+    // The meniscus in the femur's frame at the loaded pose, and its motion since the last
+    // projection.
+    let loaded = Vector3::new(0.0, 0.0, 2.3);
+    let step = Vector3::new(0.012, -0.008, -0.014);
+    let inside: Vec<(Point3<f64>, Point3<f64>)> = meniscus
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| (v + loaded - step, v + loaded))
+        .filter(|(_, now)| femoral.project_local_point(to_parry(now), false).is_inside)
+        .collect();
+    let last: Vec<(u32, f64)> = inside
+        .iter()
+        .map(|(then, _)| {
+            let projection = femoral.project_local_point(to_parry(then), false);
+            let depth = (projection.point - to_parry(then)).length();
+            (projection.subshape, depth)
+        })
+        .collect();
+    let neighbourhoods: Vec<Neighbourhood> = inside
+        .iter()
+        .zip(&last)
+        .map(|((then, _), (_, depth))| Neighbourhood::gather(&femoral, then, depth + 0.25))
+        .collect();
+    let certified = inside
+        .iter()
+        .zip(&neighbourhoods)
+        .filter(|((_, now), n)| n.nearest(&femoral, now).is_some())
+        .count();
+    eprintln!(
+        "{} medial meniscus vertices inside the femoral cartilage, {certified} certified",
+        inside.len()
+    );
+    let mut group = c.benchmark_group("projection_lenhart2015");
+    group.bench_function(
+        "baseline: hierarchy search bounded by the last answer",
+        |bench| {
+            bench.iter(|| {
+                inside
+                    .iter()
+                    .zip(&last)
+                    .filter(|((_, now), (hint, _))| {
+                        let q = to_parry(now);
+                        let bound =
+                            femoral.triangle(*hint).distance_to_local_point(q, false) + 1e-9;
+                        femoral
+                            .project_local_point_with_max_dist(q, false, bound)
+                            .is_some_and(|p| p.is_inside)
+                    })
+                    .count()
+            })
+        },
+    );
+    group.bench_function("certified by the neighbourhood", |bench| {
+        bench.iter(|| {
+            inside
+                .iter()
+                .zip(&neighbourhoods)
+                .filter(|((_, now), n)| {
+                    n.nearest(&femoral, now)
+                        .is_some_and(|n| n.projection.is_inside)
+                })
+                .count()
+        })
+    });
+    group.bench_function("gathering the neighbourhoods", |bench| {
+        bench.iter(|| {
+            for ((then, _), (_, depth)) in inside.iter().zip(&last) {
+                std::hint::black_box(Neighbourhood::gather(&femoral, then, depth + 0.25));
+            }
+        })
+    });
+    group.finish();
 }
 
 criterion_group!(benches, bench);

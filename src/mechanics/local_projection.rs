@@ -19,7 +19,6 @@
 //! sharing the vertex a point projects to tie with the same point and pseudo-normal.
 
 use nalgebra::Point3;
-use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::{PointProjection, PointQuery, PointQueryWithLocation};
 use parry3d_f64::shape::{TriMesh as ParryMesh, TrianglePointLocation};
@@ -69,11 +68,9 @@ impl Neighbourhood {
     /// Every triangle of `mesh` within `radius` (mm) of `at`, or the 24 nearest of them.
     pub fn gather(mesh: &ParryMesh, at: &Point3<f64>, radius: f64) -> Self {
         let q = Vector::new(at.x, at.y, at.z);
-        let half = Vector::splat(radius);
-        let aabb = Aabb::new(q - half, q + half);
         let mut found: Vec<(f64, u32)> = mesh
             .bvh()
-            .intersect_aabb(&aabb)
+            .leaves(|node| node.aabb().distance_to_local_point(q, true) <= radius)
             .filter_map(|t| {
                 let d = mesh.triangle(t).distance_to_local_point(q, false);
                 (d <= radius).then_some((d, t))
