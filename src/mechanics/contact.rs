@@ -205,10 +205,11 @@ impl ContactSurface {
     /// [`Self::penetration`]'s answer from the projection of `p` onto the surface.
     fn depth(p: &Point3<f64>, proj: &PointProjection, search: f64) -> Depth {
         let to_surface = proj.point - Vector::new(p.x, p.y, p.z);
-        if to_surface.length() > search {
+        let distance = to_surface.length();
+        if distance > search {
+            // Beyond the search, where the hierarchy's bounded search would have found nothing.
             return Depth::Outside { clearance: search };
         }
-        let distance = to_surface.length();
         if !proj.is_inside || distance == 0.0 {
             return Depth::Outside {
                 clearance: distance,
