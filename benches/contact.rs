@@ -7,9 +7,10 @@
 //!
 //! Then the projection of the medial meniscus's vertices inside the femoral cartilage at that
 //! pose (up to 1.7 mm deep), 20 µm on from where they were last projected (a Newton step's
-//! motion), on the femoral cartilage: baseline parry's hierarchy search bounded by the last answer's distance,
-//! as the contact's fallback does; against it the neighbourhood gathered at the last position
-//! (`mechanics::local_projection`), which must certify every one of them, and the gathering.
+//! motion), on the femoral cartilage: baseline parry's hierarchy search bounded by the last
+//! answer's distance, as the contact's fallback does; against it the neighbourhoods gathered at
+//! the last positions (`mechanics::local_projection`; how many certify is printed), and the
+//! gathering.
 //!
 //! `cargo bench --bench contact`
 
@@ -21,12 +22,12 @@ use kneeprep::mechanics::contact::{
     evaluate, BodyState, ContactCache, ContactParams, ContactSurface,
 };
 use kneeprep::mechanics::local_projection::Neighbourhood;
+use kneeprep::mesh::distance::oriented_hierarchy;
 use kneeprep::progress::Ui;
 use kneeprep::tissue::Tissue;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::PointQuery;
-use parry3d_f64::shape::{TriMesh as ParryMesh, TriMeshFlags};
 
 fn bench(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -132,12 +133,7 @@ fn bench(c: &mut Criterion) {
 
 fn projections(c: &mut Criterion, meniscus: &ContactSurface, femoral: &ContactSurface) {
     let to_parry = |v: &Point3<f64>| Vector::new(v.x, v.y, v.z);
-    let femoral = ParryMesh::with_flags(
-        femoral.mesh.vertices.iter().map(to_parry).collect(),
-        femoral.mesh.triangles.clone(),
-        TriMeshFlags::ORIENTED,
-    )
-    .unwrap();
+    let femoral = oriented_hierarchy(&femoral.mesh).unwrap();
     // The meniscus in the femur's frame at the loaded pose, and its motion since the last
     // projection.
     let loaded = Vector3::new(0.0, 0.0, 2.3);

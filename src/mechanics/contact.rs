@@ -45,7 +45,7 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::{PointProjection, PointQuery};
-use parry3d_f64::shape::{TriMesh as ParryMesh, TriMeshFlags};
+use parry3d_f64::shape::TriMesh as ParryMesh;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -104,13 +104,7 @@ pub struct ContactSurface {
 impl ContactSurface {
     /// `None` for a mesh without triangles.
     pub fn new(mesh: TriMesh) -> Option<Self> {
-        let vertices = mesh
-            .vertices
-            .iter()
-            .map(|p| Vector::new(p.x, p.y, p.z))
-            .collect();
-        let parry =
-            ParryMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).ok()?;
+        let parry = crate::mesh::distance::oriented_hierarchy(&mesh)?;
         let [lo, hi] = measure::bounds(&mesh)?;
         let adjacency = Adjacency::new(&mesh);
         let normals = crate::mesh::adjacency::vertex_normals(&mesh);

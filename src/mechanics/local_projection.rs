@@ -159,22 +159,17 @@ impl Neighbourhood {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::distance::oriented_hierarchy;
     use crate::mesh::shapes;
-    use parry3d_f64::shape::TriMeshFlags;
 
     fn sphere_mesh() -> ParryMesh {
-        let mesh = shapes::icosphere(Point3::origin(), 10.0, 4);
-        let vertices = mesh
-            .vertices
-            .iter()
-            .map(|p| Vector::new(p.x, p.y, p.z))
-            .collect();
-        ParryMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).unwrap()
+        oriented_hierarchy(&shapes::icosphere(Point3::origin(), 10.0, 4)).unwrap()
     }
 
     /// Points near a sphere of 10 mm (edges about 0.6 mm), each queried from a set gathered where
-    /// it was 0–0.4 mm before, 0.25 mm wider than its distance: a certified answer is parry's full search's nearest point and
-    /// side, and a set gathered at the point itself always certifies.
+    /// it was 0–0.4 mm before, 0.25 mm wider than its distance: a certified answer is parry's
+    /// full search's nearest point and side, and a set gathered at the point itself always
+    /// certifies.
     #[test]
     fn a_certified_answer_is_the_hierarchy_search_s() {
         let mesh = sphere_mesh();

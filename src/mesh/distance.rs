@@ -10,6 +10,17 @@ use rayon::prelude::*;
 
 use super::TriMesh;
 
+/// parry's hierarchy over `mesh` with the `ORIENTED` flag (angle-weighted pseudo-normals), so that
+/// its projections tell inside from outside; `None` when the mesh has no triangles.
+pub fn oriented_hierarchy(mesh: &TriMesh) -> Option<ParryMesh> {
+    let vertices = mesh
+        .vertices
+        .iter()
+        .map(|p| Vector::new(p.x, p.y, p.z))
+        .collect();
+    ParryMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED).ok()
+}
+
 /// A mesh prepared for distance queries.
 pub struct DistanceField {
     mesh: ParryMesh,
@@ -19,14 +30,7 @@ impl DistanceField {
     /// Build the hierarchy over `mesh` (a closed, outward mesh for inside tests).
     /// `None` when the mesh has no triangles.
     pub fn new(mesh: &TriMesh) -> Option<Self> {
-        let vertices = mesh
-            .vertices
-            .iter()
-            .map(|p| Vector::new(p.x, p.y, p.z))
-            .collect();
-        ParryMesh::with_flags(vertices, mesh.triangles.clone(), TriMeshFlags::ORIENTED)
-            .ok()
-            .map(|mesh| Self { mesh })
+        oriented_hierarchy(mesh).map(|mesh| Self { mesh })
     }
 
     /// The field over a hierarchy already built by [`DistanceField::new`]'s rules (the
