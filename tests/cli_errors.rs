@@ -400,6 +400,124 @@ fn points_off_their_bones_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Landmarks that make a valid frame the wrong way round stop coords with what the label map
+/// says instead: medial and lateral swapped (FemCS Y points medially, the knee would flex
+/// backwards), both on one epicondyle (Y in no particular direction), the knee declared of
+/// the other side (Z's posterior is anterior), or the two menisci's labels swapped.
+#[test]
+fn landmarks_or_a_side_the_anatomy_contradicts_are_refused() {
+    let dir = common::temp_dir("cli-anatomy");
+    let specimen = phantom_specimen(&dir);
+    let landmarks = specimen.join("landmarks.csv");
+    let pipeline = specimen.join("pipeline.toml");
+    let good_landmarks = std::fs::read_to_string(&landmarks).unwrap();
+    let good_pipeline = std::fs::read_to_string(&pipeline).unwrap();
+    let coordinates = |name: &str| {
+        let line = good_landmarks
+            .lines()
+            .find(|l| l.starts_with(&format!("{name},")))
+            .unwrap();
+        line.split_once(',').unwrap().1.to_string()
+    };
+    // The file with `name`'s coordinates replaced by `from`'s.
+    let moved = |pairs: &[(&str, &str)]| -> String {
+        good_landmarks
+            .lines()
+            .map(|line| {
+                let name = line.split(',').next().unwrap();
+                match pairs.iter().find(|(n, _)| *n == name) {
+                    Some((_, from)) => format!("{name},{}\n", coordinates(from)),
+                    None => format!("{line}\n"),
+                }
+            })
+            .collect()
+    };
+    let out = dir.join("out");
+    let coords = || {
+        common::kneeprep(&[
+            "coords",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+    };
+    let (code, _, stderr) = coords();
+    assert_eq!(code, 0, "{stderr}");
+    let frames: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("frames.json")).unwrap()).unwrap();
+    let anatomy = &frames["anatomy"];
+    let offsets = anatomy["lateral_offsets"].as_object().unwrap();
+    assert_eq!(offsets.len(), 3, "{offsets:?}");
+    for offset in offsets
+        .values()
+        .chain([&anatomy["patella_anterior_of_tea_midpoint_mm"]])
+    {
+        assert!(offset.as_f64().unwrap() > 20.0, "{anatomy}");
+    }
+    let cases: [(String, String, &[&str]); 4] = [
+        (
+            moved(&[
+                ("medial_sulcus", "lateral_epicondyle"),
+                ("lateral_epicondyle", "medial_sulcus"),
+            ]),
+            good_pipeline.clone(),
+            &[
+                "landmarks.csv",
+                "points medially",
+                "lateral_meniscus lies",
+                "mm medial of medial_meniscus",
+                "fibula lies",
+                "landmarks swapped?",
+            ],
+        ),
+        (
+            moved(&[("lateral_epicondyle", "medial_epicondyle")]),
+            good_pipeline.clone(),
+            &[
+                "landmarks.csv",
+                "mm apart, where the femur is",
+                "at least half",
+            ],
+        ),
+        (
+            good_landmarks.clone(),
+            good_pipeline.replace("side = \"right\"", "side = \"left\""),
+            &[
+                "pipeline.toml",
+                "[specimen] side = \"left\"",
+                "posterior of the TEA midpoint",
+                "is this a right knee?",
+            ],
+        ),
+        (
+            good_landmarks.clone(),
+            good_pipeline
+                .replace("medial_meniscus = 10", "medial_meniscus = 9")
+                .replace("lateral_meniscus = 9", "lateral_meniscus = 10"),
+            &[
+                "pipeline.toml",
+                "fibula lies",
+                "mm lateral of tibia as expected",
+                "are medial_meniscus and lateral_meniscus swapped in [input]?",
+            ],
+        ),
+    ];
+    for (landmarks_text, pipeline_text, needles) in cases {
+        std::fs::write(&landmarks, &landmarks_text).unwrap();
+        std::fs::write(&pipeline, &pipeline_text).unwrap();
+        let _ = std::fs::remove_dir_all(&out);
+        let (code, _, stderr) = coords();
+        assert_eq!(code, 2, "{stderr}");
+        for needle in needles {
+            assert!(stderr.contains(needle), "{stderr:?} lacks {needle:?}");
+        }
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!out.join("frames.json").exists());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Every file under `dir` whose name marks an unfinished atomic write.
 fn temp_files(dir: &Path) -> Vec<PathBuf> {
     let mut found = vec![];

@@ -1,6 +1,7 @@
 //! Stage 3 — bone coordinate systems (`kneeprep coords`) and the Grood–Suntay joint
 //! coordinates.
 
+pub mod anatomy;
 pub mod condyle_axis;
 pub mod femur;
 pub mod grood_suntay;

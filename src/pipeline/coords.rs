@@ -5,8 +5,10 @@
 //! Writes, besides the mesh stage's outputs:
 //! - `frames.json`: origins and unit axes in scanner mm, `femur_from_scanner` and
 //!   `tibia_from_scanner` (row-major 4×4: the protocol's SCN2FemCS and SCN2TibCS), the side,
-//!   the diagnostics (femoral sections, every tibial slice's ellipse), the knee's Grood–Suntay
-//!   coordinates as imaged (`imaged_pose`) and `warnings` (a pose no knee is imaged in);
+//!   the diagnostics (femoral sections, every tibial slice's ellipse), how the label map agrees
+//!   with FemCS's lateral and anterior (`anatomy`; a disagreement stops the run), the knee's
+//!   Grood–Suntay coordinates as imaged (`imaged_pose`) and `warnings` (a pose no knee is
+//!   imaged in);
 //! - `femcs/<tissue>.stl`: every smoothed mesh in FemCS; `femcs/landmarks.csv` and
 //!   `femcs/insertions.csv` likewise;
 //! - `femcs/{medial,lateral}_femoral_cartilage.stl` (and tibial, for a one-label tibial
@@ -28,6 +30,7 @@ use serde::Serialize;
 use crate::config::Pipeline;
 use crate::cut;
 use crate::error::{output, Error};
+use crate::frames::anatomy;
 use crate::frames::condyle_axis::{self, CondyleSpheres};
 use crate::frames::femur::{femur_frame, FemurDiagnostics, FemurFrameError, FlexionAxis};
 use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
@@ -90,6 +93,9 @@ struct FramesJson<'a> {
     condyle_spheres: Option<CondyleSpheres>,
     tibia_diagnostics: &'a TibiaDiagnostics,
     landmarks: LandmarksJson<'a>,
+    /// How the segmented anatomy agrees with FemCS's medial, lateral and anterior
+    /// ([`anatomy`]).
+    anatomy: anatomy::Agreement,
     /// The Grood–Suntay coordinates of the knee as imaged ([`imaged_pose`]).
     imaged_pose: ImagedPose,
     warnings: Vec<String>,
@@ -110,6 +116,125 @@ struct LandmarksJson<'a> {
 
 fn input_error(path: PathBuf, message: String) -> Error {
     Error::Config(crate::config::ConfigError { path, message })
+}
+
+/// "lateral_meniscus lies 45.0 mm medial of medial_meniscus, …": each pair's offset, `way`
+/// "medial" (the offset's sign turned) or "lateral".
+fn lying(pairs: &[anatomy::LateralOffset], way: &str) -> String {
+    let sign = if way == "medial" { -1.0 } else { 1.0 };
+    let each: Vec<String> = pairs
+        .iter()
+        .map(|o| {
+            format!(
+                "{} lies {:.1} mm {way} of {}",
+                o.lateral.name(),
+                sign * o.offset_mm,
+                o.medial.name()
+            )
+        })
+        .collect();
+    each.join(", ")
+}
+
+/// [`anatomy::check`] of the frame through the landmarks, its disagreement turned into an error
+/// naming what to look at: the landmarks file for given landmarks, `[specimen] side` for the
+/// side.
+fn check_anatomy(
+    pipeline: &Pipeline,
+    pipeline_path: &Path,
+    femur_mesh: &crate::mesh::TriMesh,
+    tea_frame: &Frame,
+    (medial, lateral): (Point3<f64>, Point3<f64>),
+    sources: &BTreeMap<String, &'static str>,
+    centroids: &BTreeMap<Tissue, Point3<f64>>,
+) -> Result<anatomy::Agreement, Error> {
+    let side = pipeline.specimen.side;
+    let disagreement =
+        match anatomy::check(femur_mesh, tea_frame, (medial, lateral), side, centroids) {
+            Ok(agreement) => return Ok(agreement),
+            Err(d) => d,
+        };
+    let given = ["medial_sulcus", "lateral_epicondyle"]
+        .iter()
+        .all(|n| sources.get(*n) == Some(&"given"));
+    let at = |p: &Point3<f64>| format!("({:.1}, {:.1}, {:.1}) mm", p.x, p.y, p.z);
+    let landmarks = format!(
+        "medial_sulcus at {} and lateral_epicondyle at {}",
+        at(&medial),
+        at(&lateral)
+    );
+    let message = match disagreement {
+        anatomy::Disagreement::ShortTea {
+            length_mm,
+            width_mm,
+        } => format!(
+            "{landmarks} are {length_mm:.1} mm apart, where the femur is {width_mm:.1} mm wide \
+             along the line joining them: expected them on opposite sides of the femur, at \
+             least half that width apart"
+        ),
+        anatomy::Disagreement::Mirrored { pairs } => format!(
+            "FemCS Y, from {landmarks}, points medially: along it {}; expected medial_sulcus on \
+             the medial condyle and lateral_epicondyle on the lateral one — are the medial and \
+             lateral landmarks swapped?",
+            lying(&pairs, "medial")
+        ),
+        anatomy::Disagreement::Labels {
+            contradicting,
+            confirming,
+        } => {
+            let swapped: Vec<String> = contradicting
+                .iter()
+                .map(|o| format!("{} and {}", o.medial.name(), o.lateral.name()))
+                .collect();
+            return Err(input_error(
+                pipeline_path.to_path_buf(),
+                format!(
+                    "[input]: along FemCS Y (from {landmarks}, where {} as expected) {}; \
+                     expected the lateral tissue lateral — are {} swapped in [input]?",
+                    lying(&confirming, "lateral"),
+                    lying(&contradicting, "medial"),
+                    swapped.join(", and ")
+                ),
+            ));
+        }
+        anatomy::Disagreement::PatellaPosterior {
+            side,
+            offset_mm,
+            lateral_from,
+        } => {
+            let (name, other, anterior) = match side {
+                crate::config::Side::Right => ("right", "left", "−Z"),
+                crate::config::Side::Left => ("left", "right", "+Z"),
+            };
+            let cause = if lateral_from.is_empty() {
+                format!("is this a {other} knee, or are the medial and lateral landmarks swapped?")
+            } else {
+                format!(
+                    "FemCS Y points laterally ({}): is this a {other} knee?",
+                    lying(&lateral_from, "lateral")
+                )
+            };
+            return Err(input_error(
+                pipeline_path.to_path_buf(),
+                format!(
+                    "[specimen] side = \"{name}\": the patella lies {:.1} mm posterior of the \
+                     TEA midpoint, anterior being FemCS {anterior} on a {name} knee (FemCS Y \
+                     from {landmarks}); expected it anterior — {cause}",
+                    -offset_mm
+                ),
+            ));
+        }
+    };
+    Err(match pipeline.input.landmarks_file().filter(|_| given) {
+        Some(path) => Error::Points(io::points::PointsError {
+            path: path.to_path_buf(),
+            message,
+        }),
+        None => input_error(
+            pipeline_path.to_path_buf(),
+            format!("the landmarks found on the femur: {message}; give them in [input] landmarks"),
+        ),
+    })
 }
 
 /// Run the mesh stages and the frames, and write all outputs into `out_dir`.
@@ -154,16 +279,15 @@ pub fn run(
         })
     };
     // Landmarks: given ones win; the rest are found on the femur.
-    let centroid = |t: Tissue| {
-        smoothed(t).ok().map(|m| {
-            Point3::from(
-                m.vertices
-                    .iter()
-                    .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
-                    / m.vertices.len().max(1) as f64,
-            )
-        })
+    let mean = |m: &crate::mesh::TriMesh| {
+        Point3::from(
+            m.vertices
+                .iter()
+                .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+                / m.vertices.len().max(1) as f64,
+        )
     };
+    let centroid = |t: Tissue| smoothed(t).ok().map(mean);
     // The femur's field, built once: for the sulcus and for the insertions' distances.
     let femur_surface = DistanceField::new(smoothed(Tissue::Femur)?)
         .ok_or(Error::Frame(LandmarkError::TooSmall.into()))?;
@@ -240,6 +364,26 @@ pub fn run(
         .map_err(|e| Error::Frame(e.into()))
     };
     let (tea_frame, tea_diagnostics) = femur_frame_through(medial_sulcus, lateral_epicondyle)?;
+    let anatomy = check_anatomy(
+        pipeline,
+        pipeline_path,
+        smoothed(Tissue::Femur)?,
+        &tea_frame,
+        (medial_sulcus, lateral_epicondyle),
+        &sources,
+        &[
+            Tissue::Tibia,
+            Tissue::Fibula,
+            Tissue::Patella,
+            Tissue::MedialMeniscus,
+            Tissue::LateralMeniscus,
+            Tissue::MedialTibialCartilage,
+            Tissue::LateralTibialCartilage,
+        ]
+        .into_iter()
+        .filter_map(|t| Some((t, centroid(t)?)))
+        .collect(),
+    )?;
     let (femur, femur_diagnostics, condyle_spheres) = match pipeline.frames.femur.flexion_axis {
         FlexionAxis::Tea => (tea_frame, tea_diagnostics, None),
         FlexionAxis::CondyleSpheres => {
@@ -290,6 +434,7 @@ pub fn run(
             given_vs_found_mm: &given_vs_found_mm,
             given_distance_to_femur_mm: &given_distance_to_femur_mm,
         },
+        anatomy,
         imaged_pose: imaged,
         warnings,
     };
