@@ -71,7 +71,7 @@ pub struct Agreement {
 /// Where the anatomy contradicts the frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Disagreement {
-    /// The two landmarks span less than [`LEAST_TEA_SPAN`] of the femur's width.
+    /// The two landmarks span less than half the femur's width along their line.
     ShortTea { length_mm: f64, width_mm: f64 },
     /// Every pair the label map has lies the wrong way round along FemCS Y: Y points
     /// medially.
