@@ -137,8 +137,8 @@ fn lying(pairs: &[anatomy::LateralOffset], way: &str) -> String {
 }
 
 /// [`anatomy::check`] of the frame through the landmarks, its disagreement turned into an error
-/// naming what to look at: the landmarks file for given landmarks, `[specimen] side` for the
-/// side.
+/// naming what to look at: the landmarks file for given landmarks (the pipeline file for found
+/// ones), `[input]` for two tissues' labels, `[specimen] side` for the side.
 fn check_anatomy(
     pipeline: &Pipeline,
     pipeline_path: &Path,
