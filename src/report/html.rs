@@ -231,6 +231,42 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
             );
         }
         let _ = writeln!(w, "</table>");
+        let anatomy = &frames["anatomy"];
+        if anatomy.is_object() {
+            let mut agrees: Vec<String> = anatomy["lateral_offsets"]
+                .as_object()
+                .into_iter()
+                .flatten()
+                .map(|(key, mm)| {
+                    let pair = key.trim_end_matches("_mm");
+                    let (lateral, medial) = pair.split_once("_lateral_of_").unwrap_or((pair, ""));
+                    format!(
+                        "{} {} mm lateral of {}",
+                        escape(lateral),
+                        number(mm, 1),
+                        escape(medial)
+                    )
+                })
+                .collect();
+            if anatomy["patella_anterior_of_tea_midpoint_mm"].is_number() {
+                agrees.push(format!(
+                    "patella {} mm anterior of the TEA midpoint",
+                    number(&anatomy["patella_anterior_of_tea_midpoint_mm"], 1)
+                ));
+            }
+            let _ = writeln!(
+                w,
+                "<p>The label map agrees with FemCS: {}; the landmarks {} mm apart on a femur \
+                 {} mm wide along their line.</p>",
+                if agrees.is_empty() {
+                    "no tissue to check it by".to_string()
+                } else {
+                    agrees.join("; ")
+                },
+                number(&anatomy["tea_length_mm"], 1),
+                number(&anatomy["femur_width_along_tea_mm"], 1)
+            );
+        }
     }
 
     if let Some(model) = &run.model {
@@ -354,9 +390,15 @@ mod tests {
                     {"role": "insertions", "path": "/knee/ins.csv", "unreadable": "No such file"},
                 ],
             })),
-            frames: Some(
-                serde_json::json!({"warnings": ["the frames read 30.8° of hyperextension"]}),
-            ),
+            frames: Some(serde_json::json!({
+                "warnings": ["the frames read 30.8° of hyperextension"],
+                "anatomy": {
+                    "tea_length_mm": 79.16,
+                    "femur_width_along_tea_mm": 80.84,
+                    "lateral_offsets": {"fibula_lateral_of_tibia_mm": 27.91},
+                    "patella_anterior_of_tea_midpoint_mm": 47.99,
+                },
+            })),
             model: Some(serde_json::json!({"bodies": [{}, {}], "resected_structures": ["ACL"]})),
             calibration: None,
             sanity: Some(serde_json::json!({
@@ -403,6 +445,11 @@ mod tests {
             "<p><b>Resected</b> (left out of the model, their checks not made): ACL.</p>"
         ));
         assert!(page.contains("<li class=\"warn\">the frames read 30.8° of hyperextension</li>"));
+        assert!(page.contains(
+            "<p>The label map agrees with FemCS: fibula 27.9 mm lateral of tibia; patella 48.0 mm \
+             anterior of the TEA midpoint; the landmarks 79.2 mm apart on a femur 80.8 mm wide \
+             along their line.</p>"
+        ));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));
         let stopped = page.find("<h2 class=\"warn\">This run stopped</h2><pre>passive flexion did not converge at 118.016° (&lt;residual&gt;)</pre>");
