@@ -419,7 +419,7 @@ fn landmarks_or_a_side_the_anatomy_contradicts_are_refused() {
             .unwrap();
         line.split_once(',').unwrap().1.to_string()
     };
-    // The file with `name`'s coordinates replaced by `from`'s.
+    // The landmarks file with each (name, from) pair's name moved to from's coordinates.
     let moved = |pairs: &[(&str, &str)]| -> String {
         good_landmarks
             .lines()
