@@ -27,6 +27,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
+use super::femur::extent;
 use super::Frame;
 use crate::config::Side;
 use crate::mesh::TriMesh;
@@ -104,7 +105,8 @@ pub fn check(
 ) -> Result<Agreement, Disagreement> {
     let tea = lateral - medial;
     let tea_length_mm = tea.norm();
-    let femur_width_along_tea_mm = width_along(femur_mesh, &(tea / tea_length_mm.max(1e-300)));
+    let (_, femur_width_along_tea_mm) =
+        extent(femur_mesh, &medial, &(tea / tea_length_mm.max(1e-300)));
     if tea_length_mm < LEAST_TEA_SPAN * femur_width_along_tea_mm {
         return Err(Disagreement::ShortTea {
             length_mm: tea_length_mm,
@@ -162,18 +164,6 @@ pub fn check(
             .collect(),
         patella_anterior_of_tea_midpoint_mm: patella,
     })
-}
-
-/// The extent of `mesh`'s vertices along the unit `direction` (mm).
-fn width_along(mesh: &TriMesh, direction: &Vector3<f64>) -> f64 {
-    let (lo, hi) = mesh
-        .vertices
-        .iter()
-        .map(|p| p.coords.dot(direction))
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), t| {
-            (lo.min(t), hi.max(t))
-        });
-    (hi - lo).max(0.0)
 }
 
 #[cfg(test)]

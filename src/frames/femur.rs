@@ -146,7 +146,11 @@ pub(crate) fn shaft_line(
 }
 
 /// The most proximal projection of the femur on `axis` from `origin`, and its length (mm).
-fn extent(femur: &TriMesh, origin: &Point3<f64>, axis: &nalgebra::Vector3<f64>) -> (f64, f64) {
+pub(crate) fn extent(
+    femur: &TriMesh,
+    origin: &Point3<f64>,
+    axis: &nalgebra::Vector3<f64>,
+) -> (f64, f64) {
     let t = femur.vertices.iter().map(|p| (p - origin).dot(axis));
     let (lo, hi) = t.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
         (lo.min(v), hi.max(v))

@@ -118,17 +118,21 @@ fn input_error(path: PathBuf, message: String) -> Error {
     Error::Config(crate::config::ConfigError { path, message })
 }
 
-/// "lateral_meniscus lies 45.0 mm medial of medial_meniscus, …": each pair's offset, `way`
-/// "medial" (the offset's sign turned) or "lateral".
-fn lying(pairs: &[anatomy::LateralOffset], way: &str) -> String {
-    let sign = if way == "medial" { -1.0 } else { 1.0 };
+/// "lateral_meniscus lies 45.0 mm medial of medial_meniscus, …": each pair's offset, medial
+/// where it is negative.
+fn lying(pairs: &[anatomy::LateralOffset]) -> String {
     let each: Vec<String> = pairs
         .iter()
         .map(|o| {
+            let way = if o.offset_mm < 0.0 {
+                "medial"
+            } else {
+                "lateral"
+            };
             format!(
                 "{} lies {:.1} mm {way} of {}",
                 o.lateral.name(),
-                sign * o.offset_mm,
+                o.offset_mm.abs(),
                 o.medial.name()
             )
         })
@@ -176,7 +180,7 @@ fn check_anatomy(
             "FemCS Y, from {landmarks}, points medially: along it {}; expected medial_sulcus on \
              the medial condyle and lateral_epicondyle on the lateral one — are the medial and \
              lateral landmarks swapped?",
-            lying(&pairs, "medial")
+            lying(&pairs)
         ),
         anatomy::Disagreement::Labels {
             contradicting,
@@ -191,8 +195,8 @@ fn check_anatomy(
                 format!(
                     "[input]: along FemCS Y (from {landmarks}, where {} as expected) {}; \
                      expected the lateral tissue lateral — are {} swapped in [input]?",
-                    lying(&confirming, "lateral"),
-                    lying(&contradicting, "medial"),
+                    lying(&confirming),
+                    lying(&contradicting),
                     swapped.join(", and ")
                 ),
             ));
@@ -211,7 +215,7 @@ fn check_anatomy(
             } else {
                 format!(
                     "FemCS Y points laterally ({}): is this a {other} knee?",
-                    lying(&lateral_from, "lateral")
+                    lying(&lateral_from)
                 )
             };
             return Err(input_error(
