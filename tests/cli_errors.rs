@@ -403,9 +403,10 @@ fn points_off_their_bones_are_refused() {
 /// Landmarks that make a valid frame the wrong way round stop coords with what the label map
 /// says instead: medial and lateral swapped (FemCS Y points medially, the knee would flex
 /// backwards), both on one epicondyle (Y in no particular direction), the knee declared of
-/// the other side (Z's posterior is anterior), or the two menisci's labels swapped.
+/// the other side (Z's posterior is anterior), or the two menisci's labels swapped; and
+/// labels that put a cartilage on another bone, femur and tibia's or two cartilages' swapped.
 #[test]
-fn landmarks_or_a_side_the_anatomy_contradicts_are_refused() {
+fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     let dir = common::temp_dir("cli-anatomy");
     let specimen = phantom_specimen(&dir);
     let landmarks = specimen.join("landmarks.csv");
@@ -455,7 +456,9 @@ fn landmarks_or_a_side_the_anatomy_contradicts_are_refused() {
     {
         assert!(offset.as_f64().unwrap() > 20.0, "{anatomy}");
     }
-    let cases: [(String, String, &[&str]); 4] = [
+    let placement = frames["placement"].as_object().unwrap();
+    assert_eq!(placement.len(), 5, "{placement:?}");
+    let cases: [(String, String, &[&str]); 6] = [
         (
             moved(&[
                 ("medial_sulcus", "lateral_epicondyle"),
@@ -500,6 +503,29 @@ fn landmarks_or_a_side_the_anatomy_contradicts_are_refused() {
                 "fibula lies",
                 "mm lateral of tibia as expected",
                 "are medial_meniscus and lateral_meniscus swapped in [input]?",
+            ],
+        ),
+        (
+            good_landmarks.clone(),
+            good_pipeline
+                .replace("femur = 5", "femur = 6")
+                .replace("tibia = 6", "tibia = 5"),
+            &[
+                "pipeline.toml",
+                "femoral_cartilage lies nearer the tibia",
+                "fibula lies nearer the femur",
+                "are femur and tibia swapped in [input]?",
+            ],
+        ),
+        (
+            good_landmarks.clone(),
+            good_pipeline
+                .replace("femoral_cartilage = 1", "femoral_cartilage = 4")
+                .replace("patellar_cartilage = 4", "patellar_cartilage = 1"),
+            &[
+                "pipeline.toml",
+                "patellar_cartilage lies nearer the femur",
+                "are femur and patella, or femoral_cartilage and patellar_cartilage, swapped",
             ],
         ),
     ];

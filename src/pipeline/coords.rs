@@ -5,8 +5,10 @@
 //! Writes, besides the mesh stage's outputs:
 //! - `frames.json`: origins and unit axes in scanner mm, `femur_from_scanner` and
 //!   `tibia_from_scanner` (row-major 4×4: the protocol's SCN2FemCS and SCN2TibCS), the side,
-//!   the diagnostics (femoral sections, every tibial slice's ellipse), how the label map agrees
-//!   with FemCS's lateral and anterior (`anatomy`; a disagreement stops the run), the knee's
+//!   the diagnostics (femoral sections, every tibial slice's ellipse), each cartilage's and the
+//!   fibula's distances to the bones (`placement`; one nearer another bone than its own stops
+//!   the run), how the label map agrees with FemCS's lateral and anterior (`anatomy`; a
+//!   disagreement stops the run), the knee's
 //!   Grood–Suntay coordinates as imaged (`imaged_pose`) and `warnings` (a pose no knee is
 //!   imaged in);
 //! - `femcs/<tissue>.stl`: every smoothed mesh in FemCS; `femcs/landmarks.csv` and
@@ -35,6 +37,7 @@ use crate::frames::condyle_axis::{self, CondyleSpheres};
 use crate::frames::femur::{femur_frame, FemurDiagnostics, FemurFrameError, FlexionAxis};
 use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
 use crate::frames::landmarks::{self, FoundLandmarks, LandmarkError};
+use crate::frames::placement::{self, Placement};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
 use crate::io;
@@ -93,6 +96,8 @@ struct FramesJson<'a> {
     condyle_spheres: Option<CondyleSpheres>,
     tibia_diagnostics: &'a TibiaDiagnostics,
     landmarks: LandmarksJson<'a>,
+    /// Each cartilage's and the fibula's median distance to each bone ([`placement`]).
+    placement: Placement,
     /// How the segmented anatomy agrees with FemCS's medial, lateral and anterior
     /// ([`anatomy`]).
     anatomy: anatomy::Agreement,
@@ -138,6 +143,51 @@ fn lying(pairs: &[anatomy::LateralOffset]) -> String {
         })
         .collect();
     each.join(", ")
+}
+
+/// [`placement::check`] of the smoothed meshes, a tissue nearer another bone than its own
+/// turned into an error naming the labels that may be swapped in `[input]`.
+fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<Placement, Error> {
+    let smoothed: BTreeMap<Tissue, &crate::mesh::TriMesh> = Tissue::ALL
+        .iter()
+        .filter_map(|t| Some((*t, meshes.smoothed_mesh(*t)?)))
+        .collect();
+    let misplaced = match placement::check(&smoothed) {
+        Ok(placement) => return Ok(placement),
+        Err(misplaced) => misplaced,
+    };
+    let each: Vec<String> = misplaced
+        .iter()
+        .map(|m| {
+            format!(
+                "{} lies nearer the {} (median {:.1} mm) than the {} ({:.1} mm)",
+                m.tissue, m.nearest, m.nearest_mm, m.own, m.own_mm
+            )
+        })
+        .collect();
+    let measured: Vec<Tissue> = smoothed.keys().copied().collect();
+    let swaps: Vec<String> = placement::suspected_swaps(&misplaced, &measured)
+        .iter()
+        .map(|(a, b)| format!("{a} and {b}"))
+        .collect();
+    let question = if swaps.is_empty() {
+        let labels: Vec<&str> = misplaced.iter().map(|m| m.tissue.name()).collect();
+        format!(
+            "is the label of {} another tissue's?",
+            labels.join(", and of ")
+        )
+    } else {
+        let comma = if swaps.len() > 1 { "," } else { "" };
+        format!("are {}{comma} swapped in [input]?", swaps.join(", or "))
+    };
+    Err(input_error(
+        pipeline_path.to_path_buf(),
+        format!(
+            "[input]: {}; expected each cartilage on its own bone and the fibula beside the \
+             tibia — {question}",
+            each.join(", ")
+        ),
+    ))
 }
 
 /// [`anatomy::check`] of the frame through the landmarks, its disagreement turned into an error
@@ -282,6 +332,8 @@ pub fn run(
             )
         })
     };
+    // Before anything is found on the femur: that it is the femur.
+    let placement = check_placement(&meshes, pipeline_path)?;
     // Landmarks: given ones win; the rest are found on the femur.
     let mean = |m: &crate::mesh::TriMesh| {
         Point3::from(
@@ -438,6 +490,7 @@ pub fn run(
             given_vs_found_mm: &given_vs_found_mm,
             given_distance_to_femur_mm: &given_distance_to_femur_mm,
         },
+        placement,
         anatomy,
         imaged_pose: imaged,
         warnings,

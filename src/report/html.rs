@@ -231,6 +231,32 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
             );
         }
         let _ = writeln!(w, "</table>");
+        if let Some(placement) = frames["placement"].as_object().filter(|p| !p.is_empty()) {
+            let each: Vec<String> = placement
+                .iter()
+                .map(|(tissue, bones)| {
+                    let mut by_distance: Vec<(&String, f64)> = bones
+                        .as_object()
+                        .into_iter()
+                        .flatten()
+                        .filter_map(|(bone, mm)| Some((bone, mm.as_f64()?)))
+                        .collect();
+                    by_distance.sort_by(|a, b| a.1.total_cmp(&b.1));
+                    let from: Vec<String> = by_distance
+                        .iter()
+                        .take(2)
+                        .map(|(bone, mm)| format!("{mm:.1} mm from {}", escape(bone)))
+                        .collect();
+                    format!("{} {}", escape(tissue), from.join(", "))
+                })
+                .collect();
+            let _ = writeln!(
+                w,
+                "<p>Each cartilage lies on its own bone and the fibula beside the tibia (median \
+                 distances): {}.</p>",
+                each.join("; ")
+            );
+        }
         let anatomy = &frames["anatomy"];
         if anatomy.is_object() {
             let mut agrees: Vec<String> = anatomy["lateral_offsets"]
@@ -392,6 +418,10 @@ mod tests {
             })),
             frames: Some(serde_json::json!({
                 "warnings": ["the frames read 30.8° of hyperextension"],
+                "placement": {
+                    "fibula": {"femur": 45.41, "tibia": 16.32, "patella": 85.23},
+                    "patellar_cartilage": {"femur": 7.08, "tibia": 37.27, "patella": 0.68},
+                },
                 "anatomy": {
                     "tea_length_mm": 79.16,
                     "femur_width_along_tea_mm": 80.84,
@@ -449,6 +479,11 @@ mod tests {
             "<p>The label map agrees with FemCS: fibula 27.9 mm lateral of tibia; patella 48.0 mm \
              anterior of the TEA midpoint; the landmarks 79.2 mm apart on a femur 80.8 mm wide \
              along their line.</p>"
+        ));
+        assert!(page.contains(
+            "<p>Each cartilage lies on its own bone and the fibula beside the tibia (median \
+             distances): fibula 16.3 mm from tibia, 45.4 mm from femur; patellar_cartilage 0.7 \
+             mm from patella, 7.1 mm from femur.</p>"
         ));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));

@@ -1,0 +1,272 @@
+//! Whether each cartilage lies on its own bone and the fibula beside the tibia — what tells
+//! two bones' labels apart, or two cartilages'.
+//!
+//! Swapped labels of the femur and the tibia, or of two cartilages, still give closed,
+//! smoothed meshes and a frame; the run then fails far from the cause or asks the wrong
+//! question. On lenhart2015 with femoral and patellar cartilage swapped, `all
+//! --then-simulate` stopped at the calibration ("ACL 32.12 N of 37 N at x = 10.0 %"); with
+//! femur and tibia swapped, coords asked whether the knee was a left one, or, with the
+//! landmarks given, whether they were in scanner millimetres. A cartilage sheet lies on its
+//! bone: the median distance of its vertices to that bone is under its thickness, and to
+//! any other bone several times more.
+//!
+//! Each distance is the median, over up to [`SAMPLES`] of the tissue's vertices taken at an
+//! even stride of their order, of the distance to the nearest vertex of the bone (mm; a
+//! kiddo k-d tree of the bone's vertices): on a mesh of 0.4 mm edges it is at most a few
+//! tenths of a millimetre above the distance to the surface, which a placement does not need.
+//! On lenhart2015 the cartilages lie 0.3–0.7 mm from their bones and 7.1 mm or more from
+//! any other (the patellar cartilage from the femur), the fibula 16.3 mm from the tibia and
+//! 45.4 mm from the femur; on the demo phantom the cartilages 0.9–1.1 mm from theirs and
+//! 6.4 mm or more from any other, the fibula 19.4 and 52.3 mm.
+
+use std::collections::BTreeMap;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use serde::Serialize;
+
+use crate::mesh::TriMesh;
+use crate::tissue::Tissue;
+
+/// How many of a tissue's vertices are measured at most.
+pub const SAMPLES: usize = 512;
+
+/// The bones a tissue may lie on.
+const BONES: [Tissue; 3] = [Tissue::Femur, Tissue::Tibia, Tissue::Patella];
+
+/// Each checked tissue and the bone it lies on.
+const OWN_BONE: [(Tissue, Tissue); 6] = [
+    (Tissue::FemoralCartilage, Tissue::Femur),
+    (Tissue::MedialTibialCartilage, Tissue::Tibia),
+    (Tissue::LateralTibialCartilage, Tissue::Tibia),
+    (Tissue::TibialCartilage, Tissue::Tibia),
+    (Tissue::PatellarCartilage, Tissue::Patella),
+    (Tissue::Fibula, Tissue::Tibia),
+];
+
+/// `frames.json`'s `placement`: for every checked tissue the label map has, its median
+/// distance to each bone it has (mm), keyed by names.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct Placement(pub BTreeMap<Tissue, BTreeMap<Tissue, f64>>);
+
+/// A tissue nearer another bone than its own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Misplaced {
+    pub tissue: Tissue,
+    pub own: Tissue,
+    /// Median distance to its own bone (mm).
+    pub own_mm: f64,
+    pub nearest: Tissue,
+    /// Median distance to the nearest bone (mm).
+    pub nearest_mm: f64,
+}
+
+/// Measure where each tissue of `meshes` (any frame, mm) lies; `Err` lists those nearer
+/// another bone than their own: the femoral, tibial and patellar cartilages, then the fibula.
+pub fn check(meshes: &BTreeMap<Tissue, &TriMesh>) -> Result<Placement, Vec<Misplaced>> {
+    let trees: BTreeMap<Tissue, ImmutableKdTree<f64, 3>> = BONES
+        .iter()
+        .filter_map(|b| {
+            let points: Vec<[f64; 3]> = meshes
+                .get(b)?
+                .vertices
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect();
+            Some((*b, ImmutableKdTree::new_from_slice(&points).ok()?))
+        })
+        .collect();
+    let mut placement = BTreeMap::new();
+    let mut misplaced = vec![];
+    for (tissue, own) in OWN_BONE {
+        let Some(mesh) = meshes.get(&tissue).filter(|m| !m.vertices.is_empty()) else {
+            continue;
+        };
+        if !trees.contains_key(&own) {
+            continue;
+        }
+        let stride = mesh.vertices.len().div_ceil(SAMPLES);
+        let distances: BTreeMap<Tissue, f64> = trees
+            .iter()
+            .filter(|(bone, _)| **bone != tissue)
+            .map(|(bone, tree)| {
+                let mut each: Vec<f64> = mesh
+                    .vertices
+                    .iter()
+                    .step_by(stride)
+                    .map(|p| {
+                        tree.query(&[p.x, p.y, p.z])
+                            .nearest_one::<SquaredEuclidean<f64>>()
+                            .execute()
+                            .distance
+                            .sqrt()
+                    })
+                    .collect();
+                each.sort_by(f64::total_cmp);
+                (*bone, each[each.len() / 2])
+            })
+            .collect();
+        let (nearest, nearest_mm) = distances
+            .iter()
+            .map(|(b, d)| (*b, *d))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("the own bone is measured");
+        if nearest != own {
+            misplaced.push(Misplaced {
+                tissue,
+                own,
+                own_mm: distances[&own],
+                nearest,
+                nearest_mm,
+            });
+        }
+        placement.insert(tissue, distances);
+    }
+    if misplaced.is_empty() {
+        Ok(Placement(placement))
+    } else {
+        Err(misplaced)
+    }
+}
+
+/// The label pairs whose swap explains `misplaced` (`measured` lists the tissues measured):
+/// two bones when every measured tissue of both lies on the other one, and two tissues when
+/// each lies on the other's bone — unless a swap of bones that hold more than those two
+/// explains them, which is the likelier mistake.
+pub fn suspected_swaps(misplaced: &[Misplaced], measured: &[Tissue]) -> Vec<(Tissue, Tissue)> {
+    let lies_on = |t: Tissue| misplaced.iter().find(|m| m.tissue == t).map(|m| m.nearest);
+    let on_bone = |bone: Tissue| {
+        OWN_BONE
+            .iter()
+            .filter(move |(t, own)| *own == bone && measured.contains(t))
+            .map(|(t, _)| *t)
+    };
+    let mut bones = vec![];
+    for (i, &a) in BONES.iter().enumerate() {
+        for &b in &BONES[i + 1..] {
+            let whole = |from: Tissue, to: Tissue| {
+                on_bone(from).count() > 0 && on_bone(from).all(|t| lies_on(t) == Some(to))
+            };
+            if whole(a, b) && whole(b, a) {
+                bones.push((a, b));
+            }
+        }
+    }
+    let explained = |m: &Misplaced| {
+        bones
+            .iter()
+            .any(|&(a, b)| [a, b].contains(&m.own) && on_bone(a).count() + on_bone(b).count() > 2)
+    };
+    let mut tissues = vec![];
+    for (i, m) in misplaced.iter().enumerate() {
+        for n in &misplaced[i + 1..] {
+            if m.nearest == n.own && n.nearest == m.own && !explained(m) {
+                tissues.push((m.tissue, n.tissue));
+            }
+        }
+    }
+    bones.into_iter().chain(tissues).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes::icosphere;
+    use nalgebra::Point3;
+
+    /// Bones as spheres, each cartilage a sphere 1–1.5 mm outside its bone's, the fibula beside
+    /// the tibia.
+    fn knee() -> BTreeMap<Tissue, TriMesh> {
+        let at = |x: f64, y: f64, r: f64| icosphere(Point3::new(x, y, 0.0), r, 3);
+        BTreeMap::from([
+            (Tissue::Femur, at(0.0, 0.0, 30.0)),
+            (Tissue::FemoralCartilage, at(0.0, 0.0, 31.0)),
+            (Tissue::Tibia, at(70.0, 0.0, 30.0)),
+            (Tissue::MedialTibialCartilage, at(70.0, 0.0, 31.0)),
+            (Tissue::LateralTibialCartilage, at(70.0, 0.0, 31.5)),
+            (Tissue::Fibula, at(75.0, 42.0, 10.0)),
+            (Tissue::Patella, at(-5.0, -50.0, 12.0)),
+            (Tissue::PatellarCartilage, at(-5.0, -50.0, 13.0)),
+        ])
+    }
+
+    fn check_of(meshes: &BTreeMap<Tissue, TriMesh>) -> Result<Placement, Vec<Misplaced>> {
+        check(&meshes.iter().map(|(t, m)| (*t, m)).collect())
+    }
+
+    /// The knee with the meshes of `a` and `b` under each other's label.
+    fn swapped(a: Tissue, b: Tissue) -> BTreeMap<Tissue, TriMesh> {
+        let mut meshes = knee();
+        let mesh_a = meshes.remove(&a).unwrap();
+        let mesh_b = meshes.insert(b, mesh_a).unwrap();
+        meshes.insert(a, mesh_b);
+        meshes
+    }
+
+    fn measured() -> Vec<Tissue> {
+        check_of(&knee()).unwrap().0.into_keys().collect()
+    }
+
+    #[test]
+    fn each_tissue_is_measured_against_every_bone() {
+        let Placement(placement) = check_of(&knee()).unwrap();
+        assert_eq!(placement.len(), 5);
+        let femoral = &placement[&Tissue::FemoralCartilage];
+        // Concentric icospheres of one subdivision share their vertices' directions.
+        assert!((femoral[&Tissue::Femur] - 1.0).abs() < 1e-9, "{femoral:?}");
+        assert!(femoral[&Tissue::Tibia] > 8.0, "{femoral:?}");
+        assert!(!placement[&Tissue::Fibula].contains_key(&Tissue::Fibula));
+    }
+
+    #[test]
+    fn swapped_bones_are_named_as_a_pair() {
+        let misplaced = check_of(&swapped(Tissue::Femur, Tissue::Tibia)).unwrap_err();
+        let tissues: Vec<Tissue> = misplaced.iter().map(|m| m.tissue).collect();
+        assert_eq!(
+            tissues,
+            [
+                Tissue::FemoralCartilage,
+                Tissue::MedialTibialCartilage,
+                Tissue::LateralTibialCartilage,
+                Tissue::Fibula
+            ]
+        );
+        assert_eq!(
+            suspected_swaps(&misplaced, &measured()),
+            [(Tissue::Femur, Tissue::Tibia)]
+        );
+    }
+
+    #[test]
+    fn swapped_cartilages_are_named_as_a_pair() {
+        let swapped = swapped(Tissue::FemoralCartilage, Tissue::PatellarCartilage);
+        let misplaced = check_of(&swapped).unwrap_err();
+        assert_eq!(misplaced.len(), 2, "{misplaced:?}");
+        assert_eq!(
+            (misplaced[0].tissue, misplaced[0].nearest),
+            (Tissue::FemoralCartilage, Tissue::Patella)
+        );
+        // Femur and patella each hold one cartilage: the bones' swap explains it as well.
+        assert_eq!(
+            suspected_swaps(&misplaced, &measured()),
+            [
+                (Tissue::Femur, Tissue::Patella),
+                (Tissue::FemoralCartilage, Tissue::PatellarCartilage)
+            ]
+        );
+    }
+
+    #[test]
+    fn a_cartilage_on_no_bone_of_its_own_has_no_partner() {
+        let mut meshes = knee();
+        meshes.insert(
+            Tissue::LateralTibialCartilage,
+            icosphere(Point3::new(0.0, 0.0, 0.0), 31.0, 3),
+        );
+        let misplaced = check_of(&meshes).unwrap_err();
+        assert_eq!(misplaced.len(), 1);
+        assert_eq!(misplaced[0].nearest, Tissue::Femur);
+        assert!(misplaced[0].own_mm > 30.0, "{misplaced:?}");
+        assert!(suspected_swaps(&misplaced, &measured()).is_empty());
+    }
+}
