@@ -298,6 +298,64 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
     }
 }
 
+/// Landmarks found on a label map without fibula or patella, in a scanner whose +x points
+/// medially (the right phantom turned 180° about an axis near scanner y): lateral comes from
+/// the menisci, or without them the tibial cartilages, anterior from lateral and the side,
+/// and each landmark is found where the given one is (measured: 0.40–0.44 mm for the
+/// epicondyles, 2.6 mm for the sulcus, as with the fibula and patella). Before, lateral came
+/// from scanner +x there: the found landmarks were mirrored.
+#[test]
+fn landmarks_are_found_the_right_way_round_without_fibula_or_patella() {
+    let dir = common::temp_dir("phantom-turned");
+    let specimen = dir.join("specimen");
+    let (code, _, stderr) = common::kneeprep(&[
+        "phantom",
+        "--out",
+        specimen.to_str().unwrap(),
+        "--pose-deg",
+        "180",
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let text = std::fs::read_to_string(specimen.join("pipeline.toml")).unwrap();
+    let without = |tissues: &[&str]| -> String {
+        text.lines()
+            .filter(|l| !tissues.iter().any(|t| l.starts_with(&format!("{t} = "))))
+            .map(|l| format!("{l}\n"))
+            .collect()
+    };
+    let bones = ["fibula", "patella", "patellar_cartilage"];
+    let menisci = ["medial_meniscus", "lateral_meniscus"];
+    for (tissues, lateral_from) in [
+        (bones.to_vec(), "menisci"),
+        ([&bones[..], &menisci[..]].concat(), "tibial cartilages"),
+    ] {
+        let pipeline = specimen.join("pipeline_without.toml");
+        std::fs::write(&pipeline, without(&tissues)).unwrap();
+        let out = dir.join(lateral_from.replace(' ', "_"));
+        let (code, _, stderr) = common::kneeprep(&[
+            "coords",
+            pipeline.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        let frames: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("frames.json")).unwrap()).unwrap();
+        let landmarks = &frames["landmarks"];
+        assert_eq!(landmarks["found"]["lateral_from"], lateral_from);
+        assert_eq!(landmarks["found"]["anterior_from"], "lateral and side");
+        let distances = landmarks["given_vs_found_mm"].as_object().unwrap();
+        assert_eq!(distances.len(), 3);
+        for (name, d) in distances {
+            eprintln!("without {tissues:?}: {name} found {d} mm from the given one");
+            assert!(d.as_f64().unwrap() < 5.0, "{name}: {d} mm");
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `[frames.femur] flexion_axis = "condyle_spheres"` on the phantom, whose condyles are
 /// spheres with their cartilage a concentric shell: each fitted centre lies on truth's, its
 /// radius the shell's outer one (the articular face), FemCS Y runs from the medial centre to

@@ -9,9 +9,12 @@
 //!    onto the plane perpendicular to the long axis gives the medial–lateral direction; the
 //!    extreme vertices along it are taken, and the direction replaced by the line joining them,
 //!    until it settles (the clinical transepicondylar axis).
-//! 3. Which end is lateral: the end nearer the fibula when it is segmented, else the NIfTI
-//!    convention that the scanner's +x points to the patient's right (lateral on a right knee).
-//!    Anterior likewise: towards the patella, else +y.
+//! 3. Which end is lateral, from the first the label map has of: the fibula (the end nearer
+//!    it), the lateral meniscus's side of the medial one, the lateral tibial cartilage's side
+//!    of the medial one; else the NIfTI convention that the scanner's +x points to the
+//!    patient's right (lateral on a right knee). Anterior: towards the patella; else, with
+//!    lateral from the anatomy, from lateral and the side (FemCS Z = X × Y is posterior on a
+//!    right knee); else the scanner's +y.
 //! 4. Medial sulcus: 3.2 mm proximal and 4.8 mm posterior of the medial epicondyle (the sMCL
 //!    footprint offset of LaPrade et al. 2007), moved onto the nearest femur surface. The
 //!    depression search some tools add is not done: the offset is what it reports.
@@ -35,12 +38,27 @@ pub struct FoundLandmarks {
     pub medial_sulcus: [f64; 3],
     /// Distal direction of the long axis.
     pub long_axis: [f64; 3],
-    /// "fibula" or "scanner +x (NIfTI RAS)".
+    /// "fibula", "menisci", "tibial cartilages" or "scanner +x (NIfTI RAS)".
     pub lateral_from: &'static str,
-    /// "patella" or "scanner +y (NIfTI RAS)".
+    /// "patella", "lateral and side" or "scanner +y (NIfTI RAS)".
     pub anterior_from: &'static str,
     pub iterations: usize,
 }
+
+/// What the label map says of the knee's directions: vertex centroids of the tissues it has
+/// (scanner mm).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Hints {
+    pub fibula: Option<Point3<f64>>,
+    pub patella: Option<Point3<f64>>,
+    /// (medial, lateral) meniscus.
+    pub menisci: Option<(Point3<f64>, Point3<f64>)>,
+    /// (medial, lateral) tibial cartilage.
+    pub tibial_cartilages: Option<(Point3<f64>, Point3<f64>)>,
+}
+
+/// `lateral_from` when the label map had nothing to tell lateral by.
+const LATERAL_BY_SCANNER: &str = "scanner +x (NIfTI RAS)";
 
 /// Why landmarks could not be found.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -59,13 +77,12 @@ fn section_area(slicer: &Slicer, plane: &Plane) -> f64 {
 
 /// Find the epicondyles and the medial sulcus. `surface` is `femur`'s distance field (the
 /// caller's: a femur's takes about a second to build, and the insertions are measured on it
-/// too). `fibula` and `patella` centroids, when known, settle lateral and anterior.
+/// too). `hints` settle lateral and anterior.
 pub fn find(
     femur: &TriMesh,
     surface: &DistanceField,
     side: Side,
-    fibula: Option<Point3<f64>>,
-    patella: Option<Point3<f64>>,
+    hints: &Hints,
 ) -> Result<FoundLandmarks, LandmarkError> {
     let pca = principal_axes(&femur.vertices).ok_or(LandmarkError::TooSmall)?;
     let extent = |axis: &Vector3<f64>| {
@@ -123,11 +140,21 @@ pub fn find(
         .map(|p| p - axis * (p - pca.centroid).dot(&axis))
         .collect();
     let mut ml = principal_axes(&flat).ok_or(LandmarkError::TooSmall)?.axes[0];
-    let lateral_hint = match fibula {
-        Some(f) => (f - pca.centroid, "fibula"),
-        None => (
+    let pair = |(medial, lateral): (Point3<f64>, Point3<f64>)| lateral - medial;
+    let lateral_hint = match hints {
+        Hints {
+            fibula: Some(f), ..
+        } => (f - pca.centroid, "fibula"),
+        Hints {
+            menisci: Some(m), ..
+        } => (pair(*m), "menisci"),
+        Hints {
+            tibial_cartilages: Some(c),
+            ..
+        } => (pair(*c), "tibial cartilages"),
+        _ => (
             Vector3::x() * if side == Side::Right { 1.0 } else { -1.0 },
-            "scanner +x (NIfTI RAS)",
+            LATERAL_BY_SCANNER,
         ),
     };
     if ml.dot(&lateral_hint.0) < 0.0 {
@@ -154,9 +181,12 @@ pub fn find(
     }
     // 4. The medial sulcus: the LaPrade offset, onto the surface.
     let tea = (lateral - medial).normalize();
+    // Lateral × distal is −Z: anterior on a right knee, posterior on a left one.
     let mut anterior = tea.cross(&axis).normalize();
-    let anterior_hint = match patella {
+    let by_side = anterior * if side == Side::Right { 1.0 } else { -1.0 };
+    let anterior_hint = match hints.patella {
         Some(p) => (p - pca.centroid, "patella"),
+        None if lateral_hint.1 != LATERAL_BY_SCANNER => (by_side, "lateral and side"),
         None => (Vector3::y(), "scanner +y (NIfTI RAS)"),
     };
     if anterior.dot(&anterior_hint.0) < 0.0 {

@@ -347,12 +347,20 @@ pub fn run(
     // The femur's field, built once: for the sulcus and for the insertions' distances.
     let femur_surface = DistanceField::new(smoothed(Tissue::Femur)?)
         .ok_or(Error::Frame(LandmarkError::TooSmall.into()))?;
+    let pair = |medial: Tissue, lateral: Tissue| Some((centroid(medial)?, centroid(lateral)?));
     let found = landmarks::find(
         smoothed(Tissue::Femur)?,
         &femur_surface,
         pipeline.specimen.side,
-        centroid(Tissue::Fibula),
-        centroid(Tissue::Patella),
+        &landmarks::Hints {
+            fibula: centroid(Tissue::Fibula),
+            patella: centroid(Tissue::Patella),
+            menisci: pair(Tissue::MedialMeniscus, Tissue::LateralMeniscus),
+            tibial_cartilages: pair(
+                Tissue::MedialTibialCartilage,
+                Tissue::LateralTibialCartilage,
+            ),
+        },
     )
     .map_err(|e| Error::Frame(e.into()))?;
     let found_points: BTreeMap<String, Point3<f64>> = [
