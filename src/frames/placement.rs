@@ -1,14 +1,16 @@
 //! Whether each cartilage lies on its own bone and the fibula beside the tibia — what tells
 //! two bones' labels apart, or two cartilages'.
 //!
-//! Swapped labels of the femur and the tibia, or of two cartilages, still give closed,
+//! Swapped labels of two bones, or of two cartilages, still give closed,
 //! smoothed meshes and a frame; the run then fails far from the cause or asks the wrong
 //! question. On lenhart2015 with femoral and patellar cartilage swapped, `all
 //! --then-simulate` stopped at the calibration ("ACL 32.12 N of 37 N at x = 10.0 %"); with
 //! femur and tibia swapped, coords asked whether the knee was a left one, or, with the
 //! landmarks given, whether they were in scanner millimetres. A cartilage sheet lies on its
 //! bone: the median distance of its vertices to that bone is under its thickness, and to
-//! any other bone several times more.
+//! any other bone (femur, tibia, patella, fibula) several times more. Where a tissue lies
+//! nearer another, [`suspected_swaps`] tries each swap of two labels involved and names those
+//! that put every tissue where it belongs.
 //!
 //! Each distance is the median, over up to [`SAMPLES`] of the tissue's vertices taken at an
 //! even stride of their order, of the distance to the nearest vertex of the bone (mm; a
@@ -19,7 +21,7 @@
 //! 45.4 mm from the femur; on the demo phantom the cartilages 0.9–1.1 mm from theirs and
 //! 6.4 mm or more from any other, the fibula 19.4 and 52.3 mm.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use serde::Serialize;
@@ -31,7 +33,12 @@ use crate::tissue::Tissue;
 pub const SAMPLES: usize = 512;
 
 /// The bones a tissue may lie on.
-const BONES: [Tissue; 3] = [Tissue::Femur, Tissue::Tibia, Tissue::Patella];
+const BONES: [Tissue; 4] = [
+    Tissue::Femur,
+    Tissue::Tibia,
+    Tissue::Patella,
+    Tissue::Fibula,
+];
 
 /// Each checked tissue and the bone it lies on.
 const OWN_BONE: [(Tissue, Tissue); 6] = [
@@ -129,43 +136,31 @@ pub fn check(meshes: &BTreeMap<Tissue, &TriMesh>) -> Result<Placement, Vec<Mispl
     }
 }
 
-/// The label pairs whose swap explains `misplaced` (`measured` lists the tissues measured):
-/// two bones when every measured tissue of both lies on the other one, and two tissues when
-/// each lies on the other's bone — unless a swap of bones that hold more than those two
-/// explains them, which is the likelier mistake.
-pub fn suspected_swaps(misplaced: &[Misplaced], measured: &[Tissue]) -> Vec<(Tissue, Tissue)> {
-    let lies_on = |t: Tissue| misplaced.iter().find(|m| m.tissue == t).map(|m| m.nearest);
-    let on_bone = |bone: Tissue| {
-        OWN_BONE
-            .iter()
-            .filter(move |(t, own)| *own == bone && measured.contains(t))
-            .map(|(t, _)| *t)
-    };
-    let mut bones = vec![];
-    for (i, &a) in BONES.iter().enumerate() {
-        for &b in &BONES[i + 1..] {
-            let whole = |from: Tissue, to: Tissue| {
-                on_bone(from).count() > 0 && on_bone(from).all(|t| lies_on(t) == Some(to))
-            };
-            if whole(a, b) && whole(b, a) {
-                bones.push((a, b));
+/// The pairs of labels whose swap puts every tissue of `meshes` where it belongs: each pair
+/// of the tissues `misplaced` names (the misplaced ones, their own bones and the bones they
+/// lie nearest) tried in turn, in [`Tissue`] order.
+pub fn suspected_swaps(
+    meshes: &BTreeMap<Tissue, &TriMesh>,
+    misplaced: &[Misplaced],
+) -> Vec<(Tissue, Tissue)> {
+    let named: BTreeSet<Tissue> = misplaced
+        .iter()
+        .flat_map(|m| [m.tissue, m.own, m.nearest])
+        .filter(|t| meshes.contains_key(t))
+        .collect();
+    let named: Vec<Tissue> = named.into_iter().collect();
+    let mut swaps = vec![];
+    for (i, &a) in named.iter().enumerate() {
+        for &b in &named[i + 1..] {
+            let mut swapped = meshes.clone();
+            swapped.insert(a, meshes[&b]);
+            swapped.insert(b, meshes[&a]);
+            if check(&swapped).is_ok() {
+                swaps.push((a, b));
             }
         }
     }
-    let explained = |m: &Misplaced| {
-        bones
-            .iter()
-            .any(|&(a, b)| [a, b].contains(&m.own) && on_bone(a).count() + on_bone(b).count() > 2)
-    };
-    let mut tissues = vec![];
-    for (i, m) in misplaced.iter().enumerate() {
-        for n in &misplaced[i + 1..] {
-            if m.nearest == n.own && n.nearest == m.own && !explained(m) {
-                tissues.push((m.tissue, n.tissue));
-            }
-        }
-    }
-    bones.into_iter().chain(tissues).collect()
+    swaps
 }
 
 #[cfg(test)]
@@ -203,14 +198,18 @@ mod tests {
         meshes
     }
 
-    fn measured() -> Vec<Tissue> {
-        check_of(&knee()).unwrap().0.into_keys().collect()
+    fn swaps_of(
+        meshes: &BTreeMap<Tissue, TriMesh>,
+        misplaced: &[Misplaced],
+    ) -> Vec<(Tissue, Tissue)> {
+        suspected_swaps(&meshes.iter().map(|(t, m)| (*t, m)).collect(), misplaced)
     }
 
     #[test]
     fn each_tissue_is_measured_against_every_bone() {
         let Placement(placement) = check_of(&knee()).unwrap();
         assert_eq!(placement.len(), 5);
+        assert!(placement.values().all(|bones| bones.len() >= 3));
         let femoral = &placement[&Tissue::FemoralCartilage];
         // Concentric icospheres of one subdivision share their vertices' directions.
         assert!((femoral[&Tissue::Femur] - 1.0).abs() < 1e-9, "{femoral:?}");
@@ -220,7 +219,8 @@ mod tests {
 
     #[test]
     fn swapped_bones_are_named_as_a_pair() {
-        let misplaced = check_of(&swapped(Tissue::Femur, Tissue::Tibia)).unwrap_err();
+        let swapped = swapped(Tissue::Femur, Tissue::Tibia);
+        let misplaced = check_of(&swapped).unwrap_err();
         let tissues: Vec<Tissue> = misplaced.iter().map(|m| m.tissue).collect();
         assert_eq!(
             tissues,
@@ -231,9 +231,22 @@ mod tests {
                 Tissue::Fibula
             ]
         );
+        // Swapping one cartilage with the femoral one would leave the others misplaced.
         assert_eq!(
-            suspected_swaps(&misplaced, &measured()),
+            swaps_of(&swapped, &misplaced),
             [(Tissue::Femur, Tissue::Tibia)]
+        );
+    }
+
+    #[test]
+    fn swapped_patella_and_fibula_are_named_as_a_pair() {
+        let swapped = swapped(Tissue::Patella, Tissue::Fibula);
+        let misplaced = check_of(&swapped).unwrap_err();
+        let tissues: Vec<Tissue> = misplaced.iter().map(|m| m.tissue).collect();
+        assert_eq!(tissues, [Tissue::PatellarCartilage, Tissue::Fibula]);
+        assert_eq!(
+            swaps_of(&swapped, &misplaced),
+            [(Tissue::Patella, Tissue::Fibula)]
         );
     }
 
@@ -248,7 +261,7 @@ mod tests {
         );
         // Femur and patella each hold one cartilage: the bones' swap explains it as well.
         assert_eq!(
-            suspected_swaps(&misplaced, &measured()),
+            swaps_of(&swapped, &misplaced),
             [
                 (Tissue::Femur, Tissue::Patella),
                 (Tissue::FemoralCartilage, Tissue::PatellarCartilage)
@@ -267,6 +280,6 @@ mod tests {
         assert_eq!(misplaced.len(), 1);
         assert_eq!(misplaced[0].nearest, Tissue::Femur);
         assert!(misplaced[0].own_mm > 30.0, "{misplaced:?}");
-        assert!(suspected_swaps(&misplaced, &measured()).is_empty());
+        assert!(swaps_of(&meshes, &misplaced).is_empty());
     }
 }

@@ -165,8 +165,7 @@ fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<Placement
             )
         })
         .collect();
-    let measured: Vec<Tissue> = smoothed.keys().copied().collect();
-    let swaps: Vec<String> = placement::suspected_swaps(&misplaced, &measured)
+    let swaps: Vec<String> = placement::suspected_swaps(&smoothed, &misplaced)
         .iter()
         .map(|(a, b)| format!("{a} and {b}"))
         .collect();
