@@ -231,6 +231,35 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
             );
         }
         let _ = writeln!(w, "</table>");
+        let landmarks = &frames["landmarks"];
+        if let Some(sources) = landmarks["sources"].as_object().filter(|s| !s.is_empty()) {
+            let each: Vec<String> = sources
+                .iter()
+                .map(|(name, source)| {
+                    let mm = |key: &str, what: &str| {
+                        landmarks[key][name]
+                            .as_f64()
+                            .map(|d| format!(", {d:.1} mm {what}"))
+                            .unwrap_or_default()
+                    };
+                    format!(
+                        "{} {}{}{}",
+                        escape(name),
+                        escape(source.as_str().unwrap_or_default()),
+                        mm("given_distance_to_femur_mm", "from the femur"),
+                        mm("given_vs_found_mm", "from where it is found")
+                    )
+                })
+                .collect();
+            let from = |key: &str| escape(landmarks["found"][key].as_str().unwrap_or("?"));
+            let _ = writeln!(
+                w,
+                "<p>Femoral landmarks: {} (found ones: lateral from {}, anterior from {}).</p>",
+                each.join("; "),
+                from("lateral_from"),
+                from("anterior_from")
+            );
+        }
         if let Some(placement) = frames["placement"].as_object().filter(|p| !p.is_empty()) {
             let each: Vec<String> = placement
                 .iter()
@@ -418,6 +447,12 @@ mod tests {
             })),
             frames: Some(serde_json::json!({
                 "warnings": ["the frames read 30.8° of hyperextension"],
+                "landmarks": {
+                    "sources": {"lateral_epicondyle": "given", "medial_sulcus": "found"},
+                    "found": {"lateral_from": "menisci", "anterior_from": "lateral and side"},
+                    "given_vs_found_mm": {"lateral_epicondyle": 0.94},
+                    "given_distance_to_femur_mm": {"lateral_epicondyle": 0.31},
+                },
                 "placement": {
                     "fibula": {"femur": 45.41, "tibia": 16.32, "patella": 85.23},
                     "patellar_cartilage": {"femur": 7.08, "tibia": 37.27, "patella": 0.68},
@@ -479,6 +514,11 @@ mod tests {
             "<p>The label map agrees with FemCS: fibula 27.9 mm lateral of tibia; patella 48.0 mm \
              anterior of the TEA midpoint; the landmarks 79.2 mm apart on a femur 80.8 mm wide \
              along their line.</p>"
+        ));
+        assert!(page.contains(
+            "<p>Femoral landmarks: lateral_epicondyle given, 0.3 mm from the femur, 0.9 mm from \
+             where it is found; medial_sulcus found (found ones: lateral from menisci, anterior \
+             from lateral and side).</p>"
         ));
         assert!(page.contains(
             "<p>Each cartilage lies on its own bone and the fibula beside the tibia (median \
