@@ -404,7 +404,8 @@ fn points_off_their_bones_are_refused() {
 /// says instead: medial and lateral swapped (FemCS Y points medially, the knee would flex
 /// backwards), both on one epicondyle (Y in no particular direction), the knee declared of
 /// the other side (Z's posterior is anterior), or the two menisci's labels swapped; and
-/// labels that put a cartilage on another bone, femur and tibia's or two cartilages' swapped.
+/// labels that put a cartilage on another bone, femur and tibia's or two cartilages' swapped;
+/// and, with found landmarks and no fibula, the menisci's labels swapped.
 #[test]
 fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     let dir = common::temp_dir("cli-anatomy");
@@ -458,7 +459,7 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     }
     let placement = frames["placement"].as_object().unwrap();
     assert_eq!(placement.len(), 5, "{placement:?}");
-    let cases: [(String, String, &[&str]); 6] = [
+    let cases: [(String, String, &[&str]); 7] = [
         (
             moved(&[
                 ("medial_sulcus", "lateral_epicondyle"),
@@ -526,6 +527,21 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
                 "pipeline.toml",
                 "patellar_cartilage lies nearer the femur",
                 "are femur and patella, or femoral_cartilage and patellar_cartilage, swapped",
+            ],
+        ),
+        // Without the fibula, the menisci and the tibial cartilages tie over which end is
+        // lateral; the scanner's convention breaks it, and the menisci are named.
+        (
+            good_landmarks.clone(),
+            good_pipeline
+                .replace("landmarks = \"landmarks.csv\"", "landmarks = \"auto\"")
+                .replace("fibula = 8\n", "")
+                .replace("medial_meniscus = 10", "medial_meniscus = 9")
+                .replace("lateral_meniscus = 9", "lateral_meniscus = 10"),
+            &[
+                "pipeline.toml",
+                "lateral_tibial_cartilage lies",
+                "are medial_meniscus and lateral_meniscus swapped in [input]?",
             ],
         ),
     ];

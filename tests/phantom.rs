@@ -300,7 +300,7 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
 
 /// Landmarks found on a label map without fibula or patella, in a scanner whose +x points
 /// medially (the right phantom turned 180° about an axis near scanner y): lateral comes from
-/// the menisci, or without them the tibial cartilages, anterior from lateral and the side,
+/// the menisci and the tibial cartilages, or the latter alone, anterior from lateral and the side,
 /// and each landmark is found where the given one is (measured: 0.40–0.44 mm for the
 /// epicondyles, 2.6 mm for the sulcus, as with the fibula and patella). Before, lateral came
 /// from scanner +x there: the found landmarks were mirrored.
@@ -327,12 +327,12 @@ fn landmarks_are_found_the_right_way_round_without_fibula_or_patella() {
     let bones = ["fibula", "patella", "patellar_cartilage"];
     let menisci = ["medial_meniscus", "lateral_meniscus"];
     for (tissues, lateral_from) in [
-        (bones.to_vec(), "menisci"),
+        (bones.to_vec(), "menisci, tibial cartilages"),
         ([&bones[..], &menisci[..]].concat(), "tibial cartilages"),
     ] {
         let pipeline = specimen.join("pipeline_without.toml");
         std::fs::write(&pipeline, without(&tissues)).unwrap();
-        let out = dir.join(lateral_from.replace(' ', "_"));
+        let out = dir.join(format!("without_{}", tissues.len()));
         let (code, _, stderr) = common::kneeprep(&[
             "coords",
             pipeline.to_str().unwrap(),

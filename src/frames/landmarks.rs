@@ -9,12 +9,12 @@
 //!    onto the plane perpendicular to the long axis gives the medial–lateral direction; the
 //!    extreme vertices along it are taken, and the direction replaced by the line joining them,
 //!    until it settles (the clinical transepicondylar axis).
-//! 3. Which end is lateral, from the first the label map has of: the fibula (the end nearer
-//!    it), the lateral meniscus's side of the medial one, the lateral tibial cartilage's side
-//!    of the medial one; else the NIfTI convention that the scanner's +x points to the
-//!    patient's right (lateral on a right knee). Anterior: towards the patella; else, with
-//!    lateral from the anatomy, from lateral and the side (FemCS Z = X × Y is posterior on a
-//!    right knee); else the scanner's +y.
+//! 3. Which end is lateral: the one most of these that the label map has point to — the
+//!    fibula (the end nearer it), the lateral meniscus's side of the medial one, the lateral
+//!    tibial cartilage's side of the medial one; with none, or a tie, the NIfTI convention
+//!    that the scanner's +x points to the patient's right (lateral on a right knee).
+//!    Anterior: towards the patella; else, with lateral from the anatomy, from lateral and the
+//!    side (FemCS Z = X × Y is posterior on a right knee); else the scanner's +y.
 //! 4. Medial sulcus: 3.2 mm proximal and 4.8 mm posterior of the medial epicondyle (the sMCL
 //!    footprint offset of LaPrade et al. 2007), moved onto the nearest femur surface. The
 //!    depression search some tools add is not done: the offset is what it reports.
@@ -38,8 +38,9 @@ pub struct FoundLandmarks {
     pub medial_sulcus: [f64; 3],
     /// Distal direction of the long axis.
     pub long_axis: [f64; 3],
-    /// "fibula", "menisci", "tibial cartilages" or "scanner +x (NIfTI RAS)".
-    pub lateral_from: &'static str,
+    /// The tissues whose majority told lateral ("fibula, menisci, tibial cartilages" or
+    /// fewer), or "scanner +x (NIfTI RAS)".
+    pub lateral_from: String,
     /// "patella", "lateral and side" or "scanner +y (NIfTI RAS)".
     pub anterior_from: &'static str,
     pub iterations: usize,
@@ -140,26 +141,40 @@ pub fn find(
         .map(|p| p - axis * (p - pca.centroid).dot(&axis))
         .collect();
     let mut ml = principal_axes(&flat).ok_or(LandmarkError::TooSmall)?.axes[0];
+    // Each tissue pair the label map has votes for the end it lies towards; the majority
+    // decides, the scanner's convention only where there is none (no pair, or a tie: one of
+    // two pairs' labels swapped, which the anatomy check then names).
     let pair = |(medial, lateral): (Point3<f64>, Point3<f64>)| lateral - medial;
-    let lateral_hint = match hints {
-        Hints {
-            fibula: Some(f), ..
-        } => (f - pca.centroid, "fibula"),
-        Hints {
-            menisci: Some(m), ..
-        } => (pair(*m), "menisci"),
-        Hints {
-            tibial_cartilages: Some(c),
-            ..
-        } => (pair(*c), "tibial cartilages"),
-        _ => (
-            Vector3::x() * if side == Side::Right { 1.0 } else { -1.0 },
-            LATERAL_BY_SCANNER,
-        ),
+    let votes: Vec<(bool, &str)> = [
+        hints.fibula.map(|f| (f - pca.centroid, "fibula")),
+        hints.menisci.map(|m| (pair(m), "menisci")),
+        hints
+            .tibial_cartilages
+            .map(|c| (pair(c), "tibial cartilages")),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|(towards, name)| (ml.dot(&towards) > 0.0, name))
+    .collect();
+    let along = votes.iter().filter(|(along, _)| *along).count();
+    let lateral_from = if 2 * along == votes.len() {
+        let scanner_lateral = Vector3::x() * if side == Side::Right { 1.0 } else { -1.0 };
+        if ml.dot(&scanner_lateral) < 0.0 {
+            ml = -ml;
+        }
+        LATERAL_BY_SCANNER.to_string()
+    } else {
+        let majority = 2 * along > votes.len();
+        if !majority {
+            ml = -ml;
+        }
+        let names: Vec<&str> = votes
+            .iter()
+            .filter(|(along, _)| *along == majority)
+            .map(|(_, name)| *name)
+            .collect();
+        names.join(", ")
     };
-    if ml.dot(&lateral_hint.0) < 0.0 {
-        ml = -ml;
-    }
     let extreme = |dir: &Vector3<f64>| {
         distal
             .iter()
@@ -186,7 +201,7 @@ pub fn find(
     let by_side = anterior * if side == Side::Right { 1.0 } else { -1.0 };
     let anterior_hint = match hints.patella {
         Some(p) => (p - pca.centroid, "patella"),
-        None if lateral_hint.1 != LATERAL_BY_SCANNER => (by_side, "lateral and side"),
+        None if lateral_from != LATERAL_BY_SCANNER => (by_side, "lateral and side"),
         None => (Vector3::y(), "scanner +y (NIfTI RAS)"),
     };
     if anterior.dot(&anterior_hint.0) < 0.0 {
@@ -199,7 +214,7 @@ pub fn find(
         lateral_epicondyle: lateral.coords.into(),
         medial_sulcus: sulcus.coords.into(),
         long_axis: axis.into(),
-        lateral_from: lateral_hint.1,
+        lateral_from,
         anterior_from: anterior_hint.1,
         iterations,
     })
