@@ -404,7 +404,8 @@ fn points_off_their_bones_are_refused() {
 /// says instead: medial and lateral swapped (FemCS Y points medially, the knee would flex
 /// backwards), both on one epicondyle (Y in no particular direction), the knee declared of
 /// the other side (Z's posterior is anterior), or the two menisci's labels swapped; and
-/// labels that put a cartilage on another bone, femur and tibia's or two cartilages' swapped;
+/// labels that put a cartilage on another bone, femur and tibia's or two cartilages' swapped,
+/// or a bone's and its cartilage's;
 /// and, with found landmarks and no fibula, the menisci's labels swapped.
 #[test]
 fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
@@ -459,7 +460,7 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     }
     let placement = frames["placement"].as_object().unwrap();
     assert_eq!(placement.len(), 5, "{placement:?}");
-    let cases: [(String, String, &[&str]); 7] = [
+    let cases: [(String, String, &[&str]); 8] = [
         (
             moved(&[
                 ("medial_sulcus", "lateral_epicondyle"),
@@ -527,6 +528,17 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
                 "pipeline.toml",
                 "patellar_cartilage lies nearer the femur",
                 "are femur and patella, or femoral_cartilage and patellar_cartilage, swapped",
+            ],
+        ),
+        (
+            good_landmarks.clone(),
+            good_pipeline
+                .replace("femur = 5", "femur = 1")
+                .replace("femoral_cartilage = 1", "femoral_cartilage = 5"),
+            &[
+                "pipeline.toml",
+                "femoral_cartilage encloses",
+                "are femur and femoral_cartilage swapped in [input]?",
             ],
         ),
         // Without the fibula, the menisci and the tibial cartilages tie over which end is

@@ -26,6 +26,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use serde::Serialize;
 
+use crate::mesh::measure::signed_volume;
 use crate::mesh::TriMesh;
 use crate::tissue::Tissue;
 
@@ -134,6 +135,38 @@ pub fn check(meshes: &BTreeMap<Tissue, &TriMesh>) -> Result<Placement, Vec<Mispl
     } else {
         Err(misplaced)
     }
+}
+
+/// A cartilage enclosing at least the volume of the bone it lies on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Oversized {
+    pub cartilage: Tissue,
+    /// Enclosed volume (mm³).
+    pub cartilage_mm3: f64,
+    pub bone: Tissue,
+    /// Enclosed volume (mm³).
+    pub bone_mm3: f64,
+}
+
+/// The cartilages of `meshes` not smaller than their bones: a bone's label and its
+/// cartilage's swapped, which the distances cannot tell (the two meshes touch either way).
+/// On lenhart2015's masks each bone holds 5–116 times its cartilage's volume (the patella
+/// 13,500 mm³ against 2,580 mm³, the tibia 121,400 mm³ against 1,050 mm³ medially).
+pub fn oversized(meshes: &BTreeMap<Tissue, &TriMesh>) -> Vec<Oversized> {
+    let volume = |t: &Tissue| meshes.get(t).map(|m| signed_volume(m).abs());
+    OWN_BONE
+        .iter()
+        .filter(|(tissue, _)| *tissue != Tissue::Fibula)
+        .filter_map(|(cartilage, bone)| {
+            let (cartilage_mm3, bone_mm3) = (volume(cartilage)?, volume(bone)?);
+            (cartilage_mm3 >= bone_mm3).then_some(Oversized {
+                cartilage: *cartilage,
+                cartilage_mm3,
+                bone: *bone,
+                bone_mm3,
+            })
+        })
+        .collect()
 }
 
 /// The pairs of labels whose swap puts every tissue of `meshes` where it belongs: each pair
@@ -266,6 +299,31 @@ mod tests {
                 (Tissue::Femur, Tissue::Patella),
                 (Tissue::FemoralCartilage, Tissue::PatellarCartilage)
             ]
+        );
+    }
+
+    #[test]
+    fn a_cartilage_as_large_as_its_bone_is_oversized() {
+        let bone = icosphere(Point3::origin(), 30.0, 3);
+        let cartilage = icosphere(Point3::new(0.0, 0.0, 30.0), 8.0, 3);
+        let oversized_of = |bone: &TriMesh, cartilage: &TriMesh| {
+            oversized(&BTreeMap::from([
+                (Tissue::Femur, bone),
+                (Tissue::FemoralCartilage, cartilage),
+            ]))
+        };
+        assert!(oversized_of(&bone, &cartilage).is_empty());
+        let found = oversized_of(&cartilage, &bone);
+        assert_eq!(found.len(), 1);
+        assert_eq!(
+            (found[0].cartilage, found[0].bone),
+            (Tissue::FemoralCartilage, Tissue::Femur)
+        );
+        // 4/3 π r³, less the icosphere's faceting (0.9 % at three subdivisions).
+        let sphere = 4.0 / 3.0 * std::f64::consts::PI * 30.0_f64.powi(3);
+        assert!(
+            (found[0].cartilage_mm3 / sphere - 0.991).abs() < 0.002,
+            "{found:?}"
         );
     }
 

@@ -145,15 +145,30 @@ fn lying(pairs: &[anatomy::LateralOffset]) -> String {
     each.join(", ")
 }
 
-/// [`placement::check`] of the smoothed meshes, a tissue nearer another bone than its own
-/// turned into an error naming the labels that may be swapped in `[input]`.
+/// [`placement::check`], then [`placement::oversized`], of the smoothed meshes: a tissue
+/// nearer another bone than its own, or a cartilage not smaller than its bone, turned into an
+/// error naming the labels that may be swapped in `[input]`.
 fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<Placement, Error> {
     let smoothed: BTreeMap<Tissue, &crate::mesh::TriMesh> = Tissue::ALL
         .iter()
         .filter_map(|t| Some((*t, meshes.smoothed_mesh(*t)?)))
         .collect();
     let misplaced = match placement::check(&smoothed) {
-        Ok(placement) => return Ok(placement),
+        Ok(placement) => {
+            // Only once the distances agree: a cartilage given another's label may well be
+            // larger than that one's bone.
+            if let Some(o) = placement::oversized(&smoothed).first() {
+                return Err(input_error(
+                    pipeline_path.to_path_buf(),
+                    format!(
+                        "[input]: {} encloses {:.0} mm³, its bone {} {:.0} mm³; expected the \
+                         bone the larger — are {} and {} swapped in [input]?",
+                        o.cartilage, o.cartilage_mm3, o.bone, o.bone_mm3, o.bone, o.cartilage
+                    ),
+                ));
+            }
+            return Ok(placement);
+        }
         Err(misplaced) => misplaced,
     };
     let each: Vec<String> = misplaced
