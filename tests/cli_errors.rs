@@ -460,7 +460,9 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     }
     let placement = frames["placement"].as_object().unwrap();
     assert_eq!(placement.len(), 5, "{placement:?}");
-    let cases: [(String, String, &[&str]); 8] = [
+    let shapes = frames["meniscus_shapes"].as_object().unwrap();
+    assert_eq!(shapes.len(), 4, "{shapes:?}");
+    let cases: [(String, String, &[&str]); 9] = [
         (
             moved(&[
                 ("medial_sulcus", "lateral_epicondyle"),
@@ -539,6 +541,22 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
                 "pipeline.toml",
                 "femoral_cartilage encloses",
                 "are femur and femoral_cartilage swapped in [input]?",
+            ],
+        ),
+        // All four lie on the tibia: their shapes tell them apart.
+        (
+            good_landmarks.clone(),
+            good_pipeline
+                .replace("medial_meniscus = 10", "medial_meniscus = 2")
+                .replace(
+                    "medial_tibial_cartilage = 2",
+                    "medial_tibial_cartilage = 10",
+                ),
+            &[
+                "pipeline.toml",
+                "medial_meniscus lies nearer the tibia",
+                "is less hollow",
+                "are medial_tibial_cartilage and medial_meniscus swapped in [input]?",
             ],
         ),
         // Without the fibula, the menisci and the tibial cartilages tie over which end is

@@ -8,6 +8,7 @@ pub mod grood_suntay;
 pub mod helical_axis;
 pub mod imaged_pose;
 pub mod landmarks;
+pub mod menisci;
 pub mod placement;
 pub mod tibia;
 

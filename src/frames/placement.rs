@@ -74,15 +74,7 @@ pub struct Misplaced {
 pub fn check(meshes: &BTreeMap<Tissue, &TriMesh>) -> Result<Placement, Vec<Misplaced>> {
     let trees: BTreeMap<Tissue, ImmutableKdTree<f64, 3>> = BONES
         .iter()
-        .filter_map(|b| {
-            let points: Vec<[f64; 3]> = meshes
-                .get(b)?
-                .vertices
-                .iter()
-                .map(|p| [p.x, p.y, p.z])
-                .collect();
-            Some((*b, ImmutableKdTree::new_from_slice(&points).ok()?))
-        })
+        .filter_map(|b| Some((*b, vertex_tree(meshes.get(b)?)?)))
         .collect();
     let mut placement = BTreeMap::new();
     let mut misplaced = vec![];
@@ -93,26 +85,10 @@ pub fn check(meshes: &BTreeMap<Tissue, &TriMesh>) -> Result<Placement, Vec<Mispl
         if !trees.contains_key(&own) {
             continue;
         }
-        let stride = mesh.vertices.len().div_ceil(SAMPLES);
         let distances: BTreeMap<Tissue, f64> = trees
             .iter()
             .filter(|(bone, _)| **bone != tissue)
-            .map(|(bone, tree)| {
-                let mut each: Vec<f64> = mesh
-                    .vertices
-                    .iter()
-                    .step_by(stride)
-                    .map(|p| {
-                        tree.query(&[p.x, p.y, p.z])
-                            .nearest_one::<SquaredEuclidean<f64>>()
-                            .execute()
-                            .distance
-                            .sqrt()
-                    })
-                    .collect();
-                each.sort_by(f64::total_cmp);
-                (*bone, each[each.len() / 2])
-            })
+            .map(|(bone, tree)| (*bone, median_distance(mesh, tree)))
             .collect();
         let (nearest, nearest_mm) = distances
             .iter()
@@ -135,6 +111,32 @@ pub fn check(meshes: &BTreeMap<Tissue, &TriMesh>) -> Result<Placement, Vec<Mispl
     } else {
         Err(misplaced)
     }
+}
+
+/// A k-d tree of `mesh`'s vertices; `None` without vertices.
+pub(crate) fn vertex_tree(mesh: &TriMesh) -> Option<ImmutableKdTree<f64, 3>> {
+    let points: Vec<[f64; 3]> = mesh.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+    ImmutableKdTree::new_from_slice(&points).ok()
+}
+
+/// The median, over up to [`SAMPLES`] of `mesh`'s vertices at an even stride of their order,
+/// of the distance to the nearest vertex of `tree` (mm). `mesh` has vertices.
+pub(crate) fn median_distance(mesh: &TriMesh, tree: &ImmutableKdTree<f64, 3>) -> f64 {
+    let stride = mesh.vertices.len().div_ceil(SAMPLES);
+    let mut each: Vec<f64> = mesh
+        .vertices
+        .iter()
+        .step_by(stride)
+        .map(|p| {
+            tree.query(&[p.x, p.y, p.z])
+                .nearest_one::<SquaredEuclidean<f64>>()
+                .execute()
+                .distance
+                .sqrt()
+        })
+        .collect();
+    each.sort_by(f64::total_cmp);
+    each[each.len() / 2]
 }
 
 /// A cartilage enclosing at least the volume of the bone it lies on.

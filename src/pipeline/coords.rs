@@ -7,9 +7,10 @@
 //!   `tibia_from_scanner` (row-major 4×4: the protocol's SCN2FemCS and SCN2TibCS), the side,
 //!   the diagnostics (femoral sections, every tibial slice's ellipse), each cartilage's and the
 //!   fibula's distances to the bones (`placement`; one nearer another bone than its own stops
-//!   the run), how the label map agrees with FemCS's lateral and anterior (`anatomy`; a
-//!   disagreement stops the run), the knee's
-//!   Grood–Suntay coordinates as imaged (`imaged_pose`) and `warnings` (a pose no knee is
+//!   the run), each meniscus's and tibial cartilage's distance to the tibia and hollowness
+//!   (`meniscus_shapes`; a meniscus with a plate's on both stops the run), how the label map
+//!   agrees with FemCS's lateral and anterior (`anatomy`; a disagreement stops the run), the
+//!   knee's Grood–Suntay coordinates as imaged (`imaged_pose`) and `warnings` (a pose no knee is
 //!   imaged in);
 //! - `femcs/<tissue>.stl`: every smoothed mesh in FemCS; `femcs/landmarks.csv` and
 //!   `femcs/insertions.csv` likewise;
@@ -37,6 +38,7 @@ use crate::frames::condyle_axis::{self, CondyleSpheres};
 use crate::frames::femur::{femur_frame, FemurDiagnostics, FemurFrameError, FlexionAxis};
 use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
 use crate::frames::landmarks::{self, FoundLandmarks, LandmarkError};
+use crate::frames::menisci::{self, Shapes};
 use crate::frames::placement::{self, Placement};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
@@ -98,6 +100,9 @@ struct FramesJson<'a> {
     landmarks: LandmarksJson<'a>,
     /// Each cartilage's and the fibula's median distance to each bone ([`placement`]).
     placement: Placement,
+    /// Each meniscus's and tibial cartilage's distance to the tibia and hollowness
+    /// ([`menisci`]).
+    meniscus_shapes: Shapes,
     /// How the segmented anatomy agrees with FemCS's medial, lateral and anterior
     /// ([`anatomy`]).
     anatomy: anatomy::Agreement,
@@ -145,10 +150,10 @@ fn lying(pairs: &[anatomy::LateralOffset]) -> String {
     each.join(", ")
 }
 
-/// [`placement::check`], then [`placement::oversized`], of the smoothed meshes: a tissue
-/// nearer another bone than its own, or a cartilage not smaller than its bone, turned into an
-/// error naming the labels that may be swapped in `[input]`.
-fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<Placement, Error> {
+/// [`placement::check`], then [`placement::oversized`], then [`check_menisci`], of the
+/// smoothed meshes: a tissue nearer another bone than its own, or a cartilage not smaller than
+/// its bone, turned into an error naming the labels that may be swapped in `[input]`.
+fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<(Placement, Shapes), Error> {
     let smoothed: BTreeMap<Tissue, &crate::mesh::TriMesh> = Tissue::ALL
         .iter()
         .filter_map(|t| Some((*t, meshes.smoothed_mesh(*t)?)))
@@ -167,7 +172,7 @@ fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<Placement
                     ),
                 ));
             }
-            return Ok(placement);
+            return Ok((placement, check_menisci(&smoothed, pipeline_path)?));
         }
         Err(misplaced) => misplaced,
     };
@@ -180,26 +185,83 @@ fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<Placement
             )
         })
         .collect();
-    let swaps: Vec<String> = placement::suspected_swaps(&smoothed, &misplaced)
-        .iter()
-        .map(|(a, b)| format!("{a} and {b}"))
-        .collect();
-    let question = if swaps.is_empty() {
-        let labels: Vec<&str> = misplaced.iter().map(|m| m.tissue.name()).collect();
+    let labels: Vec<&str> = misplaced.iter().map(|m| m.tissue.name()).collect();
+    let question = swap_question(
+        &placement::suspected_swaps(&smoothed, &misplaced),
         format!(
             "is the label of {} another tissue's?",
             labels.join(", and of ")
-        )
-    } else {
-        let comma = if swaps.len() > 1 { "," } else { "" };
-        format!("are {}{comma} swapped in [input]?", swaps.join(", or "))
-    };
+        ),
+    );
     Err(input_error(
         pipeline_path.to_path_buf(),
         format!(
             "[input]: {}; expected each cartilage on its own bone and the fibula beside the \
              tibia — {question}",
             each.join(", ")
+        ),
+    ))
+}
+
+/// "are a and b, or c and d, swapped in [input]?", or `otherwise` without a swap.
+fn swap_question(swaps: &[(Tissue, Tissue)], otherwise: String) -> String {
+    if swaps.is_empty() {
+        return otherwise;
+    }
+    let each: Vec<String> = swaps.iter().map(|(a, b)| format!("{a} and {b}")).collect();
+    let comma = if each.len() > 1 { "," } else { "" };
+    format!("are {}{comma} swapped in [input]?", each.join(", or "))
+}
+
+/// [`menisci::measure`] of the smoothed meshes, a [`menisci::contradictions`] turned into an
+/// error naming the labels that may be swapped in `[input]`.
+fn check_menisci(
+    smoothed: &BTreeMap<Tissue, &crate::mesh::TriMesh>,
+    pipeline_path: &Path,
+) -> Result<Shapes, Error> {
+    let shapes = menisci::measure(smoothed);
+    let contradictions = menisci::contradictions(&shapes);
+    if contradictions.is_empty() {
+        return Ok(shapes);
+    }
+    let Shapes(each) = &shapes;
+    let measured = |t: &Tissue| {
+        let s = &each[t];
+        format!("{t} ({:.2} mm, {:.2})", s.tibia_mm, s.hollowness)
+    };
+    // In meniscus order, so each meniscus's contradictions are one run.
+    let mut named: Vec<Tissue> = contradictions.iter().map(|c| c.meniscus).collect();
+    named.dedup();
+    let described: Vec<String> = named
+        .iter()
+        .map(|meniscus| {
+            let plates: Vec<String> = contradictions
+                .iter()
+                .filter(|c| c.meniscus == *meniscus)
+                .map(|c| measured(&c.cartilage))
+                .collect();
+            let m = &each[meniscus];
+            format!(
+                "{meniscus} lies nearer the tibia (median {:.2} mm) and is less hollow ({:.2}: \
+                 its centroid {:.2} mm from it) than {}",
+                m.tibia_mm,
+                m.hollowness,
+                m.hole_mm,
+                plates.join(" and ")
+            )
+        })
+        .collect();
+    let question = swap_question(
+        &menisci::suspected_swaps(&shapes, &contradictions),
+        "is the label of a meniscus a tibial cartilage's?".to_string(),
+    );
+    Err(input_error(
+        pipeline_path.to_path_buf(),
+        format!(
+            "[input]: {}; expected each meniscus a ring standing off the tibia on the \
+             cartilage's rim, farther from the tibia or hollower than each tibial cartilage — \
+             {question}",
+            described.join(", ")
         ),
     ))
 }
@@ -347,7 +409,7 @@ pub fn run(
         })
     };
     // Before anything is found on the femur: that it is the femur.
-    let placement = check_placement(&meshes, pipeline_path)?;
+    let (placement, meniscus_shapes) = check_placement(&meshes, pipeline_path)?;
     // Landmarks: given ones win; the rest are found on the femur.
     let mean = |m: &crate::mesh::TriMesh| {
         Point3::from(
@@ -513,6 +575,7 @@ pub fn run(
             given_distance_to_femur_mm: &given_distance_to_femur_mm,
         },
         placement,
+        meniscus_shapes,
         anatomy,
         imaged_pose: imaged,
         warnings,

@@ -286,6 +286,29 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
                 each.join("; ")
             );
         }
+        if let Some(shapes) = frames["meniscus_shapes"]
+            .as_object()
+            .filter(|s| !s.is_empty())
+        {
+            let each: Vec<String> = shapes
+                .iter()
+                .map(|(tissue, shape)| {
+                    let of = |key: &str| shape[key].as_f64().unwrap_or(f64::NAN);
+                    format!(
+                        "{} {:.1} mm, {:.2}",
+                        escape(tissue),
+                        of("tibia_mm"),
+                        of("hollowness")
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                w,
+                "<p>Each meniscus stands farther off the tibia or rings a wider hole than each \
+                 tibial cartilage (median distance to the tibia, hollowness): {}.</p>",
+                each.join("; ")
+            );
+        }
         let anatomy = &frames["anatomy"];
         if anatomy.is_object() {
             let mut agrees: Vec<String> = anatomy["lateral_offsets"]
@@ -457,6 +480,10 @@ mod tests {
                     "fibula": {"femur": 45.41, "tibia": 16.32, "patella": 85.23},
                     "patellar_cartilage": {"femur": 7.08, "tibia": 37.27, "patella": 0.68},
                 },
+                "meniscus_shapes": {
+                    "medial_meniscus": {"tibia_mm": 3.04, "hole_mm": 4.41, "radius_mm": 14.86, "hollowness": 0.297},
+                    "medial_tibial_cartilage": {"tibia_mm": 0.28, "hole_mm": 0.16, "radius_mm": 11.83, "hollowness": 0.0136},
+                },
                 "anatomy": {
                     "tea_length_mm": 79.16,
                     "femur_width_along_tea_mm": 80.84,
@@ -524,6 +551,11 @@ mod tests {
             "<p>Each cartilage lies on its own bone and the fibula beside the tibia (median \
              distances): fibula 16.3 mm from tibia, 45.4 mm from femur; patellar_cartilage 0.7 \
              mm from patella, 7.1 mm from femur.</p>"
+        ));
+        assert!(page.contains(
+            "<p>Each meniscus stands farther off the tibia or rings a wider hole than each \
+             tibial cartilage (median distance to the tibia, hollowness): medial_meniscus 3.0 \
+             mm, 0.30; medial_tibial_cartilage 0.3 mm, 0.01.</p>"
         ));
         assert!(page.contains("<img src=\"plots/kinematics.png\""));
         assert!(!page.contains("<script"));
