@@ -358,6 +358,65 @@ fn the_left_knee_flexes_as_the_right_one_mirrored() {
     }
 }
 
+/// The fibula is optional (SPEC §0): without its label, the LCL's, FFL's and lateral
+/// coronary ligament's fibula ends are taken as given on the tibia's body, said in the model's
+/// warnings, and the knee flexes as with it — the fibula is rigid with the tibia and nothing
+/// touches it, and the quasi-static solve has no gravity for its mass to change (measured:
+/// the same kinematics and ligament forces bit for bit).
+#[test]
+fn without_a_fibula_the_knee_is_built_and_flexes_as_with_it() {
+    let r = run();
+    let dir = common::temp_dir("simulation-no-fibula");
+    let specimen = r.out.parent().unwrap().join("specimen");
+    let text = std::fs::read_to_string(specimen.join("pipeline.toml")).unwrap();
+    let path = specimen.join("pipeline_without_fibula.toml");
+    let without: String = text
+        .lines()
+        .filter(|l| !l.starts_with("fibula = "))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(text.contains("\nfibula = ") && !without.contains("\nfibula = "));
+    std::fs::write(&path, without).unwrap();
+    let pipeline = Pipeline::load(&path).unwrap();
+    let out = dir.join("out");
+    let (stage, _) = all_then_simulate(&pipeline, &path, &out);
+    assert!(!stage.geometry.parts.contains_key("fibula"));
+    let mut unchecked = vec![];
+    for (fibre, with) in stage.model.fibres.iter().zip(&r.stage.model.fibres) {
+        assert_eq!(fibre.name, with.name);
+        for (end, with) in fibre.ends.iter().zip(&with.ends) {
+            assert_eq!((end.point_mm, &end.body), (with.point_mm, &with.body));
+            if with.surface.as_deref() == Some("fibula") {
+                assert_eq!(end.surface, None, "{}", fibre.name);
+                unchecked.push(fibre.name.as_str());
+            } else {
+                assert_eq!(end.surface, with.surface, "{}", fibre.name);
+            }
+        }
+    }
+    assert_eq!(unchecked, ["LCL", "FFL", "LM_LatCoron"]);
+    assert!(
+        stage.model.warnings.contains(
+            &"no fibula mesh: the fibula ends of LCL, FFL, LM_LatCoron are taken as given, on \
+              the tibia's body, unchecked against a surface"
+                .to_string()
+        ),
+        "{:?}",
+        stage.model.warnings
+    );
+    for file in [
+        "kinematics.csv",
+        "ligament_forces.csv",
+        "contact_forces.csv",
+    ] {
+        assert!(
+            std::fs::read(out.join(file)).unwrap() == std::fs::read(r.out.join(file)).unwrap(),
+            "{file} differs without the fibula"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `kneeprep simulate` in `edited` on run `r`'s meshes with `model` as its `model.json`.
 fn simulate_edited(r: &Run, edited: &std::path::Path, model: &serde_json::Value) -> SimulationRun {
     write_edited(r, edited, model);

@@ -516,6 +516,7 @@ pub fn build(
         })
         .collect();
     let mut fibres = vec![];
+    let mut unchecked_on_fibula = vec![];
     for f in input
         .fibres
         .iter()
@@ -528,6 +529,18 @@ pub fn build(
             let mut point = end.point_mm;
             if tissue.ends_with("meniscus") {
                 point += shift_of(tissue);
+            }
+            // The fibula is optional (SPEC §0) and rigid with the tibia: without its mesh, an
+            // end on it is taken as given, on the tibia's body, with nothing to check it on.
+            if tissue == "fibula" && !fields.contains_key(tissue) {
+                unchecked_on_fibula.push(spec.name);
+                ends.push(Attachment {
+                    body: "tibia".into(),
+                    point_mm: arr(&point),
+                    surface: None,
+                    surface_distance_mm: None,
+                });
+                continue;
             }
             let field = fields
                 .get(tissue)
@@ -678,6 +691,14 @@ pub fn build(
             deepest_in_bone_mm: deepest,
             deepest_in_bone: bone,
         });
+    }
+
+    if !unchecked_on_fibula.is_empty() {
+        warnings.push(format!(
+            "no fibula mesh: the fibula ends of {} are taken as given, on the tibia's body, \
+             unchecked against a surface",
+            unchecked_on_fibula.join(", ")
+        ));
     }
 
     // (5) Springs of the wrapping.
