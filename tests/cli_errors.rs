@@ -435,6 +435,17 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
             })
             .collect()
     };
+    // The pipeline with each (tissue, label, new label) relabelled.
+    let relabelled = |changes: &[(&str, &str, &str)]| -> String {
+        changes
+            .iter()
+            .fold(good_pipeline.clone(), |text, (tissue, from, to)| {
+                text.replace(
+                    &format!("{tissue} = {from}\n"),
+                    &format!("{tissue} = {to}\n"),
+                )
+            })
+    };
     let out = dir.join("out");
     let coords = || {
         common::kneeprep(&[
@@ -462,7 +473,7 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     assert_eq!(placement.len(), 5, "{placement:?}");
     let shapes = frames["meniscus_shapes"].as_object().unwrap();
     assert_eq!(shapes.len(), 4, "{shapes:?}");
-    let cases: [(String, String, &[&str]); 9] = [
+    let cases: [(String, String, &[&str]); 10] = [
         (
             moved(&[
                 ("medial_sulcus", "lateral_epicondyle"),
@@ -546,17 +557,32 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
         // All four lie on the tibia: their shapes tell them apart.
         (
             good_landmarks.clone(),
-            good_pipeline
-                .replace("medial_meniscus = 10", "medial_meniscus = 2")
-                .replace(
-                    "medial_tibial_cartilage = 2",
-                    "medial_tibial_cartilage = 10",
-                ),
+            relabelled(&[
+                ("medial_meniscus", "10", "2"),
+                ("medial_tibial_cartilage", "2", "10"),
+            ]),
             &[
                 "pipeline.toml",
                 "medial_meniscus lies nearer the tibia",
                 "is less hollow",
                 "are medial_tibial_cartilage and medial_meniscus swapped in [input]?",
+            ],
+        ),
+        // Both menisci's labels the plates': the two swaps together, one way round or the
+        // other (the shapes cannot tell the sides).
+        (
+            good_landmarks.clone(),
+            relabelled(&[
+                ("medial_meniscus", "10", "2"),
+                ("medial_tibial_cartilage", "2", "10"),
+                ("lateral_meniscus", "9", "3"),
+                ("lateral_tibial_cartilage", "3", "9"),
+            ]),
+            &[
+                "pipeline.toml",
+                "lateral_meniscus lies nearer the tibia",
+                "are medial_tibial_cartilage and medial_meniscus, and lateral_tibial_cartilage \
+                 and lateral_meniscus, or",
             ],
         ),
         // Without the fibula, the menisci and the tibial cartilages tie over which end is

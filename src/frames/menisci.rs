@@ -137,27 +137,51 @@ pub fn contradictions(shapes: &Shapes) -> Vec<Contradiction> {
         .collect()
 }
 
-/// The pairs of labels among the menisci and tibial cartilages `contradictions` names whose
-/// swap leaves none, in [`Tissue`] order.
-pub fn suspected_swaps(shapes: &Shapes, contradictions: &[Contradiction]) -> Vec<(Tissue, Tissue)> {
+/// The swaps of labels among the menisci and tibial cartilages `contradictions` names that
+/// leave none: each pair whose swap alone does, in [`Tissue`] order; if none, each two
+/// disjoint pairs swapped together (both menisci's labels the plates', say), which side the
+/// shapes cannot tell.
+pub fn suspected_swaps(
+    shapes: &Shapes,
+    contradictions: &[Contradiction],
+) -> Vec<Vec<(Tissue, Tissue)>> {
     let mut named: Vec<Tissue> = contradictions
         .iter()
         .flat_map(|c| [c.meniscus, c.cartilage])
         .collect();
     named.sort();
     named.dedup();
-    let mut swaps = vec![];
-    for (i, &a) in named.iter().enumerate() {
-        for &b in &named[i + 1..] {
-            let mut swapped = shapes.0.clone();
-            swapped.insert(a, shapes.0[&b]);
-            swapped.insert(b, shapes.0[&a]);
-            if self::contradictions(&Shapes(swapped)).is_empty() {
-                swaps.push((a, b));
-            }
+    let pairs: Vec<(Tissue, Tissue)> = named
+        .iter()
+        .enumerate()
+        .flat_map(|(i, a)| named[i + 1..].iter().map(move |b| (*a, *b)))
+        .collect();
+    let resolves = |swaps: &[(Tissue, Tissue)]| {
+        let mut swapped = shapes.0.clone();
+        for (a, b) in swaps {
+            swapped.insert(*a, shapes.0[b]);
+            swapped.insert(*b, shapes.0[a]);
         }
+        self::contradictions(&Shapes(swapped)).is_empty()
+    };
+    let single: Vec<Vec<(Tissue, Tissue)>> = pairs
+        .iter()
+        .filter(|p| resolves(&[**p]))
+        .map(|p| vec![*p])
+        .collect();
+    if !single.is_empty() {
+        return single;
     }
-    swaps
+    pairs
+        .iter()
+        .enumerate()
+        .flat_map(|(i, p)| pairs[i + 1..].iter().map(move |q| vec![*p, *q]))
+        .filter(|two| {
+            let [(a, b), (c, d)] = [two[0], two[1]];
+            a != c && a != d && b != c && b != d
+        })
+        .filter(|two| resolves(two))
+        .collect()
 }
 
 #[cfg(test)]
@@ -275,7 +299,35 @@ mod tests {
         );
         assert_eq!(
             suspected_swaps(&shapes, &found),
-            [(Tissue::MedialTibialCartilage, Tissue::MedialMeniscus)]
+            [[(Tissue::MedialTibialCartilage, Tissue::MedialMeniscus)]]
+        );
+    }
+
+    #[test]
+    fn both_menisci_swapped_with_the_plates_are_named_together() {
+        let mut meshes = plateau();
+        for (meniscus, cartilage) in MENISCI.iter().zip(&PLATES) {
+            let ring = meshes.remove(meniscus).unwrap();
+            let plate = meshes.insert(*cartilage, ring).unwrap();
+            meshes.insert(*meniscus, plate);
+        }
+        let shapes = shapes_of(&meshes);
+        let found = contradictions(&shapes);
+        assert_eq!(found.len(), 4, "{found:?}");
+        // The shapes say which are rings, not which side each lies on.
+        use Tissue::*;
+        assert_eq!(
+            suspected_swaps(&shapes, &found),
+            [
+                [
+                    (MedialTibialCartilage, MedialMeniscus),
+                    (LateralTibialCartilage, LateralMeniscus)
+                ],
+                [
+                    (MedialTibialCartilage, LateralMeniscus),
+                    (LateralTibialCartilage, MedialMeniscus)
+                ]
+            ]
         );
     }
 

@@ -186,8 +186,12 @@ fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<(Placemen
         })
         .collect();
     let labels: Vec<&str> = misplaced.iter().map(|m| m.tissue.name()).collect();
+    let swaps: Vec<Vec<(Tissue, Tissue)>> = placement::suspected_swaps(&smoothed, &misplaced)
+        .into_iter()
+        .map(|swap| vec![swap])
+        .collect();
     let question = swap_question(
-        &placement::suspected_swaps(&smoothed, &misplaced),
+        &swaps,
         format!(
             "is the label of {} another tissue's?",
             labels.join(", and of ")
@@ -203,13 +207,24 @@ fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<(Placemen
     ))
 }
 
-/// "are a and b, or c and d, swapped in [input]?", or `otherwise` without a swap.
-fn swap_question(swaps: &[(Tissue, Tissue)], otherwise: String) -> String {
-    if swaps.is_empty() {
+/// "are a and b, or c and d, swapped in [input]?" (each alternative one or more swaps made
+/// together: "a and b, and c and d"), or `otherwise` without an alternative.
+fn swap_question(alternatives: &[Vec<(Tissue, Tissue)>], otherwise: String) -> String {
+    if alternatives.is_empty() {
         return otherwise;
     }
-    let each: Vec<String> = swaps.iter().map(|(a, b)| format!("{a} and {b}")).collect();
-    let comma = if each.len() > 1 { "," } else { "" };
+    let each: Vec<String> = alternatives
+        .iter()
+        .map(|swaps| {
+            let pairs: Vec<String> = swaps.iter().map(|(a, b)| format!("{a} and {b}")).collect();
+            pairs.join(", and ")
+        })
+        .collect();
+    let comma = if each.len() > 1 || alternatives.iter().any(|s| s.len() > 1) {
+        ","
+    } else {
+        ""
+    };
     format!("are {}{comma} swapped in [input]?", each.join(", or "))
 }
 
