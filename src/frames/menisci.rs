@@ -4,8 +4,9 @@
 //! A meniscus is a ring (a C or an O) standing on the rim of the tibial plateau, on the
 //! cartilage's edge; a tibial cartilage is a plate lying on the bone. Two measures tell
 //! them apart:
-//! - the median distance of its vertices to the tibia (mm; [`super::placement::median_distance`]);
-//!   the ring stands up off the bone, the plate lies on it;
+//! - the median distance of its vertices to the tibia, measured as [`super::placement`]
+//!   measures a cartilage's to its bone (mm); the ring stands up off the bone, the plate lies
+//!   on it;
 //! - its hollowness: the distance from the centroid of its vertices to its nearest vertex,
 //!   over the RMS distance of the vertices from the centroid (no unit). The centroid of a
 //!   ring lies in its hole (1 for a thin circle), that of a plate on the plate (near 0).
