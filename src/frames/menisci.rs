@@ -119,8 +119,8 @@ pub fn measure(meshes: &BTreeMap<Tissue, &TriMesh>) -> Shapes {
     )
 }
 
-/// Every meniscus and tibial cartilage of `shapes` whose shapes contradict their labels, in
-/// [`Tissue`] order.
+/// Every pair of a meniscus and a tibial cartilage of `shapes` whose shapes contradict their
+/// labels, in [`Tissue`] order.
 pub fn contradictions(shapes: &Shapes) -> Vec<Contradiction> {
     let Shapes(shapes) = shapes;
     MENISCI
@@ -191,7 +191,7 @@ mod tests {
     use crate::mesh::shapes::icosphere;
 
     /// A ring about the z axis through `centre`: radius `big` to the middle of its tube, the
-    /// tube `small` thick.
+    /// tube's radius `small`.
     fn ring(centre: Point3<f64>, big: f64, small: f64) -> TriMesh {
         let (around, across) = (72, 16);
         let angle = |i: u32, n: u32| f64::from(i) * std::f64::consts::TAU / f64::from(n);

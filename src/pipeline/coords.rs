@@ -151,8 +151,9 @@ fn lying(pairs: &[anatomy::LateralOffset]) -> String {
 }
 
 /// [`placement::check`], then [`placement::oversized`], then [`check_menisci`], of the
-/// smoothed meshes: a tissue nearer another bone than its own, or a cartilage not smaller than
-/// its bone, turned into an error naming the labels that may be swapped in `[input]`.
+/// smoothed meshes: a tissue nearer another bone than its own, a cartilage not smaller than
+/// its bone, or a meniscus with a tibial cartilage's shape and place, turned into an error
+/// naming the labels that may be swapped in `[input]`.
 fn check_placement(meshes: &MeshStage, pipeline_path: &Path) -> Result<(Placement, Shapes), Error> {
     let smoothed: BTreeMap<Tissue, &crate::mesh::TriMesh> = Tissue::ALL
         .iter()
