@@ -29,7 +29,7 @@ use kiddo::SquaredEuclidean;
 use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
-use super::placement::{median_distance, vertex_tree};
+use super::placement::{median_distance, pairs, vertex_tree};
 use crate::mesh::TriMesh;
 use crate::tissue::Tissue;
 
@@ -152,11 +152,7 @@ pub fn suspected_swaps(
         .collect();
     named.sort();
     named.dedup();
-    let pairs: Vec<(Tissue, Tissue)> = named
-        .iter()
-        .enumerate()
-        .flat_map(|(i, a)| named[i + 1..].iter().map(move |b| (*a, *b)))
-        .collect();
+    let candidates = pairs(&named);
     let resolves = |swaps: &[(Tissue, Tissue)]| {
         let mut swapped = shapes.0.clone();
         for (a, b) in swaps {
@@ -165,7 +161,7 @@ pub fn suspected_swaps(
         }
         self::contradictions(&Shapes(swapped)).is_empty()
     };
-    let single: Vec<Vec<(Tissue, Tissue)>> = pairs
+    let single: Vec<Vec<(Tissue, Tissue)>> = candidates
         .iter()
         .filter(|p| resolves(&[**p]))
         .map(|p| vec![*p])
@@ -173,10 +169,10 @@ pub fn suspected_swaps(
     if !single.is_empty() {
         return single;
     }
-    pairs
+    candidates
         .iter()
         .enumerate()
-        .flat_map(|(i, p)| pairs[i + 1..].iter().map(move |q| vec![*p, *q]))
+        .flat_map(|(i, p)| candidates[i + 1..].iter().map(move |q| vec![*p, *q]))
         .filter(|two| {
             let [(a, b), (c, d)] = [two[0], two[1]];
             a != c && a != d && b != c && b != d

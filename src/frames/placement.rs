@@ -183,19 +183,24 @@ pub fn suspected_swaps(
         .flat_map(|m| [m.tissue, m.own, m.nearest])
         .filter(|t| meshes.contains_key(t))
         .collect();
-    let named: Vec<Tissue> = named.into_iter().collect();
-    let mut swaps = vec![];
-    for (i, &a) in named.iter().enumerate() {
-        for &b in &named[i + 1..] {
+    pairs(&named.into_iter().collect::<Vec<_>>())
+        .into_iter()
+        .filter(|(a, b)| {
             let mut swapped = meshes.clone();
-            swapped.insert(a, meshes[&b]);
-            swapped.insert(b, meshes[&a]);
-            if check(&swapped).is_ok() {
-                swaps.push((a, b));
-            }
-        }
-    }
-    swaps
+            swapped.insert(*a, meshes[b]);
+            swapped.insert(*b, meshes[a]);
+            check(&swapped).is_ok()
+        })
+        .collect()
+}
+
+/// Every pair of `labels` (each once, in their order): the swaps a check tries.
+pub(crate) fn pairs(labels: &[Tissue]) -> Vec<(Tissue, Tissue)> {
+    labels
+        .iter()
+        .enumerate()
+        .flat_map(|(i, a)| labels[i + 1..].iter().map(move |b| (*a, *b)))
+        .collect()
 }
 
 #[cfg(test)]
