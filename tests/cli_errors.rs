@@ -613,6 +613,27 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
         assert!(!stderr.contains("panicked"), "{stderr}");
         assert!(!out.join("frames.json").exists());
     }
+    // The lateral meniscus's and cartilage's labels swapped: the medial meniscus, rightly
+    // labelled, is nearer the tibia (1.8 mm) and less hollow (0.54) than the ring under the
+    // lateral plate's label (1.9 mm, 0.71), which the swap explains; the error leaves it out.
+    std::fs::write(&landmarks, &good_landmarks).unwrap();
+    std::fs::write(
+        &pipeline,
+        relabelled(&[
+            ("lateral_meniscus", "9", "3"),
+            ("lateral_tibial_cartilage", "3", "9"),
+        ]),
+    )
+    .unwrap();
+    let (code, _, stderr) = coords();
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("[input]: lateral_meniscus lies nearer the tibia")
+            && stderr
+                .contains("are lateral_tibial_cartilage and lateral_meniscus swapped in [input]?")
+            && !stderr.contains("medial_meniscus lies"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

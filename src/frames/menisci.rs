@@ -181,6 +181,27 @@ pub fn suspected_swaps(
         .collect()
 }
 
+/// The `contradictions` whose meniscus one of `swaps`' alternatives relabels: those the swaps
+/// explain. A swap that leaves the contradictions resolved relabels a meniscus, and any
+/// contradiction of a meniscus it leaves alone compares it with a ring under a plate's label —
+/// true, but beside the point. All of them where no alternative names a meniscus.
+pub fn explained(
+    contradictions: &[Contradiction],
+    swaps: &[Vec<(Tissue, Tissue)>],
+) -> Vec<Contradiction> {
+    let relabelled = |t: Tissue| swaps.iter().flatten().any(|(a, b)| *a == t || *b == t);
+    let explained: Vec<Contradiction> = contradictions
+        .iter()
+        .filter(|c| relabelled(c.meniscus))
+        .copied()
+        .collect();
+    if explained.is_empty() {
+        contradictions.to_vec()
+    } else {
+        explained
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -353,5 +374,45 @@ mod tests {
         assert!(contradictions(&shapes).is_empty());
         meshes.remove(&Tissue::Tibia);
         assert!(shapes_of(&meshes).0.is_empty());
+    }
+
+    /// lenhart2015's shapes (smoothed meshes, 2026-12-24) with the lateral meniscus's and
+    /// lateral tibial cartilage's labels swapped: the medial meniscus is then nearer the tibia
+    /// and less hollow than the ring under the lateral plate's label, which the swap explains
+    /// without the medial meniscus.
+    #[test]
+    fn a_swap_explains_only_the_contradictions_of_the_meniscus_it_relabels() {
+        use Tissue::*;
+        let shape = |tibia_mm: f64, hollowness: f64| Shape {
+            tibia_mm,
+            hole_mm: hollowness * 10.0,
+            radius_mm: 10.0,
+            hollowness,
+        };
+        let shapes = Shapes(BTreeMap::from([
+            (MedialMeniscus, shape(3.04, 0.30)),
+            (LateralMeniscus, shape(0.32, 0.16)),
+            (MedialTibialCartilage, shape(0.28, 0.01)),
+            (LateralTibialCartilage, shape(3.61, 0.38)),
+        ]));
+        let found = contradictions(&shapes);
+        let pair = |meniscus, cartilage| Contradiction {
+            meniscus,
+            cartilage,
+        };
+        assert_eq!(
+            found,
+            [
+                pair(MedialMeniscus, LateralTibialCartilage),
+                pair(LateralMeniscus, LateralTibialCartilage)
+            ]
+        );
+        let swaps = suspected_swaps(&shapes, &found);
+        assert_eq!(swaps, [[(LateralTibialCartilage, LateralMeniscus)]]);
+        assert_eq!(
+            explained(&found, &swaps),
+            [pair(LateralMeniscus, LateralTibialCartilage)]
+        );
+        assert_eq!(explained(&found, &[]), found);
     }
 }

@@ -230,7 +230,8 @@ fn swap_question(alternatives: &[Vec<(Tissue, Tissue)>], otherwise: String) -> S
 }
 
 /// [`menisci::measure`] of the smoothed meshes, a [`menisci::contradictions`] turned into an
-/// error naming the labels that may be swapped in `[input]`.
+/// error naming the labels that may be swapped in `[input]` and the contradictions those swaps
+/// explain ([`menisci::explained`]).
 fn check_menisci(
     smoothed: &BTreeMap<Tissue, &crate::mesh::TriMesh>,
     pipeline_path: &Path,
@@ -245,6 +246,8 @@ fn check_menisci(
         let s = &each[t];
         format!("{t} ({:.2} mm, {:.2})", s.tibia_mm, s.hollowness)
     };
+    let swaps = menisci::suspected_swaps(&shapes, &contradictions);
+    let contradictions = menisci::explained(&contradictions, &swaps);
     // In meniscus order, so each meniscus's contradictions are one run.
     let mut named: Vec<Tissue> = contradictions.iter().map(|c| c.meniscus).collect();
     named.dedup();
@@ -268,7 +271,7 @@ fn check_menisci(
         })
         .collect();
     let question = swap_question(
-        &menisci::suspected_swaps(&shapes, &contradictions),
+        &swaps,
         "is the label of a meniscus a tibial cartilage's?".to_string(),
     );
     Err(input_error(
