@@ -614,8 +614,9 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
         assert!(!out.join("frames.json").exists());
     }
     // The lateral meniscus's and cartilage's labels swapped: the medial meniscus, rightly
-    // labelled, is nearer the tibia (1.8 mm) and less hollow (0.54) than the ring under the
-    // lateral plate's label (1.9 mm, 0.71), which the swap explains; the error leaves it out.
+    // labelled, is nearer the tibia and less hollow than the ring under the lateral plate's
+    // label (on the demo phantom 1.83 mm and 0.54 against 1.93 mm and 0.71), which the swap
+    // explains; the error leaves it out.
     std::fs::write(&landmarks, &good_landmarks).unwrap();
     std::fs::write(
         &pipeline,
