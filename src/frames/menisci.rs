@@ -169,14 +169,10 @@ pub fn suspected_swaps(
     if !single.is_empty() {
         return single;
     }
-    candidates
-        .iter()
-        .enumerate()
-        .flat_map(|(i, p)| candidates[i + 1..].iter().map(move |q| vec![*p, *q]))
-        .filter(|two| {
-            let [(a, b), (c, d)] = [two[0], two[1]];
-            a != c && a != d && b != c && b != d
-        })
+    pairs(&candidates)
+        .into_iter()
+        .filter(|((a, b), (c, d))| a != c && a != d && b != c && b != d)
+        .map(|(p, q)| vec![p, q])
         .filter(|two| resolves(two))
         .collect()
 }

@@ -194,12 +194,13 @@ pub fn suspected_swaps(
         .collect()
 }
 
-/// Every pair of `labels` (each once, in their order): the swaps a check tries.
-pub(crate) fn pairs(labels: &[Tissue]) -> Vec<(Tissue, Tissue)> {
-    labels
+/// Every pair of `items` (each once, in their order): the swaps a check tries, or two swaps
+/// tried together.
+pub(crate) fn pairs<T: Copy>(items: &[T]) -> Vec<(T, T)> {
+    items
         .iter()
         .enumerate()
-        .flat_map(|(i, a)| labels[i + 1..].iter().map(move |b| (*a, *b)))
+        .flat_map(|(i, a)| items[i + 1..].iter().map(move |b| (*a, *b)))
         .collect()
 }
 
