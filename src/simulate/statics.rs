@@ -6,7 +6,7 @@
 //! bordered by a few dense rows and columns), J = ∂R/∂x by locality-aware forward differences
 //! with every contact's penetrating set frozen ([`System::jacobian_at`]; differentiated in
 //! full once when the frozen one makes no progress; kept for the next iteration after a full
-//! step that cut the residual by 4× or more — and handed on to the next flexion angle's
+//! step that halved the residual norm or better — and handed on to the next flexion angle's
 //! solve — recomputed otherwise or when the kept one makes no progress), W = diag(1 N/mm for a translation, (10 mm)² N/mm for a rotation) so
 //! that μ (N/mm) means the same for both. μ is the proximal (overdamped) term that carries the
 //! solve through near-singular states — a meniscus wedge touching nothing, a slack ligament: it
@@ -425,8 +425,8 @@ pub fn solve_with_step(
             r[k].abs() <= tolerance || r[k] * after[k] < 0.0
         })
     };
-    // ∂R/∂x without the damping term; reused while full Newton steps cut the residual by 4×
-    // or more (a chord step), recomputed otherwise.
+    // ∂R/∂x without the damping term; reused while full Newton steps cut the merit by 4× or
+    // more, the residual norm by 2× (a chord step), recomputed otherwise.
     let mut jacobian: Option<DMatrix<f64>> = hint;
     // The residual, evaluation and linearisation at `c`, kept from the line search's
     // accepted trial.
