@@ -44,6 +44,22 @@ fn all_then_simulate(
     (stage, simulation)
 }
 
+/// `all --then-simulate` of `variant`, which differs from the pipeline of `stage` in its
+/// `[model]` and `[simulate]` keys alone, into `out`, quietly: its model built from `stage`'s
+/// coords results ([`kneeprep::pipeline::model::from_coords`]) instead of meshing again.
+fn model_variant_then_simulate(
+    variant: &Pipeline,
+    path: &std::path::Path,
+    stage: &ModelStage,
+    out: &std::path::Path,
+) -> SimulationRun {
+    let (model, geometry) =
+        kneeprep::pipeline::model::from_coords(variant, path, &stage.coords, out, &common::QUIET)
+            .unwrap();
+    kneeprep::pipeline::simulate::run(variant, &model, &geometry, out, false, &common::QUIET)
+        .unwrap()
+}
+
 /// The demo phantom of `side` through `all --then-simulate` in `<temp>/<name>/out`.
 fn simulated_phantom(name: &str, side: kneeprep::config::Side) -> Run {
     let (dir, path, pipeline) = common::demo_phantom_of_side(name, side);
@@ -705,6 +721,42 @@ fn another_pipeline_cannot_resect_a_written_model() {
         "{message}"
     );
     assert!(!out.join("kinematics.csv").exists());
+}
+
+/// A variant's model built from a run's coords results ([`kneeprep::pipeline::model::from_coords`])
+/// is the one a whole run of the variant builds, file for file: the coords stage reads no
+/// `[model]` key. The lenhart2015 test's variants are built so.
+#[test]
+fn a_model_variant_built_from_the_coords_results_is_a_whole_runs() {
+    let r = run();
+    let mut variant = r.pipeline.clone();
+    variant.model.resected_structures = vec!["ACL".into()];
+    let dir = common::temp_dir("simulation-model-variant");
+    let (whole, from_coords) = (dir.join("whole"), dir.join("from_coords"));
+    let path = r.out.join("resolved.toml");
+    let stage = kneeprep::pipeline::model::run(&variant, &path, &whole, &common::QUIET).unwrap();
+    assert_eq!(stage.model.resected_structures, ["ACL"]);
+    kneeprep::pipeline::model::from_coords(
+        &variant,
+        &path,
+        &r.stage.coords,
+        &from_coords,
+        &common::QUIET,
+    )
+    .unwrap();
+    let mut files = vec![std::path::PathBuf::from("model.json")];
+    for entry in std::fs::read_dir(whole.join("model")).unwrap() {
+        files.push(std::path::Path::new("model").join(entry.unwrap().file_name()));
+    }
+    assert!(files.len() > 10, "{files:?}");
+    for file in &files {
+        assert!(
+            std::fs::read(whole.join(file)).unwrap()
+                == std::fs::read(from_coords.join(file)).unwrap(),
+            "{} differs",
+            file.display()
+        );
+    }
 }
 
 /// A copy of directory `from` at `to`, recursively.
@@ -2172,8 +2224,8 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
     fibres_lengthen_as_along_the_measured_passive_trial(&out);
     holds_to_its_golden_outputs(&out, "lenhart2015");
     flexes_about_the_source_models_knee_axis(&out, &sim);
-    with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &sim);
-    with_the_acl_resected(&pipeline, &path, &sim);
+    with_the_source_models_cruciate_slack_lengths(&pipeline, &path, &stage, &sim);
+    with_the_acl_resected(&pipeline, &path, &stage, &sim);
     with_the_condyle_spheres_axis(&pipeline, &sim);
     halving_the_increment_changes_the_lenhart2015_path_by_less_than_01_deg_and_005_mm(
         &pipeline, &stage, &sim,
@@ -2218,6 +2270,7 @@ fn flexes_about_the_source_models_knee_axis(run: &std::path::Path, sim: &Simulat
 fn with_the_source_models_cruciate_slack_lengths(
     pipeline: &Pipeline,
     path: &std::path::Path,
+    stage: &ModelStage,
     calibrated: &SimulationRun,
 ) {
     let knee = common::shared_data().unwrap().join("knees/lenhart2015");
@@ -2254,9 +2307,12 @@ fn with_the_source_models_cruciate_slack_lengths(
         }
     }
     assert_eq!(fixed.model.fixed_slack_length_mm.len(), 13);
-    let (_, sim) = all_then_simulate(
+    // What is compared lies within 90°.
+    fixed.simulate.flexion_max_deg = 90.0;
+    let sim = model_variant_then_simulate(
         &fixed,
         path,
+        stage,
         &common::temp_dir("simulation-lenhart-jam-slack"),
     );
     assert!(sim.calibration.converged && sim.calibration.groups.len() == 8);
@@ -2293,12 +2349,18 @@ fn with_the_source_models_cruciate_slack_lengths(
 /// externally far less than with the ACL — its tension in flexion drives most of the external
 /// rotation. Measured: −3.6° by 90° (−15.1° with the ACL); the PCL carries 103 N at 90°
 /// (203 N).
-fn with_the_acl_resected(pipeline: &Pipeline, path: &std::path::Path, intact: &SimulationRun) {
+fn with_the_acl_resected(
+    pipeline: &Pipeline,
+    path: &std::path::Path,
+    stage: &ModelStage,
+    intact: &SimulationRun,
+) {
     let mut resected = pipeline.clone();
     resected.model.resected_structures = vec!["ACL".into()];
-    let (_, sim) = all_then_simulate(
+    let sim = model_variant_then_simulate(
         &resected,
         path,
+        stage,
         &common::temp_dir("simulation-lenhart-acl-resected"),
     );
     assert!(sim.calibration.converged && sim.calibration.groups.len() == 9);

@@ -32,16 +32,41 @@ pub fn run(
     ui: &Ui,
 ) -> Result<ModelStage, Error> {
     if pipeline.input.insertions.is_none() {
-        return Err(Error::Config(crate::config::ConfigError {
-            path: pipeline_path.to_path_buf(),
-            message: "[input] insertions is missing, expected the ligament insertions CSV the model needs".into(),
-        }));
+        return Err(no_insertions(pipeline_path));
     }
     let coords = coords::run(pipeline, pipeline_path, out_dir, ui)?;
-    let fibres = coords
-        .fibres_femcs
-        .as_deref()
-        .expect("insertions were given and read");
+    let (model, geometry) = from_coords(pipeline, pipeline_path, &coords, out_dir, ui)?;
+    Ok(ModelStage {
+        coords,
+        model,
+        geometry,
+    })
+}
+
+/// The model needs the insertions, which the pipeline at `pipeline_path` does not name.
+fn no_insertions(pipeline_path: &Path) -> Error {
+    Error::Config(crate::config::ConfigError {
+        path: pipeline_path.to_path_buf(),
+        message:
+            "[input] insertions is missing, expected the ligament insertions CSV the model needs"
+                .into(),
+    })
+}
+
+/// The knee model of a coords stage's results under `pipeline`'s `[model]` options, written
+/// into `out_dir` and read back as [`run`] does. The coords stage reads no `[model]` or
+/// `[simulate]` key, so a pipeline that differs from the coords run's in those alone gets the
+/// model a whole run of it would build, without meshing and placing the frames again.
+pub fn from_coords(
+    pipeline: &Pipeline,
+    pipeline_path: &Path,
+    coords: &CoordsStage,
+    out_dir: &Path,
+    ui: &Ui,
+) -> Result<(KneeModel, ModelGeometry), Error> {
+    let Some(fibres) = coords.fibres_femcs.as_deref() else {
+        return Err(no_insertions(pipeline_path));
+    };
     let femcs_from_tibcs = coords.femur.frame_from_scanner() * coords.tibia.scanner_from_frame();
     let input = ModelInput {
         specimen: &pipeline.specimen.name,
@@ -97,11 +122,7 @@ pub fn run(
     // same numbers bit for bit.
     let model = read(&out_dir.join("model.json"))?;
     let geometry = read_geometry(&model, out_dir, |_, _, _| {})?;
-    Ok(ModelStage {
-        coords,
-        model,
-        geometry,
-    })
+    Ok((model, geometry))
 }
 
 /// Write `model.json`, its parts and `model_report.md`.
