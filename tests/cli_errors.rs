@@ -320,6 +320,57 @@ fn a_phantom_needs_finite_angles() {
 }
 
 /// The default phantom specimen, written into `dir/specimen`.
+/// `kneeprep coords` of the phantom `specimen` with each (landmarks.csv, pipeline.toml) text
+/// of `inputs`, each in a directory of its own under `dir` beside copies of the specimen's
+/// label map and insertions, two at a time (a coords run of the phantom keeps about one core
+/// busy: 10 s of wall time for 11 s of CPU): per input, in order, the exit code, stderr and
+/// the run directory.
+fn coords_of_each(
+    specimen: &Path,
+    dir: &Path,
+    inputs: &[(String, String)],
+) -> Vec<(i32, String, PathBuf)> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let run = |k: usize| {
+        let case = dir.join(format!("case{k}"));
+        std::fs::create_dir_all(&case).unwrap();
+        for file in ["labels.nii.gz", "insertions.csv"] {
+            std::fs::copy(specimen.join(file), case.join(file)).unwrap();
+        }
+        let (landmarks, pipeline) = &inputs[k];
+        std::fs::write(case.join("landmarks.csv"), landmarks).unwrap();
+        std::fs::write(case.join("pipeline.toml"), pipeline).unwrap();
+        let out = case.join("out");
+        let (code, _, stderr) = common::kneeprep(&[
+            "coords",
+            case.join("pipeline.toml").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        (k, (code, stderr, out))
+    };
+    let mut done: Vec<(usize, (i32, String, PathBuf))> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..2)
+            .map(|_| {
+                scope.spawn(|| {
+                    std::iter::from_fn(|| {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        (k < inputs.len()).then(|| run(k))
+                    })
+                    .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap())
+            .collect()
+    });
+    done.sort_by_key(|(k, _)| *k);
+    done.into_iter().map(|(_, run)| run).collect()
+}
+
 fn phantom_specimen(dir: &Path) -> PathBuf {
     let specimen = dir.join("specimen");
     let (code, _, stderr) =
@@ -411,10 +462,8 @@ fn points_off_their_bones_are_refused() {
 fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
     let dir = common::temp_dir("cli-anatomy");
     let specimen = phantom_specimen(&dir);
-    let landmarks = specimen.join("landmarks.csv");
-    let pipeline = specimen.join("pipeline.toml");
-    let good_landmarks = std::fs::read_to_string(&landmarks).unwrap();
-    let good_pipeline = std::fs::read_to_string(&pipeline).unwrap();
+    let good_landmarks = std::fs::read_to_string(specimen.join("landmarks.csv")).unwrap();
+    let good_pipeline = std::fs::read_to_string(specimen.join("pipeline.toml")).unwrap();
     let coordinates = |name: &str| {
         let line = good_landmarks
             .lines()
@@ -446,33 +495,6 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
                 )
             })
     };
-    let out = dir.join("out");
-    let coords = || {
-        common::kneeprep(&[
-            "coords",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ])
-    };
-    let (code, _, stderr) = coords();
-    assert_eq!(code, 0, "{stderr}");
-    let frames: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("frames.json")).unwrap()).unwrap();
-    let anatomy = &frames["anatomy"];
-    let offsets = anatomy["lateral_offsets"].as_object().unwrap();
-    assert_eq!(offsets.len(), 3, "{offsets:?}");
-    for offset in offsets
-        .values()
-        .chain([&anatomy["patella_anterior_of_tea_midpoint_mm"]])
-    {
-        assert!(offset.as_f64().unwrap() > 20.0, "{anatomy}");
-    }
-    let placement = frames["placement"].as_object().unwrap();
-    assert_eq!(placement.len(), 5, "{placement:?}");
-    let shapes = frames["meniscus_shapes"].as_object().unwrap();
-    assert_eq!(shapes.len(), 4, "{shapes:?}");
     let cases: [(String, String, &[&str]); 10] = [
         (
             moved(&[
@@ -601,32 +623,44 @@ fn landmarks_labels_or_a_side_the_anatomy_contradicts_are_refused() {
             ],
         ),
     ];
-    for (landmarks_text, pipeline_text, needles) in cases {
-        std::fs::write(&landmarks, &landmarks_text).unwrap();
-        std::fs::write(&pipeline, &pipeline_text).unwrap();
-        let _ = std::fs::remove_dir_all(&out);
-        let (code, _, stderr) = coords();
+    // The lateral meniscus's and cartilage's labels swapped: the medial meniscus, rightly
+    // labelled, is nearer the tibia and less hollow than the ring under the lateral plate's
+    // label (on the demo phantom 1.83 mm and 0.54 against 1.93 mm and 0.71), which the swap
+    // explains; the error leaves it out.
+    let lateral_swap = relabelled(&[
+        ("lateral_meniscus", "9", "3"),
+        ("lateral_tibial_cartilage", "3", "9"),
+    ]);
+    let mut inputs = vec![(good_landmarks.clone(), good_pipeline.clone())];
+    inputs.extend(cases.iter().map(|(l, p, _)| (l.clone(), p.clone())));
+    inputs.push((good_landmarks.clone(), lateral_swap));
+    let mut runs = coords_of_each(&specimen, &dir, &inputs).into_iter();
+    let (code, stderr, out) = runs.next().unwrap();
+    assert_eq!(code, 0, "{stderr}");
+    let frames: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("frames.json")).unwrap()).unwrap();
+    let anatomy = &frames["anatomy"];
+    let offsets = anatomy["lateral_offsets"].as_object().unwrap();
+    assert_eq!(offsets.len(), 3, "{offsets:?}");
+    for offset in offsets
+        .values()
+        .chain([&anatomy["patella_anterior_of_tea_midpoint_mm"]])
+    {
+        assert!(offset.as_f64().unwrap() > 20.0, "{anatomy}");
+    }
+    let placement = frames["placement"].as_object().unwrap();
+    assert_eq!(placement.len(), 5, "{placement:?}");
+    let shapes = frames["meniscus_shapes"].as_object().unwrap();
+    assert_eq!(shapes.len(), 4, "{shapes:?}");
+    for ((_, _, needles), (code, stderr, out)) in cases.iter().zip(runs.by_ref()) {
         assert_eq!(code, 2, "{stderr}");
-        for needle in needles {
+        for needle in needles.iter() {
             assert!(stderr.contains(needle), "{stderr:?} lacks {needle:?}");
         }
         assert!(!stderr.contains("panicked"), "{stderr}");
         assert!(!out.join("frames.json").exists());
     }
-    // The lateral meniscus's and cartilage's labels swapped: the medial meniscus, rightly
-    // labelled, is nearer the tibia and less hollow than the ring under the lateral plate's
-    // label (on the demo phantom 1.83 mm and 0.54 against 1.93 mm and 0.71), which the swap
-    // explains; the error leaves it out.
-    std::fs::write(&landmarks, &good_landmarks).unwrap();
-    std::fs::write(
-        &pipeline,
-        relabelled(&[
-            ("lateral_meniscus", "9", "3"),
-            ("lateral_tibial_cartilage", "3", "9"),
-        ]),
-    )
-    .unwrap();
-    let (code, _, stderr) = coords();
+    let (code, stderr, _) = runs.next().unwrap();
     assert_eq!(code, 2, "{stderr}");
     assert!(
         stderr.contains("[input]: lateral_meniscus lies nearer the tibia")
