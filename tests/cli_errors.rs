@@ -319,7 +319,6 @@ fn a_phantom_needs_finite_angles() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The default phantom specimen, written into `dir/specimen`.
 /// `kneeprep coords` of the phantom `specimen` with each (landmarks.csv, pipeline.toml) text
 /// of `inputs`, each in a directory of its own under `dir` beside copies of the specimen's
 /// label map and insertions, two at a time (a coords run of the phantom keeps about one core
@@ -371,6 +370,7 @@ fn coords_of_each(
     done.into_iter().map(|(_, run)| run).collect()
 }
 
+/// The default phantom specimen, written into `dir/specimen`.
 fn phantom_specimen(dir: &Path) -> PathBuf {
     let specimen = dir.join("specimen");
     let (code, _, stderr) =
