@@ -744,7 +744,7 @@ fn a_model_variant_built_from_the_coords_results_is_a_whole_runs() {
         &common::QUIET,
     )
     .unwrap();
-    let mut files = vec![std::path::PathBuf::from("model.json")];
+    let mut files = vec![PathBuf::from("model.json")];
     for entry in std::fs::read_dir(whole.join("model")).unwrap() {
         files.push(std::path::Path::new("model").join(entry.unwrap().file_name()));
     }
