@@ -852,6 +852,107 @@ fn a_failed_rerun_leaves_no_earlier_results_beside_its_own() {
     }
 }
 
+/// Slack-length targets that cannot be met within the bounds (`max_percent = 0.5`) stop
+/// `kneeprep simulate` with every group that fails and the file that holds them; with
+/// `--allow-uncalibrated` the run goes on and every simulation output is marked — each file
+/// named `_uncalibrated`, none left under its plain name, and `report.html` says so first. A
+/// sweep that ends at 10° makes no PCL or posterior-capsule check, which compare angles past
+/// 30°, and says so (before, both were "met" on the last row read as 30°).
+#[test]
+fn uncalibrated_targets_stop_the_run_unless_allowed_and_mark_every_output() {
+    let r = run();
+    let dir = common::temp_dir("simulation-uncalibrated").join("run");
+    copy_tree(&r.out, &dir);
+    let resolved = std::fs::read_to_string(dir.join("resolved.toml")).unwrap();
+    let edited = resolved
+        .replace("\nmax_percent = 10.0\n", "\nmax_percent = 0.5\n")
+        .replace("\nflexion_max_deg = 130.0\n", "\nflexion_max_deg = 10.0\n");
+    assert_eq!(edited.len(), resolved.len() - 2, "both keys edited");
+    std::fs::write(dir.join("resolved.toml"), edited).unwrap();
+    let simulated = || common::files_under(&dir);
+    let (code, _, stderr) = common::kneeprep(&["simulate", dir.to_str().unwrap(), "--quiet"]);
+    assert_eq!(code, 1, "{stderr}");
+    for needle in [
+        "missed its targets within ±0.5 %",
+        "ACL 0.",
+        "PCL_PM 0.",
+        "see calibration_uncalibrated.json",
+        "--allow-uncalibrated",
+    ] {
+        assert!(stderr.contains(needle), "{needle:?} in {stderr}");
+    }
+    let files = simulated();
+    assert!(files.contains(&"calibration_uncalibrated.json".to_string()));
+    assert!(
+        !files
+            .iter()
+            .any(|f| f.starts_with("kinematics") || f.starts_with("plots/")),
+        "{files:?}"
+    );
+
+    let (code, _, stderr) =
+        common::kneeprep(&["simulate", dir.to_str().unwrap(), "--allow-uncalibrated"]);
+    assert_eq!(code, 0, "{stderr}");
+    let files = simulated();
+    let simulation_outputs: Vec<&String> = files
+        .iter()
+        .filter(|f| {
+            let stem = f.rsplit_once('.').map_or(f.as_str(), |(stem, _)| stem);
+            let name = stem.trim_end_matches("_uncalibrated");
+            f.starts_with("plots/")
+                || [
+                    "calibration",
+                    "slack_lengths",
+                    "kinematics",
+                    "ligament_forces",
+                    "fiber_forces",
+                    "fiber_lengths",
+                    "contact_forces",
+                    "contact_points",
+                    "meniscus_positions",
+                    "convergence",
+                    "poses",
+                    "sanity",
+                ]
+                .contains(&name)
+        })
+        .collect();
+    assert!(
+        simulation_outputs.len() >= 12 + 16,
+        "{simulation_outputs:?}"
+    );
+    for f in &simulation_outputs {
+        assert!(f.contains("_uncalibrated."), "{f} is not marked");
+    }
+    assert!(
+        stderr.contains("physiological checks: 4 of 5 met (sanity_uncalibrated.json)"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("not assessed: PCL force: the sweep ends at 10°, not past 30°"),
+        "{stderr}"
+    );
+    let sanity: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("sanity_uncalibrated.json")).unwrap(),
+    )
+    .unwrap();
+    let checks: Vec<&str> = sanity["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["check"].as_str().unwrap())
+        .collect();
+    assert!(!checks.contains(&"PCL force"), "{checks:?}");
+    assert_eq!(sanity["not_assessed"].as_array().unwrap().len(), 2);
+    assert!(sanity["pcl_at_30_n"].is_null() && sanity["capsule_above_31_n"].is_null());
+    let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let banner = report.find("<h2 class=\"warn\">Uncalibrated</h2>");
+    assert!(
+        banner.is_some() && banner < report.find("<h2>Model</h2>"),
+        "{report}"
+    );
+}
+
 /// A `model.json` edited out of range is refused where it is read, naming the field, its
 /// value and what was expected: never simulated into a silently wrong answer.
 #[test]

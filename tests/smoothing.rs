@@ -207,6 +207,11 @@ fn the_guard_fails_the_cli_run_naming_tissue_step_and_change() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The demo at 0.8 mm on one worker thread and on two (`RAYON_NUM_THREADS`) writes the same
+/// bytes: every file of the run — meshes, frames, model, the simulation's tables, JSON and
+/// pictures — but for what names the run's own directory (`resolved.toml`'s paths and
+/// `mesh_report.json`'s, compared without them) and the timings (`mesh_report.json`'s
+/// `timings_s`, `report.html`).
 #[test]
 fn same_input_same_bytes_whatever_the_thread_count() {
     let dir = common::temp_dir("determinism");
@@ -228,31 +233,47 @@ fn same_input_same_bytes_whatever_the_thread_count() {
         assert!(status.success());
         outputs.push(out);
     }
+    let files = common::files_under(&outputs[0]);
+    assert_eq!(files, common::files_under(&outputs[1]));
+    let bytes = |run: usize, name: &str| std::fs::read(outputs[run].join(name)).unwrap();
     let mut compared = 0;
-    for entry in std::fs::read_dir(outputs[0].join("meshes")).unwrap() {
-        let path = entry.unwrap().path();
-        if path.is_file() {
-            let name = path.file_name().unwrap();
-            assert_eq!(
-                std::fs::read(&path).unwrap(),
-                std::fs::read(outputs[1].join("meshes").join(name)).unwrap(),
-                "{name:?}"
-            );
-            compared += 1;
+    for name in &files {
+        match name.as_str() {
+            "report.html" => continue,
+            "mesh_report.json" => {
+                let report = |run: usize| {
+                    let mut v: serde_json::Value =
+                        serde_json::from_slice(&bytes(run, name)).unwrap();
+                    v.as_object_mut().unwrap().remove("timings_s");
+                    for input in v["inputs"].as_array_mut().unwrap() {
+                        input.as_object_mut().unwrap().remove("path").unwrap();
+                    }
+                    v
+                };
+                assert_eq!(report(0), report(1));
+            }
+            "resolved.toml" => {
+                let text = |run: usize| {
+                    String::from_utf8(bytes(run, name))
+                        .unwrap()
+                        .replace(outputs[run].to_str().unwrap(), "<run>")
+                };
+                assert_eq!(text(0), text(1));
+            }
+            _ => assert!(bytes(0, name) == bytes(1, name), "{name} differs"),
         }
+        compared += 1;
     }
-    assert_eq!(compared, 10);
-    let report = |dir: &std::path::Path| {
-        let mut v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("mesh_report.json")).unwrap())
-                .unwrap();
-        v.as_object_mut().unwrap().remove("timings_s");
-        // The two specimens lie in directories of their own: same bytes, other paths.
-        for input in v["inputs"].as_array_mut().unwrap() {
-            input.as_object_mut().unwrap().remove("path").unwrap();
-        }
-        v
-    };
-    assert_eq!(report(&outputs[0]), report(&outputs[1]));
+    for written in [
+        "meshes/femur.stl",
+        "model.json",
+        "kinematics.csv",
+        "fiber_forces.csv",
+        "sanity.json",
+        "plots/knee_poses.png",
+    ] {
+        assert!(files.iter().any(|f| f == written), "{written}");
+    }
+    assert!(compared > 100, "{compared} files");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -149,7 +149,7 @@ pub enum SimulationError {
     },
     #[error("slack-length calibration: {0}")]
     Calibration(String),
-    #[error("slack-length calibration missed its targets within ±{bound} % ({groups}); see calibration.json, or pass --allow-uncalibrated")]
+    #[error("slack-length calibration missed its targets within ±{bound} % ({groups}); see calibration_uncalibrated.json, or pass --allow-uncalibrated")]
     Uncalibrated { bound: f64, groups: String },
     #[error("{source}{hint}")]
     Flexion {
@@ -371,11 +371,16 @@ pub fn run(
     let flexion_gif = out_dir.join(format!("plots/knee_flexion{suffix}.gif"));
     io::atomic::write_bytes(&flexion_gif, &animation).map_err(output(&flexion_gif))?;
     timings_s.push(lap("outputs and pictures"));
-    write_json(&out_dir.join(format!("sanity{suffix}.json")), &sanity)?;
+    let sanity_json = format!("sanity{suffix}.json");
+    write_json(&out_dir.join(&sanity_json), &sanity)?;
     if let Some(summary) = retried_summary(&rows) {
         ui.note(&summary);
     }
-    ui.note(&checks_summary(&sanity.checks));
+    ui.note(&checks_summary(
+        &sanity.checks,
+        &sanity.not_assessed,
+        &sanity_json,
+    ));
     ui.note(&format!(
         "passive flexion to {}° written to {}",
         options.flexion_max_deg,
@@ -391,9 +396,9 @@ pub fn run(
     })
 }
 
-/// The physiological checks in a line or three for the terminal: how many were met, and
-/// what each one not met measured.
-fn checks_summary(checks: &[sanity::Check]) -> String {
+/// The physiological checks in a line or three for the terminal: how many were met (written
+/// to `file`), what each one not met measured, and which the sweep could not decide.
+fn checks_summary(checks: &[sanity::Check], not_assessed: &[String], file: &str) -> String {
     let missed: Vec<String> = checks
         .iter()
         .filter(|c| !c.met)
@@ -401,12 +406,16 @@ fn checks_summary(checks: &[sanity::Check]) -> String {
         .collect();
     let met = checks.len() - missed.len();
     let mut line = format!(
-        "physiological checks: {met} of {} met (sanity.json)",
+        "physiological checks: {met} of {} met ({file})",
         checks.len()
     );
     if !missed.is_empty() {
         line.push_str("; not met:\n");
         line.push_str(&missed.join("\n"));
+    }
+    if !not_assessed.is_empty() {
+        line.push_str("\n  not assessed: ");
+        line.push_str(&not_assessed.join("; "));
     }
     line
 }
@@ -537,13 +546,17 @@ mod tests {
             met,
         };
         assert_eq!(
-            checks_summary(&[check("PCL force", true)]),
+            checks_summary(&[check("PCL force", true)], &[], "sanity.json"),
             "physiological checks: 1 of 1 met (sanity.json)"
         );
         assert_eq!(
-            checks_summary(&[check("PCL force", true), check("rotation", false)]),
-            "physiological checks: 1 of 2 met (sanity.json); not met:\n  rotation: -10.5° \
-             (expected rises)"
+            checks_summary(
+                &[check("PCL force", true), check("rotation", false)],
+                &["capsule: the sweep ends at 10°".into()],
+                "sanity_uncalibrated.json"
+            ),
+            "physiological checks: 1 of 2 met (sanity_uncalibrated.json); not met:\n  rotation: \
+             -10.5° (expected rises)\n  not assessed: capsule: the sweep ends at 10°"
         );
     }
 }

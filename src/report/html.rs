@@ -138,6 +138,27 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
         );
     }
 
+    let uncalibrated = run
+        .calibration
+        .as_ref()
+        .filter(|c| c["converged"].as_bool() == Some(false));
+    if let (Some(c), None) = (uncalibrated, &run.stopped) {
+        let missed: Vec<&str> = c["groups"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|g| g["met"] == false)
+            .filter_map(|g| g["group"].as_str())
+            .collect();
+        let _ = writeln!(
+            w,
+            "<h2 class=\"warn\">Uncalibrated</h2><p>The slack-length calibration missed its \
+             targets ({}); the run went on, as <code>--allow-uncalibrated</code> asked, and its \
+             simulation outputs are named <code>*_uncalibrated</code>.</p>",
+            escape(&missed.join(", "))
+        );
+    }
+
     // Warnings.
     let mut warnings: Vec<String> = vec![];
     for source in [&run.mesh_report, &run.frames, &run.model] {
@@ -400,9 +421,21 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
     if let Some(sanity) = run.sanity.as_ref().and_then(Value::as_object) {
         if let Some(checks) = sanity.get("checks").and_then(Value::as_array) {
             let met = checks.iter().filter(|c| c["met"] == true).count();
+            let not_assessed: Vec<&str> = sanity
+                .get("not_assessed")
+                .and_then(Value::as_array)
+                .into_iter()
+                .flatten()
+                .filter_map(Value::as_str)
+                .collect();
+            let not_assessed = if not_assessed.is_empty() {
+                String::new()
+            } else {
+                format!(" Not assessed: {}.", escape(&not_assessed.join("; ")))
+            };
             let _ = writeln!(
                 w,
-                "<h2>Physiological checks</h2><p>{met} of {} met.</p><table class=\"text\">\
+                "<h2>Physiological checks</h2><p>{met} of {} met.{not_assessed}</p><table class=\"text\">\
                  <tr><th>check</th><th>expected</th><th>measured</th><th>met</th></tr>",
                 checks.len()
             );
@@ -424,7 +457,10 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
             w,
             "<h2>Physiological checks (measured)</h2><table><tr><th>check</th><th>value</th></tr>"
         );
-        for (k, v) in sanity.iter().filter(|(k, _)| k.as_str() != "checks") {
+        for (k, v) in sanity
+            .iter()
+            .filter(|(k, _)| !["checks", "not_assessed"].contains(&k.as_str()))
+        {
             let cell = match v.as_array() {
                 Some(rows) => table_of(rows),
                 None => number(v, 3),
@@ -565,5 +601,47 @@ mod tests {
             stopped.is_some() && stopped < warnings,
             "the stop comes first"
         );
+    }
+
+    /// A run that went on with its calibration's targets missed says so first, naming the
+    /// groups; the checks a short sweep could not decide are named beside the count.
+    #[test]
+    fn an_uncalibrated_run_says_so_first_and_names_what_was_not_assessed() {
+        let run = |stopped: Option<String>| RunFiles {
+            resolved_toml: None,
+            mesh_report: None,
+            frames: None,
+            model: None,
+            calibration: Some(serde_json::json!({
+                "converged": false,
+                "iterations": 3,
+                "largest_error_n": 36.8,
+                "groups": [
+                    {"group": "ACL", "target_n": 37.0, "achieved_n": 0.2, "percent": 0.5, "met": false},
+                    {"group": "LCL", "target_n": 20.0, "achieved_n": 20.0, "percent": 0.5, "met": true},
+                ],
+            })),
+            sanity: Some(serde_json::json!({
+                "checks": [{"check": "ACL force", "expected": "< 30°", "measured": "0°", "met": true}],
+                "not_assessed": ["PCL force: the sweep ends at 10°, not past 30°"],
+            })),
+            assessment: None,
+            timings_s: vec![],
+            pictures: vec![],
+            stopped,
+            simulation_inputs: None,
+        };
+        let page = page(&run(None));
+        let banner = page.find(
+            "<h2 class=\"warn\">Uncalibrated</h2><p>The slack-length calibration missed its \
+             targets (ACL); the run went on",
+        );
+        assert!(banner.is_some() && banner < page.find("<h2>Slack-length calibration</h2>"));
+        assert!(page.contains(
+            "<p>1 of 1 met. Not assessed: PCL force: the sweep ends at 10°, not past 30°.</p>"
+        ));
+        assert!(!page.contains("<td>not_assessed</td>"));
+        let stopped = super::page(&run(Some("calibration missed".into())));
+        assert!(!stopped.contains("Uncalibrated</h2>"), "the stop says it");
     }
 }

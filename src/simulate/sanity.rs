@@ -5,7 +5,9 @@
 //! flexion, the posterior capsule is off above 30°, and the calibration met its targets
 //! within ±0.05 N. A check not met is a finding about the model, not an error: the run's
 //! outputs stand, and the checks say where the knee differs from a natural one. A check of a
-//! structure the model leaves out (`[model] resected_structures`) is not made.
+//! structure the model leaves out (`[model] resected_structures`) is not made, nor one the
+//! sweep ends too early to decide (the PCL's and the posterior capsule's need rows past 30°
+//! and 31°): [`Sanity::not_assessed`] says which and why.
 
 use serde::Serialize;
 
@@ -75,6 +77,8 @@ fn peak_strains(system: &System, rows: &[FlexionRow]) -> Vec<PeakStrain> {
 /// checks' wording.
 struct Span {
     first_deg: f64,
+    /// The output angles nearest 30° and 90° (the last one for a sweep that ends before).
+    at_30_deg: f64,
     at_90_deg: f64,
     last_deg: f64,
     /// Of the `internal_steps` output steps over the first 90°, how many rotated internally.
@@ -130,7 +134,12 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             missed.join(", ")
         )
     };
-    let (first, at_90, last) = (span.first_deg, span.at_90_deg, span.last_deg);
+    let (first, at_30, at_90, last) = (
+        span.first_deg,
+        span.at_30_deg,
+        span.at_90_deg,
+        span.last_deg,
+    );
     let mut judged = vec![
         check(
             "cartilage penetration",
@@ -181,12 +190,12 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             peak_at <= first + ACL_PEAK_WITHIN_DEG && end < peak,
         ));
     }
-    if let (Some(at_30), Some(end)) = (s.pcl_at_30_n, s.pcl_end_n) {
+    if let (Some(at_30_n), Some(end)) = (s.pcl_at_30_n, s.pcl_end_n) {
         judged.push(check(
             "PCL force",
-            format!("higher at {last:.0}° than at 30°"),
-            format!("{at_30:.1} N at 30°, {end:.1} N at {last:.0}°"),
-            end > at_30,
+            format!("higher at {last:.0}° than at {at_30:.0}°"),
+            format!("{at_30_n:.1} N at {at_30:.0}°, {end:.1} N at {last:.0}°"),
+            end > at_30_n,
         ));
     }
     if let Some(capsule) = s.capsule_above_31_n {
@@ -211,6 +220,9 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
 pub struct Sanity {
     /// Each check judged: what a natural knee does and whether this run did ([`Check`]).
     pub checks: Vec<Check>,
+    /// The checks not made because the sweep ends before the angles they compare, each with
+    /// why (`[simulate] flexion_max_deg` below 31°); empty for a sweep to 130°.
+    pub not_assessed: Vec<String>,
     /// The structures the model leaves out (`[model] resected_structures`), whose checks
     /// are not made.
     pub resected_structures: Vec<String>,
@@ -226,10 +238,12 @@ pub struct Sanity {
     pub acl_peak_at_deg: Option<f64>,
     pub acl_peak_n: Option<f64>,
     pub acl_end_n: Option<f64>,
-    /// PCL force at 30° and at the end (N); `None` without PCL fibres.
+    /// PCL force at the output angle nearest 30° and at the end (N); `None` without PCL
+    /// fibres or for a sweep that ends at 30° or before.
     pub pcl_at_30_n: Option<f64>,
     pub pcl_end_n: Option<f64>,
-    /// Largest MPC or LPC fibre force above 31° (N); `None` without capsule fibres.
+    /// Largest MPC or LPC fibre force above 31° (N); `None` without capsule fibres or for a
+    /// sweep that ends at 31° or before.
     pub capsule_above_31_n: Option<f64>,
     /// How far the medial and the lateral tibiofemoral centre of pressure moved anteriorly on
     /// the tibia from extension to 90° (mm, TibCS; negative: the femur rolled back); `None`
@@ -330,6 +344,18 @@ pub fn measure(
         .fold(0.0, f64::max);
     let last = rows.last().expect("rows");
     let pcl = |r: &FlexionRow| has("PCL").then(|| structure(r, "PCL"));
+    let past_30 = last.flexion_deg > 30.0;
+    let past_31 = last.flexion_deg > 31.0;
+    let ends_at = format!("the sweep ends at {:.0}°", last.flexion_deg);
+    let mut not_assessed = vec![];
+    if has("PCL") && !past_30 {
+        not_assessed.push(format!("PCL force: {ends_at}, not past 30°"));
+    }
+    if !capsule.is_empty() && !past_31 {
+        not_assessed.push(format!(
+            "posterior capsule (MPC, LPC) above 30°: {ends_at}, not past 31°"
+        ));
+    }
     let [start, at_90] =
         [&rows[0], near(90.0)].map(|r| flexion::tibiofemoral_contact_points(system, r));
     let anterior_change = |side: usize| Some(at_90[side]?[0] - start[side]?[0]);
@@ -338,6 +364,7 @@ pub fn measure(
     let meniscus_change = |side: usize| Some(menisci_at_90[side]?[0] - menisci_start[side]?[0]);
     let mut sanity = Sanity {
         checks: vec![],
+        not_assessed,
         resected_structures: model.resected_structures.clone(),
         max_cartilage_penetration_mm: deepest,
         max_cartilage_penetration_at_deg: deepest_at,
@@ -347,9 +374,9 @@ pub fn measure(
         acl_peak_at_deg: acl_peak.map(|a| a.0),
         acl_peak_n: acl_peak.map(|a| a.1),
         acl_end_n: acl.last().filter(|_| has("ACL")).map(|a| a.1),
-        pcl_at_30_n: pcl(near(30.0)),
+        pcl_at_30_n: pcl(near(30.0)).filter(|_| past_30),
         pcl_end_n: pcl(last),
-        capsule_above_31_n: (!capsule.is_empty()).then_some(capsule_above),
+        capsule_above_31_n: (!capsule.is_empty() && past_31).then_some(capsule_above),
         medial_contact_anterior_change_0_90_mm: anterior_change(0),
         lateral_contact_anterior_change_0_90_mm: anterior_change(1),
         medial_meniscus_anterior_change_0_90_mm: meniscus_change(0),
@@ -366,6 +393,7 @@ pub fn measure(
     };
     let ends = Span {
         first_deg: rows[0].flexion_deg,
+        at_30_deg: near(30.0).flexion_deg,
         at_90_deg: near(90.0).flexion_deg,
         last_deg: last.flexion_deg,
         internal_rises: rises,
@@ -404,6 +432,7 @@ mod tests {
     fn measured() -> Sanity {
         Sanity {
             checks: vec![],
+            not_assessed: vec![],
             resected_structures: vec![],
             max_cartilage_penetration_mm: 1.5,
             max_cartilage_penetration_at_deg: 129.0,
@@ -451,6 +480,7 @@ mod tests {
 
     const SPAN: Span = Span {
         first_deg: 0.0,
+        at_30_deg: 30.0,
         at_90_deg: 90.0,
         last_deg: 130.0,
         internal_rises: 80,
