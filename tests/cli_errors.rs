@@ -205,7 +205,8 @@ fn bad_inputs_exit_2_with_a_clear_message() {
 
 /// Every out-of-range key is refused before any work, its table and key named with the value
 /// and what was expected — among them values that once ran (a negative proximal term, no
-/// iterations), were silently wrong (a NaN margin) or ran out of memory (1e-9 mm slices).
+/// iterations), were silently wrong (a NaN margin, a sweep's end between two output steps)
+/// or ran out of memory (1e-9 mm slices).
 #[test]
 fn out_of_range_keys_are_named_with_what_was_expected() {
     let dir = common::temp_dir("cli-ranges");
@@ -236,6 +237,11 @@ fn out_of_range_keys_are_named_with_what_was_expected() {
         (
             "[cut]\ncenter_offset_mm = inf",
             "[cut] center_offset_mm is inf",
+        ),
+        (
+            "[simulate]\nflexion_max_deg = 12.5\noutput_step_deg = 2.0",
+            "[simulate] flexion_max_deg is 12.5, expected a whole number of output steps \
+             (output_step_deg = 2): 12 or 14",
         ),
         (
             "[simulate]\nassessment_force_limit_n = 0.0",
@@ -812,7 +818,9 @@ fn simulate_needs_a_model_and_an_out_of_its_own_for_other_options() {
     let (code, _, stderr) = common::kneeprep(&["simulate", run_arg]);
     assert_eq!(code, 2, "{stderr}");
     assert!(
-        stderr.contains("model.json") && stderr.contains("cannot read"),
+        stderr.contains("model.json")
+            && stderr.contains("cannot read")
+            && stderr.contains("expected a run directory that `kneeprep all` wrote its model into"),
         "{stderr}"
     );
 

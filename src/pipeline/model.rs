@@ -168,7 +168,16 @@ pub fn read(path: &Path) -> Result<KneeModel, Error> {
 
 /// The bytes of the `model.json` at `path`, for [`parse`].
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>, Error> {
-    std::fs::read(path).map_err(|e| model_error(path)(format!("cannot read: {e}")))
+    std::fs::read(path).map_err(|e| {
+        // A coords or segment-to-mesh run directory has no model: say which command writes one.
+        let expected = match e.kind() {
+            std::io::ErrorKind::NotFound => {
+                ", expected a run directory that `kneeprep all` wrote its model into"
+            }
+            _ => "",
+        };
+        model_error(path)(format!("cannot read: {e}{expected}"))
+    })
 }
 
 /// The `model.json` at `path` from its `bytes` (read by the caller), validated as [`read`]

@@ -194,6 +194,9 @@ pub fn flexion_axis(system: &System, from: &FlexionRow, to: &FlexionRow) -> Opti
 
 /// How a sweep runs: the run's `[simulate]` options and the equilibrium solver's.
 pub struct Sweep<'a> {
+    /// The end (deg): a whole number of output steps, as
+    /// [`SimulateOptions::validate`](super::options::SimulateOptions::validate) requires of
+    /// `[simulate]` (the sweep writes a row every step and ends at the last one).
     pub flexion_max_deg: f64,
     pub output_step_deg: f64,
     /// Largest solution increment (deg; quasi-static only): each output interval is walked in

@@ -85,6 +85,30 @@ impl SimulateOptions {
             self.output_step_deg,
             "0.05 to 10",
         )?;
+        // The sweep writes a row every output step and the last one at the end: an end between
+        // two steps would be left out (12.5° in 2° steps ended at 12°) or overshot.
+        let steps = self.flexion_max_deg / self.output_step_deg;
+        let whole = steps.round();
+        // Printed to a nanodegree, so that 433 steps of 0.3° read 129.9.
+        let end_after = |steps: f64| (steps * self.output_step_deg * 1e9).round() / 1e9;
+        let mut nearest = vec![end_after(steps.ceil())];
+        if steps >= 1.0 {
+            nearest.insert(0, end_after(steps.floor()));
+        }
+        expect(
+            (steps - whole).abs() <= 1e-9 * whole.max(1.0),
+            "[simulate] flexion_max_deg",
+            self.flexion_max_deg,
+            &format!(
+                "a whole number of output steps (output_step_deg = {}): {}",
+                self.output_step_deg,
+                nearest
+                    .iter()
+                    .map(f64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            ),
+        )?;
         expect(
             (0.01..=10.0).contains(&self.increment_deg),
             "[simulate] increment_deg",
@@ -204,6 +228,31 @@ impl SimulateOptions {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_end_is_a_whole_number_of_output_steps() {
+        let ending = |flexion_max_deg: f64, output_step_deg: f64| SimulateOptions {
+            flexion_max_deg,
+            output_step_deg,
+            ..Default::default()
+        };
+        assert_eq!(ending(12.0, 2.0).validate(), Ok(()));
+        assert_eq!(ending(130.0, 0.2).validate(), Ok(()));
+        assert_eq!(ending(1.0, 0.05).validate(), Ok(()));
+        assert_eq!(
+            ending(12.5, 2.0).validate().unwrap_err(),
+            "[simulate] flexion_max_deg is 12.5, expected a whole number of output steps \
+             (output_step_deg = 2): 12 or 14"
+        );
+        assert!(ending(130.0, 0.3)
+            .validate()
+            .unwrap_err()
+            .ends_with("(output_step_deg = 0.3): 129.9 or 130.2"));
+        assert!(ending(1.0, 3.0)
+            .validate()
+            .unwrap_err()
+            .ends_with("(output_step_deg = 3): 3"));
+    }
 
     #[test]
     fn defaults_are_valid_and_bad_keys_are_named() {

@@ -230,7 +230,9 @@ pub struct Sanity {
     pub max_cartilage_penetration_mm: f64,
     pub max_cartilage_penetration_at_deg: f64,
     /// Tibial internal rotation at 90° of femur rotation minus that at extension (deg), and
-    /// whether it rises over the first 90° (at least as often as it falls, by 1° windows).
+    /// whether it rises over the first 90° (at least as often as it falls, by output steps).
+    /// Here and in the `_0_90` changes below, a sweep that ends before 90° is measured to its
+    /// last angle, which the rotation check's wording names.
     pub internal_rotation_change_0_90_deg: f64,
     pub internal_rotation_rises_0_90: bool,
     /// Where the ACL force peaks (deg) and its value there and at the end (N); `None`
