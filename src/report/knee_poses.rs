@@ -13,22 +13,34 @@ use crate::model::{BodyKind, ModelGeometry};
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
 
-/// The rows at extension, every `step_deg` of the femur's rotation and the last.
-fn rows_every(rows: &[FlexionRow], step_deg: f64) -> Vec<usize> {
-    let last = rows.len().saturating_sub(1);
-    let mut picked: Vec<usize> = (0..rows.len())
-        .filter(|&i| {
-            let steps = rows[i].flexion_deg / step_deg;
-            (steps - steps.round()).abs() < 1e-9 && i != last
+/// The rows at extension, every `step_deg` of the femur's rotation and the last, from the
+/// rows' angles (deg, ascending). When the output step does not divide `step_deg` (3° steps
+/// and 5° frames), each mark takes the output angle nearest it — the earlier on a tie — so
+/// that the animation keeps its pace instead of showing only the common multiples (15°).
+fn rows_every(angles_deg: &[f64], step_deg: f64) -> Vec<usize> {
+    let Some(&end) = angles_deg.last() else {
+        return vec![];
+    };
+    let marks = (end / step_deg + 1e-9).floor() as usize;
+    let mut picked: Vec<usize> = (0..=marks)
+        .map(|k| {
+            let mark = k as f64 * step_deg;
+            let after = angles_deg.partition_point(|&a| a < mark - 1e-9);
+            let before = after.saturating_sub(1);
+            match angles_deg.get(after) {
+                Some(&a) if after == 0 || a - mark < mark - angles_deg[before] => after,
+                _ => before,
+            }
         })
         .collect();
-    picked.push(last);
+    picked.push(angles_deg.len() - 1);
     picked.dedup();
     picked
 }
 
 /// `plots/knee_poses.png` (the model at extension, every 30° and the last angle, a column
-/// each) and the frames of `plots/knee_flexion.gif` (every 5°, a frame each).
+/// each) and the frames of `plots/knee_flexion.gif` (every 5°, a frame each; see
+/// [`rows_every`] for output steps that do not divide these).
 pub fn pictures(
     system: &System,
     geometry: &ModelGeometry,
@@ -40,7 +52,8 @@ pub fn pictures(
         .map(|(name, mesh)| (name.as_str(), render::vertex_normals(mesh)))
         .collect();
     let views = |step_deg| {
-        let picked = rows_every(rows, step_deg);
+        let angles: Vec<f64> = rows.iter().map(|r| r.flexion_deg).collect();
+        let picked = rows_every(&angles, step_deg);
         knee_pose_rows(system, geometry, &normals, rows, &picked)
     };
     let sheet = render::sheet(&views(30.0));
@@ -206,4 +219,34 @@ fn knee_pose_rows<'a>(
             scenes: picked.iter().map(|&i| scene(i, v)).collect(),
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rows_every;
+
+    #[test]
+    fn frames_keep_their_pace_whatever_the_output_step() {
+        let every = |step: f64, end: f64| -> Vec<f64> {
+            (0..=(end / step).round() as usize)
+                .map(|k| k as f64 * step)
+                .collect()
+        };
+        let one = every(1.0, 130.0);
+        let picked = rows_every(&one, 5.0);
+        assert_eq!(picked.len(), 27);
+        assert!(picked.iter().all(|&i| one[i] % 5.0 == 0.0));
+        // 3° steps to 129°: the angle nearest each 5° mark, the earlier on a tie, then the last.
+        let three = every(3.0, 129.0);
+        let angles: Vec<f64> = rows_every(&three, 5.0).iter().map(|&i| three[i]).collect();
+        assert_eq!(&angles[..6], &[0.0, 6.0, 9.0, 15.0, 21.0, 24.0]);
+        assert_eq!(angles.len(), 27);
+        assert_eq!(angles.last(), Some(&129.0));
+        // The sheet: extension, every 30° and the last angle once.
+        let sheet: Vec<f64> = rows_every(&one, 30.0).iter().map(|&i| one[i]).collect();
+        assert_eq!(sheet, [0.0, 30.0, 60.0, 90.0, 120.0, 130.0]);
+        let to_120: Vec<usize> = rows_every(&every(1.0, 120.0), 30.0);
+        assert_eq!(to_120, [0, 30, 60, 90, 120]);
+        assert_eq!(rows_every(&[0.0], 5.0), [0]);
+    }
 }
