@@ -39,8 +39,8 @@ fn rows_every(angles_deg: &[f64], step_deg: f64) -> Vec<usize> {
 }
 
 /// `plots/knee_poses.png` (the model at extension, every 30° and the last angle, a column
-/// each) and the frames of `plots/knee_flexion.gif` (every 5°, a frame each; see
-/// [`rows_every`] for output steps that do not divide these).
+/// each) and the frames of `plots/knee_flexion.gif` (every 5°, a frame each). Where the
+/// output step does not divide these, each mark takes the output angle nearest it.
 pub fn pictures(
     system: &System,
     geometry: &ModelGeometry,
