@@ -88,8 +88,9 @@ fn csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<f64>>) {
                 .map(|v| match v {
                     "true" => 1.0,
                     "false" => 0.0,
-                    // A quoted text field (convergence.csv's last retried step).
-                    v if v.starts_with('"') => f64::NAN,
+                    // A quoted text field (convergence.csv's last retried step), or an
+                    // empty one (its increment at extension, which is settled).
+                    v if v.starts_with('"') || v.is_empty() => f64::NAN,
                     v => v.parse().unwrap(),
                 })
                 .collect()
@@ -1389,6 +1390,10 @@ fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
             (line[3], line[4]),
             (row.iterations as f64, row.evaluations as f64)
         );
+        match row.increment_deg {
+            Some(d) => assert_eq!(line[5], d),
+            None => assert!(line[5].is_nan(), "{}°: {}", row.flexion_deg, line[5]),
+        }
         retried_steps_are_where_the_increment_was_halved(row, 0.5);
         assert_eq!(line[8], row.retried.len() as f64);
         total += row.evaluations;
@@ -1406,15 +1411,17 @@ fn every_row_converged_and_the_assessment_left_no_pair_over_10_n() {
 /// A row reached with a smaller increment than `increment_deg` went through failed steps, each
 /// recorded between the previous output angle and this one.
 fn retried_steps_are_where_the_increment_was_halved(row: &flexion::FlexionRow, increment_deg: f64) {
-    if row.flexion_deg == 0.0 {
+    // Extension is settled, not stepped to, and nothing there is retried.
+    let Some(smallest) = row.increment_deg else {
+        assert!(row.flexion_deg == 0.0 && row.retried.is_empty());
         return;
-    }
-    let halvings = (increment_deg / row.increment_deg).log2().round() as usize;
+    };
+    assert!(row.flexion_deg > 0.0, "extension has no increment");
+    let halvings = (increment_deg / smallest).log2().round() as usize;
     assert!(
         row.retried.len() >= halvings,
-        "{}°: increment {}° after {} retried steps",
+        "{}°: increment {smallest}° after {} retried steps",
         row.flexion_deg,
-        row.increment_deg,
         row.retried.len()
     );
     for e in &row.retried {
@@ -2145,7 +2152,14 @@ fn a_step_that_cannot_converge_is_an_error_naming_the_angle() {
     )
     .unwrap_err();
     let text = err.to_string();
-    assert!(text.contains("did not converge at"), "{text}");
+    // One iteration cannot meet these tolerances, so the settle at extension fails first: it
+    // flexes nothing, and the message says what was being solved instead of an increment.
+    assert!(text.contains("did not converge at 0.000°"), "{text}");
+    assert!(
+        text.contains("settling the tibia in its five degrees of freedom at extension)"),
+        "{text}"
+    );
+    assert_eq!(err.increment_deg, None);
     assert!(text.contains("largest forces"), "{text}");
 }
 
@@ -2289,7 +2303,7 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
             eprintln!(
                 "retried at {:.4}° in {:.4}°: largest at {}; {}",
                 e.angle_deg,
-                e.increment_deg,
+                e.increment_deg.expect("a retried step has an increment"),
                 e.worst,
                 e.dominant.join(", ")
             );

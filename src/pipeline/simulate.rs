@@ -16,7 +16,8 @@
 //! - `contact_forces.csv`: the summed contact forces by group (medial and lateral
 //!   tibiofemoral, each meniscus against the femoral and the tibial cartilage, …);
 //! - `convergence.csv`: per row the residuals, Newton iterations and full evaluations of the
-//!   system spent reaching it (failed attempts included), smallest increment, the last
+//!   system spent reaching it (failed attempts included), smallest increment (empty at
+//!   extension, which is settled, not stepped to), the last
 //!   Newton update's Euclidean norm (mm and rad together) and `noise_limited`: the solution
 //!   was accepted at the contact force's granularity (or, dynamic method, a step of the
 //!   smallest allowed size exceeded the error tolerance on the way to it), `retried_steps`
@@ -153,7 +154,9 @@ pub enum SimulationError {
     Uncalibrated { bound: f64, groups: String },
     #[error("{source}{hint}")]
     Flexion {
-        source: flexion::FlexionError,
+        /// Boxed: it names the angle, the residuals and the forces, and would make every
+        /// `Result` of the crate as large.
+        source: Box<flexion::FlexionError>,
         /// What may carry the sweep past the angle.
         hint: String,
     },
@@ -299,7 +302,10 @@ pub fn run(
     }
     .map_err(|source| {
         let hint = stop_hint(options, source.newton_step_mm);
-        Error::Simulation(SimulationError::Flexion { source, hint })
+        Error::Simulation(SimulationError::Flexion {
+            source: Box::new(source),
+            hint,
+        })
     })?;
     bar.finish_and_clear();
     timings_s.push(lap("passive flexion"));
@@ -317,9 +323,13 @@ pub fn run(
         ui.detail(&format!("{name}: {seconds:.1} s"));
     }
     for r in rows.iter().filter(|r| (r.flexion_deg % 10.0).abs() < 1e-9) {
+        let reached = match r.increment_deg {
+            Some(d) => format!("smallest increment {d}°"),
+            None => "settled at extension".into(),
+        };
         ui.detail(&format!(
-            "flexion {:>5.1}°: {} iterations, residual {:.3} N / {:.3} N·mm, smallest increment {}°",
-            r.flexion_deg, r.iterations, r.force_residual_n, r.moment_residual_n_mm, r.increment_deg
+            "flexion {:>5.1}°: {} iterations, residual {:.3} N / {:.3} N·mm, {reached}",
+            r.flexion_deg, r.iterations, r.force_residual_n, r.moment_residual_n_mm
         ));
     }
 

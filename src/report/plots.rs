@@ -60,7 +60,10 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     if !lo.is_finite() {
         return 0.0..1.0;
     }
-    let pad = ((hi - lo) * 0.05).max(1e-3);
+    // A constant series (the same increment at every angle) gets a range of its own size,
+    // not one of a few thousandths whose ticks read 0.4992, 0.4994, …
+    let span = if hi - lo > 1e-12 { hi - lo } else { hi.abs() };
+    let pad = (span * 0.05).max(1e-3);
     (lo - pad)..(hi + pad)
 }
 
@@ -284,6 +287,15 @@ pub fn bars(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_constant_series_gets_a_range_of_its_size() {
+        let constant = range([0.5, 0.5, 0.5].into_iter());
+        assert!((constant.start - 0.475).abs() < 1e-12 && (constant.end - 0.525).abs() < 1e-12);
+        assert_eq!(range([0.0, 0.0].into_iter()), -1e-3..1e-3);
+        let varied = range([1.0, 3.0].into_iter());
+        assert!((varied.start - 0.9).abs() < 1e-12 && (varied.end - 3.1).abs() < 1e-12);
+    }
 
     #[test]
     fn a_sine_is_drawn_with_its_axes() {

@@ -264,9 +264,14 @@ fn fibre_strain_plot(system: &System, rows: &[FlexionRow]) -> Picture {
 /// tolerance; up to the noise floor a solution is accepted only as noise-limited), the system
 /// evaluations it cost (failed attempts included) and the smallest increment on the way.
 fn convergence_plot(rows: &[FlexionRow], statics: &StaticsOptions) -> Picture {
-    let curve = |name: &str, f: &dyn Fn(&FlexionRow) -> f64| Series {
+    // Only the rows `f` has a value for (extension is settled, not stepped to: it has no
+    // increment).
+    let curve = |name: &str, f: &dyn Fn(&FlexionRow) -> Option<f64>| Series {
         name: name.into(),
-        points: rows.iter().map(|r| (r.flexion_deg, f(r))).collect(),
+        points: rows
+            .iter()
+            .filter_map(|r| Some((r.flexion_deg, f(r)?)))
+            .collect(),
         highlight: true,
         dots: false,
     };
@@ -284,16 +289,18 @@ fn convergence_plot(rows: &[FlexionRow], statics: &StaticsOptions) -> Picture {
                 vec![
                     level_line("tolerance", 1.0, rows),
                     level_line("noise floor", statics.noise_floor_factor, rows),
-                    curve("force", &|r| r.force_residual_n / statics.force_tolerance_n),
+                    curve("force", &|r| {
+                        Some(r.force_residual_n / statics.force_tolerance_n)
+                    }),
                     curve("moment", &|r| {
-                        r.moment_residual_n_mm / statics.moment_tolerance_n_mm
+                        Some(r.moment_residual_n_mm / statics.moment_tolerance_n_mm)
                     }),
                 ],
             ),
             panel(
                 "cost of reaching each output angle",
                 "system evaluations",
-                vec![curve("evaluations", &|r| r.evaluations as f64)],
+                vec![curve("evaluations", &|r| Some(r.evaluations as f64))],
             ),
             panel(
                 "smallest increment on the way",

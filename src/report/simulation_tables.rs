@@ -172,7 +172,7 @@ pub fn convergence(rows: &[FlexionRow]) -> String {
             r.moment_residual_n_mm,
             r.iterations,
             r.evaluations,
-            r.increment_deg,
+            r.increment_deg.map_or(String::new(), |d| d.to_string()),
             r.last_step,
             r.noise_limited,
             r.retried.len(),
@@ -191,10 +191,12 @@ fn retried_step(e: &flexion::FlexionError) -> String {
     let newton = e
         .newton_step_mm
         .map_or(String::new(), |d| format!("; full Newton step {d:.2e} mm"));
+    let increment = e
+        .increment_deg
+        .map_or(String::new(), |d| format!(" in {d:.4}°"));
     format!(
-        "at {:.4}° in {:.4}°: {:.3} N, {:.3} N·mm, largest at {}; largest forces {}{newton}",
+        "at {:.4}°{increment}: {:.3} N, {:.3} N·mm, largest at {}; largest forces {}{newton}",
         e.angle_deg,
-        e.increment_deg,
         e.force_residual_n,
         e.moment_residual_n_mm,
         e.worst,
@@ -214,7 +216,7 @@ mod tests {
             worst: "tibia x (0.6)".into(),
             force_residual_n: 0.6,
             moment_residual_n_mm: 15.4,
-            increment_deg: 0.25,
+            increment_deg: Some(0.25),
             dominant: vec!["PCL_4 61.4 N".into(), "LCL 20.0 N".into()],
             newton_step_mm: Some(8.1e-4),
         };

@@ -79,7 +79,7 @@ pub fn sweep(
     let end = sweep.flexion_max_deg / sweep.rate_deg_per_s;
     let drag = system.wedge_damping(sweep.wedge_damping.unwrap_or(0.0), freedom);
     let first = statics::solve(system, start, freedom, sweep.statics)
-        .map_err(|e| FlexionError::new(0.0, 0.0, e))?;
+        .map_err(|e| FlexionError::new(0.0, None, e))?;
     let mut history = vec![Point {
         t: 0.0,
         x: system.pack(&first.configuration, freedom),
@@ -93,7 +93,7 @@ pub fn sweep(
         0.0,
         iterations_0,
         evaluations_0,
-        0.0,
+        None,
         vec![],
     )];
     let mut hint = None;
@@ -171,13 +171,13 @@ pub fn sweep(
                 if at_smallest {
                     return Err(FlexionError::new(
                         sweep.rate_deg_per_s * t,
-                        sweep.rate_deg_per_s * h_step,
+                        Some(sweep.rate_deg_per_s * h_step),
                         e,
                     ));
                 }
                 retried.push(FlexionError::new(
                     sweep.rate_deg_per_s * t,
-                    sweep.rate_deg_per_s * h_step,
+                    Some(sweep.rate_deg_per_s * h_step),
                     e,
                 ));
                 h = h_step / 2.0;
@@ -229,7 +229,7 @@ pub fn sweep(
                 deg,
                 iterations,
                 evaluations,
-                sweep.rate_deg_per_s * smallest,
+                Some(sweep.rate_deg_per_s * smallest),
                 std::mem::take(&mut retried),
             ));
             progress(deg);

@@ -37,8 +37,9 @@ pub struct FlexionRow {
     pub evaluations: usize,
     pub force_residual_n: f64,
     pub moment_residual_n_mm: f64,
-    /// The smallest increment used on the way here (deg).
-    pub increment_deg: f64,
+    /// The smallest increment used on the way here (deg; dynamic method: the flexion over the
+    /// smallest time step); `None` at extension, which is settled, not reached by a step.
+    pub increment_deg: Option<f64>,
     pub last_step: f64,
     /// Accepted at the contact force's noise floor (see [`statics::StaticsOptions`]).
     pub noise_limited: bool,
@@ -51,13 +52,15 @@ pub struct FlexionRow {
 /// A step that did not converge: the error that stops a sweep or, in
 /// [`FlexionRow::retried`], one retried at half the increment.
 #[derive(Debug, Clone, thiserror::Error)]
-#[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, after halving the step to {increment_deg:.4}°); largest forces: {}{}", dominant.join(", "), newton_step(*newton_step_mm))]
+#[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, {}); largest forces: {}{}", step(*increment_deg), dominant.join(", "), newton_step(*newton_step_mm))]
 pub struct FlexionError {
     pub angle_deg: f64,
     pub worst: String,
     pub force_residual_n: f64,
     pub moment_residual_n_mm: f64,
-    pub increment_deg: f64,
+    /// The increment of the step that failed (deg; dynamic method: the flexion over its time
+    /// step); `None` for the settle at extension, which flexes nothing.
+    pub increment_deg: Option<f64>,
     pub dominant: Vec<String>,
     /// See [`statics::NotConverged::newton_step_mm`].
     pub newton_step_mm: Option<f64>,
@@ -74,6 +77,14 @@ pub const SHORT_STEP_MM: f64 = 0.05;
 /// Whether the full Newton step of a stop (`newton_step_mm`) is short: an equilibrium near.
 pub fn is_short(newton_step_mm: Option<f64>) -> bool {
     newton_step_mm.is_some_and(|d| d < SHORT_STEP_MM)
+}
+
+/// The step a stop was made in, for its message: a stop comes only at the smallest step.
+fn step(increment_deg: Option<f64>) -> String {
+    match increment_deg {
+        Some(d) => format!("in the smallest step, {d:.4}°"),
+        None => "settling the tibia in its five degrees of freedom at extension".into(),
+    }
 }
 
 /// The Newton step of a stop, for its message: how far the equilibrium is, and what a short
@@ -98,7 +109,7 @@ impl FlexionRow {
         flexion_deg: f64,
         iterations: usize,
         evaluations: usize,
-        increment_deg: f64,
+        increment_deg: Option<f64>,
         retried: Vec<FlexionError>,
     ) -> Self {
         FlexionRow {
@@ -119,8 +130,9 @@ impl FlexionRow {
 }
 
 impl FlexionError {
-    /// The sweep stopped at `angle_deg` with the increment `increment_deg` because of `e`.
-    pub fn new(angle_deg: f64, increment_deg: f64, e: statics::NotConverged) -> Self {
+    /// The step to `angle_deg` in `increment_deg` (`None`: the settle at extension) failed
+    /// because of `e`.
+    pub fn new(angle_deg: f64, increment_deg: Option<f64>, e: statics::NotConverged) -> Self {
         FlexionError {
             angle_deg,
             worst: e.worst,
@@ -227,14 +239,14 @@ pub fn sweep(
     } = *sweep;
     let freedom = TibiaFreedom::Five;
     let first = statics::solve(system, start, freedom, statics_options)
-        .map_err(|e| FlexionError::new(0.0, output_step_deg, e))?;
+        .map_err(|e| FlexionError::new(0.0, None, e))?;
     let mut rows = vec![FlexionRow::new(
         system,
         first.clone(),
         0.0,
         first.iterations,
         first.evaluations,
-        output_step_deg,
+        None,
         vec![],
     )];
     let mut previous: Option<Configuration> = None;
@@ -298,9 +310,9 @@ pub fn sweep(
                     iterations += e.iterations;
                     evaluations += e.evaluations;
                     if at_smallest {
-                        return Err(FlexionError::new(next, increment, e));
+                        return Err(FlexionError::new(next, Some(increment), e));
                     }
-                    retried.push(FlexionError::new(next, increment, e));
+                    retried.push(FlexionError::new(next, Some(increment), e));
                     increment /= 2.0;
                     smallest = smallest.min(increment);
                 }
@@ -313,7 +325,7 @@ pub fn sweep(
             target,
             iterations,
             evaluations,
-            smallest,
+            Some(smallest),
             retried,
         ));
         progress(target);
@@ -465,7 +477,7 @@ mod tests {
                 worst: "tibia rotation about Z (-16.178)".into(),
                 force_residual_n: 0.543,
                 moment_residual_n_mm: 16.178,
-                increment_deg: 0.015625,
+                increment_deg: Some(0.015625),
                 dominant: vec!["medial_tibiofemoral 214.1 N".into()],
                 newton_step_mm,
             }
@@ -487,5 +499,27 @@ mod tests {
             "{far}"
         );
         assert!(stop(None).ends_with("largest forces: medial_tibiofemoral 214.1 N"));
+        assert!(
+            short.contains(
+                "largest at tibia rotation about Z (-16.178), in the smallest step, 0.0156°)"
+            ),
+            "{short}"
+        );
+        let not_converged = super::statics::NotConverged {
+            iterations: 40,
+            evaluations: 120,
+            worst: "tibia x (0.7)".into(),
+            force_residual_n: 0.7,
+            moment_residual_n_mm: 3.0,
+            dominant: vec!["PCL_4 61.4 N".into()],
+            newton_step_mm: None,
+        };
+        let settle = FlexionError::new(0.0, None, not_converged).to_string();
+        assert_eq!(
+            settle,
+            "passive flexion did not converge at 0.000° (residual 0.700 N, 3.000 N·mm, largest at \
+             tibia x (0.7), settling the tibia in its five degrees of freedom at extension); \
+             largest forces: PCL_4 61.4 N"
+        );
     }
 }
