@@ -301,7 +301,7 @@ pub fn run(
         Method::Dynamic => dynamics::sweep(&system, &start, &sweep, &options.dynamic, &progress),
     }
     .map_err(|source| {
-        let hint = stop_hint(options, source.newton_step_mm);
+        let hint = stop_hint(options, &source);
         Error::Simulation(SimulationError::Flexion {
             source: Box::new(source),
             hint,
@@ -437,12 +437,13 @@ fn checks_summary(checks: &[sanity::Check], not_assessed: &[String], file: &str)
 /// the motion (on lenhart2015 through the condyle spheres, a damping of 6 N·s/mm carries the
 /// sweep past the stop at 119.9° with 3); an integration's, a smaller smallest step (on
 /// lenhart2015 with the PCL resected, which stopped at 4.4° quasi-statically and at 5.8° with 6
-/// halvings, 10 carried it to 130°).
+/// halvings, 10 carried it to 130°). A stop in the settle at extension, before any step, gets
+/// neither: both methods settle alike, without the wedges' damping.
 fn stop_hint(
     options: &crate::simulate::options::SimulateOptions,
-    newton_step_mm: Option<f64>,
+    stop: &flexion::FlexionError,
 ) -> String {
-    let noise_floor = if flexion::is_short(newton_step_mm) {
+    let noise_floor = if flexion::is_short(stop.newton_step_mm) {
         format!(
             ". A larger noise floor ([simulate.statics] noise_floor_factor, {} now) accepts \
              such a point, marked noise_limited in convergence.csv",
@@ -452,6 +453,10 @@ fn stop_hint(
         String::new()
     };
     let suggestion = match options.method {
+        _ if stop.increment_deg.is_none() => ". Both methods settle the knee at extension \
+            alike, without the wedges' damping, so neither more damping nor another method \
+            changes this step"
+            .to_string(),
         Method::QuasiStatic => format!(
             ". If something snaps through there, more damping of the wedges ([simulate] \
              wedge_damping_n_s_per_mm, {} now) or method = \"dynamic\" may carry the sweep past",
@@ -514,12 +519,30 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
 #[cfg(test)]
 mod tests {
     use super::{checks_summary, stop_hint};
+    use crate::simulate::flexion::FlexionError;
     use crate::simulate::options::{Method, SimulateOptions};
+
+    /// A stop at 116.5° in the smallest step, its full Newton step `newton_step_mm` long, or
+    /// with `increment_deg` `None` in the settle at extension.
+    fn stop(newton_step_mm: Option<f64>, increment_deg: Option<f64>) -> FlexionError {
+        FlexionError {
+            angle_deg: 116.547,
+            worst: "tibia rotation about Z (-16.178)".into(),
+            force_residual_n: 0.543,
+            moment_residual_n_mm: 16.178,
+            increment_deg,
+            dominant: vec!["medial_tibiofemoral 214.1 N".into()],
+            newton_step_mm,
+        }
+    }
 
     #[test]
     fn a_stopped_sweep_suggests_damping_dynamics_or_smaller_steps() {
         let options = SimulateOptions::default();
-        let hint = stop_hint(&options, Some(0.2));
+        let stopped = |options: &SimulateOptions, newton_step_mm| {
+            stop_hint(options, &stop(newton_step_mm, Some(0.015625)))
+        };
+        let hint = stopped(&options, Some(0.2));
         assert!(
             hint.contains("wedge_damping_n_s_per_mm, 3 now") && hint.contains("\"dynamic\""),
             "{hint}"
@@ -528,23 +551,34 @@ mod tests {
             method: Method::Dynamic,
             ..options.clone()
         };
-        let hint = stop_hint(&dynamic, None);
+        let hint = stopped(&dynamic, None);
         assert!(hint.contains("max_halvings, 6 now"), "{hint}");
         assert!(hint.ends_with("without rebuilding it"), "{hint}");
         assert!(!hint.contains("noise_floor_factor"), "{hint}");
         // Stopped with an equilibrium 0.0003 mm away: the noise floor first.
-        let hint = stop_hint(&options, Some(0.0003));
+        let hint = stopped(&options, Some(0.0003));
         assert!(
             hint.starts_with(
                 ". A larger noise floor ([simulate.statics] noise_floor_factor, 10 now)"
             ) && hint.contains("wedge_damping_n_s_per_mm, 3 now"),
             "{hint}"
         );
-        let hint = stop_hint(&dynamic, Some(0.0003));
+        let hint = stopped(&dynamic, Some(0.0003));
         assert!(
             hint.contains("noise_floor_factor") && hint.contains("max_halvings"),
             "{hint}"
         );
+        // The settle at extension is the same in both methods and has no damping.
+        for options in [&options, &dynamic] {
+            let hint = stop_hint(options, &stop(Some(0.2), None));
+            assert!(
+                hint.starts_with(". Both methods settle the knee at extension alike")
+                    && !hint.contains("wedge_damping_n_s_per_mm")
+                    && !hint.contains("max_halvings")
+                    && hint.ends_with("without rebuilding it"),
+                "{hint}"
+            );
+        }
     }
 
     #[test]
