@@ -108,8 +108,11 @@ enum Command {
         /// pose unit → scanner mm).
         #[arg(long)]
         bodies: PathBuf,
+        /// The femur's body name in the pose table and in `--bodies` (`femur_distal_r` in
+        /// an OpenSim JAM knee).
         #[arg(long)]
         femur_body: String,
+        /// The tibia's body name, as `--femur-body` (`tibia_proximal_r`).
         #[arg(long)]
         tibia_body: String,
         /// Length unit of the pose table and the body coordinates.
