@@ -50,7 +50,8 @@ pub struct FlexionRow {
 }
 
 /// A step that did not converge: the error that stops a sweep or, in
-/// [`FlexionRow::retried`], one retried at half the increment.
+/// [`FlexionRow::retried`], one retried at half the increment. Its message is the stop's (it
+/// says "in the smallest step"); a retried one is written by the tables in words of its own.
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("passive flexion did not converge at {angle_deg:.3}° (residual {force_residual_n:.3} N, {moment_residual_n_mm:.3} N·mm, largest at {worst}, {}); largest forces: {}{}", step(*increment_deg), dominant.join(", "), newton_step(*newton_step_mm))]
 pub struct FlexionError {
