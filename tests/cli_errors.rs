@@ -244,6 +244,10 @@ fn out_of_range_keys_are_named_with_what_was_expected() {
              (output_step_deg = 2): 12 or 14",
         ),
         (
+            "[model.loads]\ncompression_n = -10.0",
+            "[model] loads.compression_n is -10, expected 0 to 5000 N",
+        ),
+        (
             "[simulate]\nassessment_force_limit_n = 0.0",
             "[simulate] assessment_force_limit_n is 0",
         ),
@@ -454,6 +458,40 @@ fn points_off_their_bones_are_refused() {
         assert!(stderr.contains(needle), "{stderr:?} lacks {needle:?}");
     }
     assert!(!out.join("model.json").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A landmark whose name is a slip for one the frames read (`lateral_epicondlye`) stops the
+/// run before any mesh is made, naming the file and the name meant: passed over, the one
+/// meant would be found on the femur instead of given, and FemCS would move without a word.
+#[test]
+fn a_misspelt_landmark_is_refused_naming_the_one_meant() {
+    let dir = common::temp_dir("cli-landmark-slip");
+    let specimen = phantom_specimen(&dir);
+    let landmarks = specimen.join("landmarks.csv");
+    let good = std::fs::read_to_string(&landmarks).unwrap();
+    for (slip, meant) in [
+        ("lateral_epicondlye", "lateral_epicondyle"),
+        ("Medial-Sulcus", "medial_sulcus"),
+    ] {
+        std::fs::write(&landmarks, good.replace(meant, slip)).unwrap();
+        let out = dir.join("out");
+        let (code, _, stderr) = common::kneeprep(&[
+            "coords",
+            specimen.join("pipeline.toml").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert_eq!(code, 2, "{slip}: {stderr}");
+        for needle in [
+            "landmarks.csv",
+            &format!("landmark {slip:?} is not one the frames read, expected {meant:?}"),
+        ] {
+            assert!(stderr.contains(needle), "{stderr:?} lacks {needle:?}");
+        }
+        assert!(!out.join("meshes").exists(), "{slip}: meshes were made");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -207,6 +207,29 @@ fn right_left_and_oblique_phantoms_recover_their_truth() {
         eprintln!("right phantom: {name} found {d:.2} mm from truth");
         assert!(*d < 5.0, "{name}: {d:.2} mm");
     }
+    // The file's landmarks the frames do not read are listed as such, not as used.
+    let given: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir_r.join("out/frames.json")).unwrap())
+            .unwrap();
+    let names = |v: &serde_json::Value| -> Vec<String> {
+        match v {
+            serde_json::Value::Object(m) => m.keys().cloned().collect(),
+            serde_json::Value::Array(a) => a.iter().map(|n| n.as_str().unwrap().into()).collect(),
+            _ => panic!("{v}"),
+        }
+    };
+    assert_eq!(
+        names(&given["landmarks"]["used"]),
+        ["lateral_epicondyle", "medial_epicondyle", "medial_sulcus"]
+    );
+    assert_eq!(
+        names(&given["landmarks"]["not_read"]),
+        [
+            "femoral_shaft_center_proximal",
+            "fibular_head_tip",
+            "tibial_shaft_center_distal"
+        ]
+    );
     let auto = dir_r.join("specimen/auto.toml");
     let text = std::fs::read_to_string(dir_r.join("specimen/pipeline.toml"))
         .unwrap()

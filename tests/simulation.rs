@@ -978,7 +978,7 @@ fn an_edited_model_out_of_range_is_refused_naming_the_field() {
         ),
         (
             |m| m["loads"]["compression_n"] = (-10.0).into(),
-            "loads.compression_n is -10, expected zero or more",
+            "loads.compression_n is -10, expected 0 to 5000 N",
         ),
         (
             |m| m["contacts"][0]["params"]["stiffness"] = (-1.0).into(),

@@ -7,6 +7,7 @@ pub mod femur;
 pub mod grood_suntay;
 pub mod helical_axis;
 pub mod imaged_pose;
+pub mod landmark_names;
 pub mod landmarks;
 pub mod menisci;
 pub mod placement;

@@ -83,6 +83,12 @@ fn rows(path: &Path, bytes: &[u8], first: &str) -> Result<Table, PointsError> {
     Ok((header, out))
 }
 
+/// The farthest a scanner coordinate may lie from the scanner's origin (mm): 100 m, past any
+/// scanner's bore. A point beyond it is in other units or garbled, and squared it would
+/// overflow the distances the stages measure (10²⁰⁰ mm passed as a finite number and failed
+/// in a fibre's toe spline, naming no file).
+const MAX_COORDINATE_MM: f64 = 1e5;
+
 fn point(
     path: &Path,
     line: usize,
@@ -95,11 +101,14 @@ fn point(
         c[a] = text
             .parse::<f64>()
             .ok()
-            .filter(|v| v.is_finite())
+            .filter(|v| v.abs() <= MAX_COORDINATE_MM)
             .ok_or_else(|| {
                 fail(
                     path,
-                    format!("row {line}: {name} is {text:?}, expected a finite number (mm)"),
+                    format!(
+                        "row {line}: {name} is {text:?}, expected a number of millimetres \
+                         within ±{MAX_COORDINATE_MM}"
+                    ),
                 )
             })?;
     }
@@ -179,4 +188,40 @@ pub fn insertions_csv(header: &[String], insertions: &[Insertion]) -> String {
         let _ = writer.write_record(&row);
     }
     String::from_utf8(writer.into_inner().unwrap_or_default()).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_coordinate_must_be_a_number_of_millimetres_a_scanner_could_hold() {
+        let path = Path::new("landmarks.csv");
+        let read =
+            |row: &str| parse_landmarks(path, format!("name,x_mm,y_mm,z_mm\n{row}\n").as_bytes());
+        assert_eq!(
+            read("medial_sulcus,1.5,-2,1e5").unwrap()["medial_sulcus"].z,
+            1e5
+        );
+        for (row, field, text) in [
+            ("medial_sulcus,nan,0,0", "x_mm", "nan"),
+            ("medial_sulcus,0,inf,0", "y_mm", "inf"),
+            ("medial_sulcus,0,0,1e200", "z_mm", "1e200"),
+            ("medial_sulcus,0,0,-100000.5", "z_mm", "-100000.5"),
+            ("medial_sulcus,0,0,", "z_mm", ""),
+        ] {
+            let error = read(row).unwrap_err();
+            assert_eq!(error.path, path);
+            assert_eq!(
+                error.message,
+                format!(
+                    "row 2: {field} is {text:?}, expected a number of millimetres within ±100000"
+                ),
+                "{row}"
+            );
+        }
+        let insertions = "fiber,body,x_mm,y_mm,z_mm\nACL_1,femur,1e200,0,0\n";
+        let error = parse_insertions(Path::new("insertions.csv"), insertions.as_bytes());
+        assert!(error.unwrap_err().message.contains("x_mm is \"1e200\""));
+    }
 }

@@ -356,6 +356,11 @@ impl ModelOptions {
             }
             positive(&format!("fixed_slack_length_mm.{key}"), *l0)?;
         }
+        let l = &self.loads;
+        validate::loads_within_ceilings(
+            "[model] loads",
+            [l.compression_n, l.anterior_n, l.varus_n_mm, l.internal_n_mm],
+        )?;
         self.validate_resected()?;
         for (key, shape) in &self.toe {
             if !TOE_SOURCES.contains(&key.as_str()) {
@@ -421,6 +426,41 @@ mod tests {
             .starts_with("[model] stiffness_n_per_mm.PCL is 2e6"));
         options.stiffness_n_per_mm.insert("PCL".into(), 1e6);
         assert_eq!(options.validate(), Ok(()));
+    }
+
+    #[test]
+    fn loads_are_refused_past_their_ceilings_before_any_model_is_built() {
+        let refused = |edit: fn(&mut LoadOptions)| {
+            let mut options = ModelOptions::default();
+            edit(&mut options.loads);
+            options.validate().unwrap_err()
+        };
+        assert_eq!(
+            refused(|l| l.compression_n = -10.0),
+            "[model] loads.compression_n is -10, expected 0 to 5000 N"
+        );
+        assert_eq!(
+            refused(|l| l.compression_n = 1e9),
+            "[model] loads.compression_n is 1e9, expected 0 to 5000 N"
+        );
+        assert_eq!(
+            refused(|l| l.anterior_n = f64::NAN),
+            "[model] loads.anterior_n is NaN, expected -5000 to 5000 N"
+        );
+        assert_eq!(
+            refused(|l| l.internal_n_mm = -3e5),
+            "[model] loads.internal_n_mm is -300000, expected -200000 to 200000 N·mm"
+        );
+        let at_the_ceilings = ModelOptions {
+            loads: LoadOptions {
+                compression_n: 5000.0,
+                anterior_n: -5000.0,
+                varus_n_mm: 2e5,
+                internal_n_mm: -2e5,
+            },
+            ..Default::default()
+        };
+        assert_eq!(at_the_ceilings.validate(), Ok(()));
     }
 
     #[test]

@@ -210,10 +210,15 @@ pub fn validate(model: &KneeModel) -> Result<(), String> {
         &Matrix3::from_fn(|r, c| tibcs[r][c]),
     )?;
     let loads = &model.loads;
-    non_negative("loads.compression_n", loads.compression_n)?;
-    finite("loads.anterior_n", loads.anterior_n)?;
-    finite("loads.varus_n_mm", loads.varus_n_mm)?;
-    finite("loads.internal_n_mm", loads.internal_n_mm)?;
+    loads_within_ceilings(
+        "loads",
+        [
+            loads.compression_n,
+            loads.anterior_n,
+            loads.varus_n_mm,
+            loads.internal_n_mm,
+        ],
+    )?;
     for (name, axis) in [
         ("compression_direction", &loads.compression_direction),
         ("anterior_direction", &loads.anterior_direction),
@@ -293,6 +298,49 @@ fn non_negative(field: &str, value: f64) -> Result<(), String> {
 pub const MAX_STIFFNESS: f64 = 1e6;
 /// The largest IMPACT exponent e a contact may have (the protocol's is 2.2).
 pub const MAX_EXPONENT: f64 = 10.0;
+
+/// The largest external force on the tibia (N): about seven times a body weight, beyond the
+/// knee's peak in vivo loads (2.6 body weights in walking, 3.5 in stair descent; Kutzner et
+/// al. 2010). Past it a number is a slip of units, not a load.
+pub const MAX_LOAD_N: f64 = 5000.0;
+/// The largest external moment on the tibia (N·mm): 200 N·m, several times a knee's peak
+/// moments in gait.
+pub const MAX_LOAD_N_MM: f64 = 2e5;
+
+/// The four loads of `[model.loads]` (`compression_n`, `anterior_n`, `varus_n_mm`,
+/// `internal_n_mm`, in that order) held to [`MAX_LOAD_N`] and [`MAX_LOAD_N_MM`]; compression
+/// may not pull. `at` prefixes each field's name in the message.
+pub(crate) fn loads_within_ceilings(at: &str, loads: [f64; 4]) -> Result<(), String> {
+    let [compression_n, anterior_n, varus_n_mm, internal_n_mm] = loads;
+    let within = |name: &str, value: f64, low: f64, high: f64, unit: &str| {
+        (value.is_finite() && (low..=high).contains(&value))
+            .then_some(())
+            .ok_or_else(|| {
+                format!(
+                    "{at}.{name} is {}, expected {} to {} {unit}",
+                    shown(value),
+                    shown(low),
+                    shown(high)
+                )
+            })
+    };
+    within("compression_n", compression_n, 0.0, MAX_LOAD_N, "N")?;
+    within("anterior_n", anterior_n, -MAX_LOAD_N, MAX_LOAD_N, "N")?;
+    within(
+        "varus_n_mm",
+        varus_n_mm,
+        -MAX_LOAD_N_MM,
+        MAX_LOAD_N_MM,
+        "N·mm",
+    )?;
+    within(
+        "internal_n_mm",
+        internal_n_mm,
+        -MAX_LOAD_N_MM,
+        MAX_LOAD_N_MM,
+        "N·mm",
+    )
+}
 
 fn stiffness(field: &str, value: f64) -> Result<(), String> {
     (value.is_finite() && value > 0.0 && value <= MAX_STIFFNESS)

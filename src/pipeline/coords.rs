@@ -37,6 +37,7 @@ use crate::frames::anatomy;
 use crate::frames::condyle_axis::{self, CondyleSpheres};
 use crate::frames::femur::{femur_frame, FemurDiagnostics, FemurFrameError, FlexionAxis};
 use crate::frames::imaged_pose::{self, imaged_pose, ImagedPose};
+use crate::frames::landmark_names;
 use crate::frames::landmarks::{self, FoundLandmarks, LandmarkError};
 use crate::frames::menisci::{self, Shapes};
 use crate::frames::placement::{self, Placement};
@@ -115,6 +116,8 @@ struct FramesJson<'a> {
 struct LandmarksJson<'a> {
     /// Every landmark the frames used (scanner mm).
     used: BTreeMap<String, [f64; 3]>,
+    /// The file's other landmarks, which the frames do not read.
+    not_read: &'a [String],
     /// For the automatic ones: "given" (from the file) or "found".
     sources: &'a BTreeMap<String, &'static str>,
     found: &'a FoundLandmarks,
@@ -122,6 +125,35 @@ struct LandmarksJson<'a> {
     given_vs_found_mm: &'a BTreeMap<String, f64>,
     /// How far each given femoral landmark lies from the smoothed femur surface (mm).
     given_distance_to_femur_mm: &'a BTreeMap<String, f64>,
+}
+
+/// The given landmarks the frames do not read; a name that looks like a slip for one they
+/// read is an error naming the file, since the one meant would be found instead of given.
+fn landmarks_not_read(
+    path: Option<&Path>,
+    given: Option<&BTreeMap<String, Point3<f64>>>,
+) -> Result<Vec<String>, Error> {
+    let (Some(path), Some(given)) = (path, given) else {
+        return Ok(vec![]);
+    };
+    let mut not_read = vec![];
+    for name in given.keys() {
+        if let Some(meant) = landmark_names::slip_for(name) {
+            return Err(Error::Points(io::points::PointsError {
+                path: path.to_path_buf(),
+                message: format!(
+                    "landmark {name:?} is not one the frames read, expected {meant:?} (the \
+                     names read are {}; with {meant} missing it would be found on the femur \
+                     instead of given)",
+                    landmark_names::READ.join(", ")
+                ),
+            }));
+        }
+        if !landmark_names::READ.contains(&name.as_str()) {
+            not_read.push(name.clone());
+        }
+    }
+    Ok(not_read)
 }
 
 fn input_error(path: PathBuf, message: String) -> Error {
@@ -404,6 +436,15 @@ pub fn run(
         Some(path) => Some(io::points::parse_landmarks(path, &bytes(path)?)?),
         None => None,
     };
+    let not_read = landmarks_not_read(pipeline.input.landmarks_file(), given.as_ref())?;
+    if !not_read.is_empty() {
+        ui.note(&format!(
+            "landmarks {} are not read by the frames (they read {}); they are carried into \
+             femcs/landmarks.csv",
+            not_read.join(", "),
+            landmark_names::READ.join(", ")
+        ));
+    }
     let insertions = match &pipeline.input.insertions {
         Some(path) => {
             let (header, rows) = io::points::parse_insertions(path, &bytes(path)?)?;
@@ -586,8 +627,10 @@ pub fn run(
         landmarks: LandmarksJson {
             used: landmarks_used
                 .iter()
+                .filter(|(n, _)| landmark_names::READ.contains(&n.as_str()))
                 .map(|(n, p)| (n.clone(), p.coords.into()))
                 .collect(),
+            not_read: &not_read,
             sources: &sources,
             found: &found,
             given_vs_found_mm: &given_vs_found_mm,
