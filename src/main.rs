@@ -369,56 +369,8 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
         }
         Command::Compare { a, b, out } => {
             let comparison = pipeline::compare::run(&a, &b, &out)?;
-            if let Some(turn) = &comparison.b_turns {
-                println!(
-                    "B runs back and forth in flexion ({}: {turn}): A interpolated at B's angles",
-                    b.display()
-                );
-            }
-            let names = ["varus", "internal", "medial", "anterior", "proximal"];
-            for (name, d) in names.iter().zip(&comparison.kinematics) {
-                let trend = if d.trend_a_per_10deg.is_finite() {
-                    format!(
-                        "per 10° of flexion A {:+.3}, B {:+.3}",
-                        d.trend_a_per_10deg, d.trend_b_per_10deg
-                    )
-                } else {
-                    "no trend over a single shared angle".to_string()
-                };
-                println!(
-                    "{name}: RMS {:.3} over {} {}; {trend}",
-                    d.rms,
-                    d.samples,
-                    if d.samples == 1 { "sample" } else { "samples" }
-                );
-            }
-            if let Some(ligaments) = &comparison.ligaments {
-                let largest = ligaments.iter().max_by(|x, y| x.rms_n.total_cmp(&y.rms_n));
-                if let Some(d) = largest {
-                    println!(
-                        "ligament forces: {} structures compared (compare_ligaments.csv); the largest RMS difference {} {:.1} N",
-                        ligaments.len(),
-                        d.structure,
-                        d.rms_n
-                    );
-                }
-            }
-            for lack in &comparison.not_compared {
-                println!("not compared: {lack}");
-            }
-            if let Some(menisci) = &comparison.menisci {
-                let largest = menisci
-                    .iter()
-                    .filter(|d| d.samples > 0)
-                    .max_by(|x, y| x.rms_mm.total_cmp(&y.rms_mm));
-                if let Some(d) = largest {
-                    println!(
-                        "menisci: {} positions compared (compare_menisci.csv); the largest RMS difference {} {:.2} mm",
-                        menisci.len(),
-                        d.position,
-                        d.rms_mm
-                    );
-                }
+            for line in comparison.summary(&b) {
+                ui.say(&line);
             }
         }
         Command::Kinematics {

@@ -36,6 +36,14 @@ impl Ui {
         }
     }
 
+    /// A command's answer on stdout (a comparison's figures), unless quiet: the files it
+    /// wrote hold it too.
+    pub fn say(&self, line: &str) {
+        if !self.quiet {
+            println!("{line}");
+        }
+    }
+
     /// A line for the person, unless quiet.
     pub fn note(&self, line: &str) {
         if !self.quiet {

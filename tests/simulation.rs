@@ -1178,6 +1178,17 @@ fn compare_overlays_two_tables_with_their_rms_difference() {
     );
     assert!(stdout.contains("internal: RMS 0.000"), "{stdout}");
     assert!(dir.join("shifted/compare.png").is_file() && dir.join("shifted/compare.csv").is_file());
+    // Quiet prints nothing; the files hold the figures.
+    let (code, stdout, stderr) = common::kneeprep(&[
+        "--quiet",
+        "compare",
+        r.out.to_str().unwrap(),
+        dir.join("shifted.csv").to_str().unwrap(),
+        "--out",
+        dir.join("shifted_quiet").to_str().unwrap(),
+    ]);
+    assert_eq!((code, stdout.as_str(), stderr.as_str()), (0, "", ""));
+    assert!(dir.join("shifted_quiet/compare.csv").is_file());
     // A trial that flexes and extends, as a measured one does: the run's first 41 rows, then
     // back over 20 of them. Given as B, the run is interpolated at its angles.
     let (code, stdout, stderr) = compare_varus_plus_one(

@@ -678,6 +678,64 @@ pub struct Comparison {
     pub not_compared: Vec<String>,
 }
 
+impl Comparison {
+    /// What the terminal shows of it, a line each: B's turn if it has one (`b` names it),
+    /// each coordinate's RMS difference and trends, the ligament structure and the meniscus
+    /// position that differ most, and each table not compared.
+    pub fn summary(&self, b: &Path) -> Vec<String> {
+        let mut lines = vec![];
+        if let Some(turn) = &self.b_turns {
+            lines.push(format!(
+                "B runs back and forth in flexion ({}: {turn}): A interpolated at B's angles",
+                b.display()
+            ));
+        }
+        let names = ["varus", "internal", "medial", "anterior", "proximal"];
+        for (name, d) in names.iter().zip(&self.kinematics) {
+            let trend = if d.trend_a_per_10deg.is_finite() {
+                format!(
+                    "per 10° of flexion A {:+.3}, B {:+.3}",
+                    d.trend_a_per_10deg, d.trend_b_per_10deg
+                )
+            } else {
+                "no trend over a single shared angle".to_string()
+            };
+            lines.push(format!(
+                "{name}: RMS {:.3} over {} {}; {trend}",
+                d.rms,
+                d.samples,
+                if d.samples == 1 { "sample" } else { "samples" }
+            ));
+        }
+        let ligaments = self.ligaments.iter().flatten();
+        if let Some(d) = ligaments.max_by(|x, y| x.rms_n.total_cmp(&y.rms_n)) {
+            lines.push(format!(
+                "ligament forces: {} structures compared (compare_ligaments.csv); the largest \
+                 RMS difference {} {:.1} N",
+                self.ligaments.as_ref().map_or(0, Vec::len),
+                d.structure,
+                d.rms_n
+            ));
+        }
+        lines.extend(
+            self.not_compared
+                .iter()
+                .map(|lack| format!("not compared: {lack}")),
+        );
+        let menisci = self.menisci.iter().flatten().filter(|d| d.samples > 0);
+        if let Some(d) = menisci.max_by(|x, y| x.rms_mm.total_cmp(&y.rms_mm)) {
+            lines.push(format!(
+                "menisci: {} positions compared (compare_menisci.csv); the largest RMS \
+                 difference {} {:.2} mm",
+                self.menisci.as_ref().map_or(0, Vec::len),
+                d.position,
+                d.rms_mm
+            ));
+        }
+        lines
+    }
+}
+
 /// Compare `a` and `b`; write the plots and the tables into `out_dir`.
 pub fn run(a: &Path, b: &Path, out_dir: &Path) -> Result<Comparison, Error> {
     let (table_a, table_b) = (read_table(a)?, read_table(b)?);
