@@ -389,28 +389,13 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             };
             let rows = kneeprep::io::poses::read(&poses)?;
             let (side, femur, tibia) = k::read_frames(&frames)?;
-            let bad = |message: String| k::KinematicsError {
-                path: bodies.clone(),
-                message,
-            };
-            let text =
-                std::fs::read_to_string(&bodies).map_err(|e| bad(format!("cannot read: {e}")))?;
-            let raw: std::collections::BTreeMap<String, [[f64; 4]; 4]> =
-                serde_json::from_str(&text)
-                    .map_err(|e| bad(format!("expected {{\"<body>\": 4×4 rows}}: {e}")))?;
-            let mut scanner_from_body = std::collections::BTreeMap::new();
-            for (body, rows4) in raw {
-                let m = nalgebra::Matrix4::from_fn(|r, c| rows4[r][c]);
-                let rigid = k::rigid_mm(&m, unit_mm, 1.0)
-                    .map_err(|e| bad(format!("body {body:?}: the matrix {e}")))?;
-                scanner_from_body.insert(body, rigid);
-            }
+            let scan = k::read_scan_poses(&bodies, unit_mm)?;
             let coordinates = k::kinematics(
                 &rows,
                 &poses,
                 (&femur_body, &tibia_body),
                 unit_mm,
-                &scanner_from_body,
+                &scan,
                 (&femur, &tibia),
                 side,
             )?;

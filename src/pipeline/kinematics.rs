@@ -85,29 +85,81 @@ pub fn read_frames(path: &Path) -> Result<(Side, Frame, Frame), KinematicsError>
     Ok((side, frame("femur")?, frame("tibia")?))
 }
 
+/// Each body's pose in the scan the frames came from, as a bodies file gives it.
+pub struct ScanPoses {
+    /// The file, for errors.
+    pub path: PathBuf,
+    /// scanner ← body, mm.
+    pub scanner_from_body: BTreeMap<String, Isometry3<f64>>,
+}
+
+/// Read a bodies file: `{"<body>": 4×4 rows}`, body coordinates in `pose_unit_mm` → scanner
+/// mm; each must be a rotation and a translation.
+pub fn read_scan_poses(path: &Path, pose_unit_mm: f64) -> Result<ScanPoses, KinematicsError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| fail(path, format!("cannot read: {e}")))?;
+    let raw: BTreeMap<String, [[f64; 4]; 4]> = serde_json::from_str(&text)
+        .map_err(|e| fail(path, format!("expected {{\"<body>\": 4×4 rows}}: {e}")))?;
+    let scanner_from_body = raw
+        .into_iter()
+        .map(|(body, rows)| {
+            let m = Matrix4::from_fn(|r, c| rows[r][c]);
+            rigid_mm(&m, pose_unit_mm, 1.0)
+                .map(|rigid| (body.clone(), rigid))
+                .map_err(|e| fail(path, format!("body {body:?}: the matrix {e}")))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(ScanPoses {
+        path: path.to_path_buf(),
+        scanner_from_body,
+    })
+}
+
+/// "a, b" of the names, the first eight and how many more of a longer list (a run's pose
+/// table has some sixty bodies), or "none".
+fn listed<'a>(names: impl Iterator<Item = &'a String>) -> String {
+    let names: Vec<&str> = names.map(String::as_str).collect();
+    match names.len() {
+        0 => "none".into(),
+        1..=8 => names.join(", "),
+        n => format!("{} and {} more", names[..8].join(", "), n - 8),
+    }
+}
+
 /// Grood–Suntay coordinates for every row.
 pub fn kinematics(
     rows: &[PoseRow],
     poses_path: &Path,
     (femur_body, tibia_body): (&str, &str),
     pose_unit_mm: f64,
-    scanner_from_body: &BTreeMap<String, Isometry3<f64>>,
+    scan: &ScanPoses,
     (femur, tibia): (&Frame, &Frame),
     side: Side,
 ) -> Result<Vec<JointCoordinates>, KinematicsError> {
-    let body_from = |body: &str| {
-        scanner_from_body
-            .get(body)
-            .map(Isometry3::inverse)
-            .ok_or_else(|| {
-                fail(
-                    poses_path,
-                    format!("no scanner pose given for body {body:?}"),
-                )
-            })
-    };
-    let femur_in_body = body_from(femur_body)? * femur.scanner_from_frame();
-    let tibia_in_body = body_from(tibia_body)? * tibia.scanner_from_frame();
+    for (body, flag) in [(femur_body, "--femur-body"), (tibia_body, "--tibia-body")] {
+        if let Some(first) = rows.first().filter(|r| !r.poses.contains_key(body)) {
+            return Err(fail(
+                poses_path,
+                format!(
+                    "no columns {body}_T11 … {body}_T44 for {flag} {body}; the table has the \
+                     bodies {}",
+                    listed(first.poses.keys())
+                ),
+            ));
+        }
+        if !scan.scanner_from_body.contains_key(body) {
+            return Err(fail(
+                &scan.path,
+                format!(
+                    "no pose of {flag} {body} in the scan; the file gives the bodies {}",
+                    listed(scan.scanner_from_body.keys())
+                ),
+            ));
+        }
+    }
+    let body_from = |body: &str| scan.scanner_from_body[body].inverse();
+    let femur_in_body = body_from(femur_body) * femur.scanner_from_frame();
+    let tibia_in_body = body_from(tibia_body) * tibia.scanner_from_frame();
     rows.iter()
         .map(|row| {
             let pose = |body: &str| -> Result<Isometry3<f64>, KinematicsError> {
@@ -153,6 +205,63 @@ pub fn csv(rows: &[JointCoordinates]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_body_missing_from_the_table_or_the_scan_is_named_with_the_file_lacking_it() {
+        let identity = Frame {
+            origin: Point3::origin(),
+            x: Vector3::x(),
+            y: Vector3::y(),
+            z: Vector3::z(),
+        };
+        let bodies = |names: &[&str]| -> BTreeMap<String, _> {
+            names
+                .iter()
+                .map(|n| (n.to_string(), Matrix4::identity()))
+                .collect()
+        };
+        let rows = [PoseRow {
+            time: 0.0,
+            poses: bodies(&["femur", "tibia"]),
+        }];
+        let scan = |names: &[&str]| ScanPoses {
+            path: PathBuf::from("bodies.json"),
+            scanner_from_body: names
+                .iter()
+                .map(|n| (n.to_string(), Isometry3::identity()))
+                .collect(),
+        };
+        let run = |tibia: &str, scan: &ScanPoses| {
+            kinematics(
+                &rows,
+                Path::new("poses.csv"),
+                ("femur", tibia),
+                1.0,
+                scan,
+                (&identity, &identity),
+                Side::Right,
+            )
+        };
+        let no_column = run("shin", &scan(&["femur", "shin"])).unwrap_err();
+        assert_eq!(no_column.path, Path::new("poses.csv"));
+        assert_eq!(
+            no_column.message,
+            "no columns shin_T11 … shin_T44 for --tibia-body shin; the table has the bodies \
+             femur, tibia"
+        );
+        let no_scan = run("tibia", &scan(&["femur"])).unwrap_err();
+        assert_eq!(no_scan.path, Path::new("bodies.json"));
+        assert_eq!(
+            no_scan.message,
+            "no pose of --tibia-body tibia in the scan; the file gives the bodies femur"
+        );
+        assert_eq!(run("tibia", &scan(&["femur", "tibia"])).unwrap().len(), 1);
+        let many: Vec<String> = (1..=10).map(|k| format!("wedge_{k:02}")).collect();
+        assert_eq!(
+            listed(many.iter()),
+            "wedge_01, wedge_02, wedge_03, wedge_04, wedge_05, wedge_06, wedge_07, wedge_08 and 2 more"
+        );
+    }
 
     #[test]
     fn a_pose_is_a_rotation_and_a_translation_of_finite_numbers() {
