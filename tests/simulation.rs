@@ -926,7 +926,7 @@ fn uncalibrated_targets_stop_the_run_unless_allowed_and_mark_every_output() {
         assert!(f.contains("_uncalibrated."), "{f} is not marked");
     }
     assert!(
-        stderr.contains("physiological checks: 4 of 5 met (sanity_uncalibrated.json)"),
+        stderr.contains("physiological checks: 5 of 6 met (sanity_uncalibrated.json)"),
         "{stderr}"
     );
     assert!(
@@ -1469,6 +1469,7 @@ fn physiological_checks() {
         judged,
         [
             ("cartilage penetration", true),
+            ("bone on bone", false),
             ("fibres through bone", false),
             ("tibial internal rotation with flexion", false),
             ("ACL force", false),
@@ -1488,7 +1489,21 @@ fn physiological_checks() {
             .map(String::as_str),
         Some("checks")
     );
-    assert_eq!(written["checks"][2]["met"], false);
+    assert_eq!(written["checks"][3]["met"], false);
+    // The bone guard's force as contact_forces.csv writes it (to 6 decimals): from where it
+    // first bears, its largest value and angle.
+    let (header, contact) = csv(&r.out.join("contact_forces.csv"));
+    let guard = header.iter().position(|h| h == "bone_guard_N").unwrap();
+    let bearing: Vec<&Vec<f64>> = contact.iter().filter(|row| row[guard] > 0.0).collect();
+    let largest = bearing
+        .iter()
+        .max_by(|a, b| a[guard].total_cmp(&b[guard]))
+        .unwrap();
+    let bone = s.bone_on_bone.as_ref().unwrap();
+    eprintln!("demo bone on bone: {bone:?}");
+    assert_eq!(bone.from_deg, bearing[0][0]);
+    assert_eq!(bone.at_deg, largest[0]);
+    assert!((bone.force_n - largest[guard]).abs() < 1e-6);
     // Each structure's peak strain, as recomputed from the written fibre lengths over the
     // written slack lengths (printed to 6 and 3 decimals: within 0.01 %); the posterior
     // capsule's while it is on, below 31°.
@@ -2336,7 +2351,10 @@ fn lenhart2015_flexes_from_0_to_130_degrees() {
         serde_json::to_string_pretty(&sim.sanity).unwrap()
     ));
     assert!(sim.sanity.max_cartilage_penetration_mm <= 1.5);
-    assert!(sim.sanity.checks[0].met && sim.sanity.checks[6].met);
+    let met = |name: &str| sim.sanity.checks.iter().any(|c| c.check == name && c.met);
+    assert!(met("cartilage penetration") && met("slack-length calibration"));
+    // The femur's bone never bears on the tibia's (measured: the bone guard carries 0 N).
+    assert!(met("bone on bone") && sim.sanity.bone_on_bone.is_none());
     assert_eq!(sim.sanity.capsule_above_31_n, Some(0.0));
     // Both menisci carried back with the condyles, as in natural knees: measured 2026-12-21,
     // by 90° the medial one 4.9 mm and the lateral one 5.8 mm posteriorly.

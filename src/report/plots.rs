@@ -2,7 +2,10 @@
 //! ligament forces, the contact forces and the calibration. Text is set in DejaVu Sans, built
 //! into the binary (`assets/fonts`, its licence beside it), so no system font is needed.
 
+use plotters::coord::types::RangedCoordf64;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontStyle;
 
 /// One curve.
@@ -50,6 +53,11 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(148, 103, 189),
     RGBColor(23, 190, 207),
 ];
+
+/// The line of each round of [`COLOURS`] (dash and gap, pixels; `None` solid): a panel of
+/// more series than colours (twelve meniscal horns and coronaries) would otherwise give two
+/// fibres one legend mark.
+const DASHES: [Option<(i32, i32)>; 3] = [None, Some((7, 4)), Some((2, 3))];
 
 fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
@@ -102,12 +110,13 @@ fn draw<DB: DrawingBackend>(
         let mut colour = 0;
         let mut labelled = false;
         for s in &plot.series {
-            let style = if s.highlight {
+            let (style, dash) = if s.highlight {
                 let c = COLOURS[colour % COLOURS.len()];
+                let dash = DASHES[(colour / COLOURS.len()) % DASHES.len()];
                 colour += 1;
-                c.stroke_width(2)
+                (c.stroke_width(2), dash)
             } else {
-                RGBColor(170, 170, 170).stroke_width(1)
+                (RGBColor(170, 170, 170).stroke_width(1), None)
             };
             // Only a labelled series may have a legend entry: plotters lists every series
             // with a legend mark, named or not.
@@ -120,6 +129,14 @@ fn draw<DB: DrawingBackend>(
                         .label(label)
                         .legend(move |(x, y)| Circle::new((x + 9, y), 3, dot));
                 }
+            } else if let Some((dash, gap)) = dash {
+                let line = DashedLineSeries::new(s.points.iter().copied(), dash, gap, style);
+                let drawn = chart.draw_series(line)?;
+                if let Some(label) = label {
+                    drawn.label(label).legend(move |(x, y)| {
+                        DashedPathElement::new(vec![(x, y), (x + 18, y)], dash, gap, style)
+                    });
+                }
             } else {
                 let drawn = chart.draw_series(LineSeries::new(s.points.iter().copied(), style))?;
                 if let Some(label) = label {
@@ -130,6 +147,14 @@ fn draw<DB: DrawingBackend>(
             }
             labelled |= s.highlight;
         }
+        let legend: Vec<&str> = plot
+            .series
+            .iter()
+            .filter(|s| s.highlight)
+            .map(|s| s.name.as_str())
+            .collect();
+        let legend_box = legend_box(&chart, &legend);
+        name_grey_lines(&mut chart, &plot.series, legend_box)?;
         if labelled {
             chart
                 .configure_series_labels()
@@ -140,6 +165,85 @@ fn draw<DB: DrawingBackend>(
         }
     }
     root.present()
+}
+
+/// A rectangle in the backend's pixels: left, top, right, bottom.
+type PixelBox = (i32, i32, i32, i32);
+
+/// Where plotters will draw the legend of `names` (its default, the middle of the right edge,
+/// with the label font [`draw`] sets), padded by two pixels; `None` without names, or if the
+/// built-in font could not measure them.
+fn legend_box<DB: DrawingBackend>(
+    chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    names: &[&str],
+) -> Option<PixelBox> {
+    if names.is_empty() {
+        return None;
+    }
+    let font: TextStyle = ("sans-serif", 13).into_font().into();
+    let mut text = plotters::element::MultiLineText::<_, &str>::new((0, 0), &font);
+    for name in names {
+        text.push_line(*name);
+    }
+    let (w, h) = text.estimate_dimension().ok()?;
+    // plotters' legend: a 30 px mark area and 10 px margins around the text.
+    let (w, h) = (w + 30 + 20, h + 20);
+    let (xs, ys) = chart.plotting_area().get_pixel_range();
+    let left = xs.end - w - 5;
+    let top = ys.start + ((ys.end - ys.start) - h) / 2;
+    Some((left - 2, top - 2, left + w + 2, top + h + 2))
+}
+
+/// Each grey series' name beside its highest point where it overlaps neither the legend nor
+/// a name already placed, else beside the next highest point that does (the last of equal
+/// ones first), in grey; a series with no such point goes unnamed. The legend lists only the
+/// highlighted series, and a grey curve rising to 100 N should say which structure it is.
+fn name_grey_lines<DB: DrawingBackend>(
+    chart: &mut ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    series: &[Series],
+    legend: Option<PixelBox>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    const HEIGHT_PX: i32 = 12;
+    const CHAR_PX: i32 = 6;
+    let (xs, ys) = chart.plotting_area().get_pixel_range();
+    let mut placed: Vec<PixelBox> = legend.into_iter().collect();
+    for s in series.iter().filter(|s| !s.highlight && !s.name.is_empty()) {
+        let width = CHAR_PX * s.name.chars().count() as i32;
+        // The name's box beside a point: left of it where it would run past the right edge.
+        let beside = |point: &(f64, f64)| {
+            let (x, y) = chart.backend_coord(point);
+            let (left, anchor) = if x + width > xs.end {
+                (x - width, HPos::Right)
+            } else {
+                (x, HPos::Left)
+            };
+            ((left, y - HEIGHT_PX, left + width, y), anchor)
+        };
+        let free = |b: &PixelBox| {
+            b.1 >= ys.start
+                && placed
+                    .iter()
+                    .all(|p| b.0 >= p.2 || p.0 >= b.2 || b.1 >= p.3 || p.1 >= b.3)
+        };
+        let mut highest_first: Vec<&(f64, f64)> =
+            s.points.iter().filter(|p| p.1.is_finite()).collect();
+        highest_first.reverse();
+        highest_first.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let Some((point, (text_box, anchor))) = highest_first
+            .into_iter()
+            .map(|p| (p, beside(p)))
+            .find(|(_, (b, _))| free(b))
+        else {
+            continue;
+        };
+        placed.push(text_box);
+        let style = ("sans-serif", 11)
+            .into_font()
+            .color(&RGBColor(110, 110, 110))
+            .pos(Pos::new(anchor, VPos::Bottom));
+        chart.draw_series(std::iter::once(Text::new(s.name.clone(), *point, style)))?;
+    }
+    Ok(())
 }
 
 /// Something drawn the same way on any plotters backend.
@@ -295,6 +399,57 @@ mod tests {
         assert_eq!(range([0.0, 0.0].into_iter()), -1e-3..1e-3);
         let varied = range([1.0, 3.0].into_iter());
         assert!((varied.start - 0.9).abs() < 1e-12 && (varied.end - 3.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn grey_series_are_named_where_the_legend_and_other_names_leave_room() {
+        let line = |name: &str, highlight: bool, f: fn(f64) -> f64| Series {
+            name: name.into(),
+            points: (0..=130).map(|d| (f64::from(d), f(f64::from(d)))).collect(),
+            highlight,
+            dots: false,
+        };
+        let series = vec![
+            line("ACL", true, |d| 200.0 - d),
+            // Its peak, 100 N at 130°, lies under the legend (the right edge's middle).
+            line("FFL", false, |d| d * 100.0 / 130.0),
+            line("quiet", false, |_| 0.0),
+            // One point, where "quiet" is named already (its last of equal highest points).
+            Series {
+                name: "twin".into(),
+                points: vec![(130.0, 0.0)],
+                highlight: false,
+                dots: false,
+            },
+        ];
+        let plot = Plot {
+            title: "forces".into(),
+            x_label: "flexion (deg)".into(),
+            y_label: "force (N)".into(),
+            series,
+        };
+        let svg = render(&[plot], 1, (900, 560)).svg;
+        // The x attribute of each text element that reads `name`.
+        let xs = |name: &str| -> Vec<f64> {
+            svg.split("<text")
+                .skip(1)
+                .filter(|element| {
+                    let content = element.split_once('>').map_or("", |(_, c)| c);
+                    content.split('<').next().unwrap_or("").trim() == name
+                })
+                .map(|element| {
+                    let x = element.split_once("x=\"").unwrap().1;
+                    x.split('"').next().unwrap().parse().unwrap()
+                })
+                .collect()
+        };
+        assert_eq!((xs("ACL").len(), xs("twin").len()), (1, 0));
+        let (ffl, quiet) = (xs("FFL"), xs("quiet"));
+        // quiet is named at 130° against the right edge; FFL left of that, off the legend.
+        assert!(
+            ffl.len() == 1 && quiet.len() == 1 && ffl[0] < quiet[0] - 5.0,
+            "{ffl:?} {quiet:?}"
+        );
     }
 
     #[test]

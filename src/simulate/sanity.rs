@@ -151,6 +151,18 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             s.max_cartilage_penetration_mm <= CARTILAGE_PENETRATION_LIMIT_MM,
         ),
         check(
+            "bone on bone",
+            "the femur's and the tibia's bones never touch (the bone guard bears nothing)".into(),
+            match &s.bone_on_bone {
+                None => "never".into(),
+                Some(b) => format!(
+                    "from {:.0}°; at most {:.1} N at {:.0}°, {:.2} mm deep",
+                    b.from_deg, b.force_n, b.at_deg, b.depth_mm
+                ),
+            },
+            s.bone_on_bone.is_none(),
+        ),
+        check(
             "fibres through bone",
             format!(
                 "no fibre deeper in bone than {} mm",
@@ -229,6 +241,10 @@ pub struct Sanity {
     /// Deepest cartilage–cartilage penetration over the run (mm); the limit is 1.5.
     pub max_cartilage_penetration_mm: f64,
     pub max_cartilage_penetration_at_deg: f64,
+    /// Where the femur's bone bears on the tibia's ([`BoneOnBone`]), `None` if it never does:
+    /// the bone guard (SPEC section 5's tibia–femur pair) holds them apart, but a knee that
+    /// needs it is not intact.
+    pub bone_on_bone: Option<BoneOnBone>,
     /// Tibial internal rotation at 90° of femur rotation minus that at extension (deg), and
     /// whether it rises over the first 90° (at least as often as it falls, by output steps).
     /// Here and in the `_0_90` changes below, a sweep that ends before 90° is measured to its
@@ -271,6 +287,50 @@ pub struct Sanity {
     /// to 90° of femur rotation, then over every 30° to the last angle: how far the knee's own
     /// flexion axis lies from FemCS Y, against which the rotations above are read.
     pub flexion_axes: Vec<flexion::FlexionAxis>,
+}
+
+/// The bone guard's largest force over a run, and where it began to bear.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BoneOnBone {
+    /// The largest force (N), at `at_deg` of femur rotation, and the depth there (mm).
+    pub force_n: f64,
+    pub depth_mm: f64,
+    pub at_deg: f64,
+    /// The first output angle at which it bears (deg).
+    pub from_deg: f64,
+}
+
+/// [`Sanity::bone_on_bone`] of `rows`.
+fn bone_on_bone(system: &System, rows: &[FlexionRow]) -> Option<BoneOnBone> {
+    let guards: Vec<usize> = system
+        .model
+        .contacts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.kind == crate::model::ContactKind::BoneGuard)
+        .map(|(i, _)| i)
+        .collect();
+    let bearing = |r: &FlexionRow| {
+        guards
+            .iter()
+            .map(|&i| {
+                (
+                    r.evaluation.contact_force_n[i],
+                    r.evaluation.contact_depth_mm[i],
+                )
+            })
+            .filter(|(force, _)| *force > 0.0)
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(force, depth)| (r.flexion_deg, force, depth))
+    };
+    let bearings: Vec<(f64, f64, f64)> = rows.iter().filter_map(bearing).collect();
+    let (at_deg, force_n, depth_mm) = *bearings.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    Some(BoneOnBone {
+        force_n,
+        depth_mm,
+        at_deg,
+        from_deg: bearings[0].0,
+    })
 }
 
 /// Measure the sanity checks on `rows`, with the fibres' `bone_depths` there and the
@@ -370,6 +430,7 @@ pub fn measure(
         resected_structures: model.resected_structures.clone(),
         max_cartilage_penetration_mm: deepest,
         max_cartilage_penetration_at_deg: deepest_at,
+        bone_on_bone: bone_on_bone(system, rows),
         internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
             - rows[0].coordinates.internal_rad.to_degrees(),
         internal_rotation_rises_0_90: rises >= falls,
@@ -438,6 +499,7 @@ mod tests {
             resected_structures: vec![],
             max_cartilage_penetration_mm: 1.5,
             max_cartilage_penetration_at_deg: 129.0,
+            bone_on_bone: None,
             internal_rotation_change_0_90_deg: 12.0,
             internal_rotation_rises_0_90: true,
             acl_peak_at_deg: Some(30.0),
@@ -501,8 +563,8 @@ mod tests {
     #[test]
     fn each_check_fails_just_past_its_limit() {
         let natural = measured();
-        assert_eq!(met(&natural, &[0.0499, -0.0499]), vec![true; 7]);
-        let past: [(usize, Sanity); 6] = [
+        assert_eq!(met(&natural, &[0.0499, -0.0499]), vec![true; 8]);
+        let past: [(usize, Sanity); 7] = [
             (
                 0,
                 Sanity {
@@ -512,6 +574,18 @@ mod tests {
             ),
             (
                 1,
+                Sanity {
+                    bone_on_bone: Some(BoneOnBone {
+                        force_n: 0.01,
+                        depth_mm: 0.002,
+                        at_deg: 120.0,
+                        from_deg: 118.0,
+                    }),
+                    ..measured()
+                },
+            ),
+            (
+                2,
                 Sanity {
                     fibres_in_bone: vec![FibreInBone {
                         fibre: "PCL_4".into(),
@@ -524,28 +598,28 @@ mod tests {
                 },
             ),
             (
-                2,
+                3,
                 Sanity {
                     internal_rotation_change_0_90_deg: -0.1,
                     ..measured()
                 },
             ),
             (
-                3,
+                4,
                 Sanity {
                     acl_peak_at_deg: Some(31.0),
                     ..measured()
                 },
             ),
             (
-                4,
+                5,
                 Sanity {
                     pcl_end_n: Some(20.0),
                     ..measured()
                 },
             ),
             (
-                5,
+                6,
                 Sanity {
                     capsule_above_31_n: Some(1e-6),
                     ..measured()
@@ -553,15 +627,15 @@ mod tests {
             ),
         ];
         for (failing, sanity) in past {
-            let expected: Vec<bool> = (0..7).map(|i| i != failing).collect();
+            let expected: Vec<bool> = (0..8).map(|i| i != failing).collect();
             assert_eq!(met(&sanity, &[0.0]), expected, "check {failing}");
         }
         let missed = checks(&natural, &SPAN, &calibration(&[0.01, 0.051]));
-        assert!(!missed[6].met);
+        assert!(!missed[7].met);
         assert!(
-            missed[6].measured.contains("missed: G1"),
+            missed[7].measured.contains("missed: G1"),
             "{}",
-            missed[6].measured
+            missed[7].measured
         );
     }
 
@@ -585,6 +659,7 @@ mod tests {
             names,
             [
                 "cartilage penetration",
+                "bone on bone",
                 "fibres through bone",
                 "tibial internal rotation with flexion",
                 "slack-length calibration"
@@ -608,7 +683,7 @@ mod tests {
             fibres_in_bone: vec![fibre("LCL", 0.4, None)],
             ..measured()
         };
-        assert!(met(&shallow, &[0.0])[1]);
+        assert!(met(&shallow, &[0.0])[2]);
         let deep = Sanity {
             fibres_in_bone: vec![
                 fibre("PCL_4", 3.9, Some(41.0)),
@@ -616,7 +691,7 @@ mod tests {
             ],
             ..measured()
         };
-        let c = &checks(&deep, &SPAN, &calibration(&[0.0]))[1];
+        let c = &checks(&deep, &SPAN, &calibration(&[0.0]))[2];
         assert_eq!(
             c.measured,
             "2 fibres, the deepest PCL_4 3.90 mm in the femur at 116°"
