@@ -1143,6 +1143,38 @@ fn the_pose_table_gives_back_the_kinematics() {
             assert!((a[k] - b[k]).abs() <= 6e-5, "column {k}: {a:?} vs {b:?}");
         }
     }
+    // The same millimetre table read as metres (the default unit), with the bodies' poses
+    // given in metres too: the bones would lie metres apart, and the table is refused.
+    let in_metres: Vec<Vec<f64>> = (0..4)
+        .map(|i| {
+            (0..4)
+                .map(|j| m[(i, j)] * if j < 3 { 1000.0 } else { 1.0 })
+                .collect()
+        })
+        .collect();
+    let bodies = serde_json::json!({ "femur": in_metres, "tibia": in_metres });
+    std::fs::write(dir.join("bodies_m.json"), bodies.to_string()).unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "kinematics",
+        r.out.join("poses.csv").to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--bodies",
+        dir.join("bodies_m.json").to_str().unwrap(),
+        "--femur-body",
+        "femur",
+        "--tibia-body",
+        "tibia",
+        "--out",
+        dir.join("metres.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("poses.csv: row 0:")
+            && stderr.contains("expected within 200 mm of it: are the poses in m (--pose-unit)"),
+        "{stderr}"
+    );
+    assert!(!dir.join("metres.csv").exists());
 }
 
 #[test]

@@ -126,7 +126,13 @@ fn listed<'a>(names: impl Iterator<Item = &'a String>) -> String {
     }
 }
 
-/// Grood–Suntay coordinates for every row.
+/// The farthest the Grood–Suntay translations may put the tibia's origin from the femur's
+/// (mm): a joint's are tens of millimetres (lenhart2015's proximal −40 mm); a table in
+/// millimetres read as metres puts the bones metres apart.
+const MAX_JOINT_TRANSLATION_MM: f64 = 200.0;
+
+/// Grood–Suntay coordinates for every row; a row whose bones lie farther apart than a joint's
+/// is an error naming the units to check.
 pub fn kinematics(
     rows: &[PoseRow],
     poses_path: &Path,
@@ -185,6 +191,23 @@ pub fn kinematics(
                 return Err(fail(
                     poses_path,
                     format!("row {}: the tibial long axis lies along the femoral flexion axis, no joint coordinates exist", row.time),
+                ));
+            }
+            let apart_mm = Vector3::new(c.medial_mm, c.anterior_mm, c.proximal_mm).norm();
+            if apart_mm > MAX_JOINT_TRANSLATION_MM {
+                return Err(fail(
+                    poses_path,
+                    format!(
+                        "row {}: medial {:.1}, anterior {:.1}, proximal {:.1} mm put the tibia \
+                         {apart_mm:.0} mm from the femur, expected within \
+                         {MAX_JOINT_TRANSLATION_MM} mm of it: are the poses in {} \
+                         (--pose-unit), and the bodies file's for this scan?",
+                        row.time,
+                        c.medial_mm,
+                        c.anterior_mm,
+                        c.proximal_mm,
+                        if pose_unit_mm == 1.0 { "mm" } else { "m" }
+                    ),
                 ));
             }
             Ok(c)
@@ -256,6 +279,27 @@ mod tests {
             "no pose of --tibia-body tibia in the scan; the file gives the bodies femur"
         );
         assert_eq!(run("tibia", &scan(&["femur", "tibia"])).unwrap().len(), 1);
+        // The tibia 250 mm proximal of the femur (a table in mm read as m puts it metres away).
+        let mut far = rows[0].clone();
+        far.poses.get_mut("tibia").unwrap()[(0, 3)] = 250.0;
+        let apart = kinematics(
+            &[far],
+            Path::new("poses.csv"),
+            ("femur", "tibia"),
+            1.0,
+            &scan(&["femur", "tibia"]),
+            (&identity, &identity),
+            Side::Right,
+        )
+        .unwrap_err();
+        assert!(
+            apart
+                .message
+                .contains("put the tibia 250 mm from the femur, expected within 200 mm")
+                && apart.message.contains("are the poses in mm (--pose-unit)"),
+            "{}",
+            apart.message
+        );
         let many: Vec<String> = (1..=10).map(|k| format!("wedge_{k:02}")).collect();
         assert_eq!(
             listed(many.iter()),
