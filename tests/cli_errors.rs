@@ -492,6 +492,27 @@ fn a_misspelt_landmark_is_refused_naming_the_one_meant() {
         }
         assert!(!out.join("meshes").exists(), "{slip}: meshes were made");
     }
+    // Both spellings: the file gives the landmark twice under two names.
+    std::fs::write(
+        &landmarks,
+        format!("{good}lat_epicondyle,48.0,-11.0,22.5\n"),
+    )
+    .unwrap();
+    let (code, _, stderr) = common::kneeprep(&[
+        "coords",
+        specimen.join("pipeline.toml").to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains(
+            "landmark \"lat_epicondyle\" looks like \"lateral_epicondyle\", which the file gives \
+             too: expected one of the two"
+        ),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -139,14 +139,22 @@ fn landmarks_not_read(
     let mut not_read = vec![];
     for name in given.keys() {
         if let Some(meant) = landmark_names::slip_for(name) {
-            return Err(Error::Points(io::points::PointsError {
-                path: path.to_path_buf(),
-                message: format!(
+            let message = if given.contains_key(meant) {
+                format!(
+                    "landmark {name:?} looks like {meant:?}, which the file gives too: expected \
+                     one of the two"
+                )
+            } else {
+                format!(
                     "landmark {name:?} is not one the frames read, expected {meant:?} (the \
                      names read are {}; with {meant} missing it would be found on the femur \
                      instead of given)",
                     landmark_names::READ.join(", ")
-                ),
+                )
+            };
+            return Err(Error::Points(io::points::PointsError {
+                path: path.to_path_buf(),
+                message,
             }));
         }
         if !landmark_names::READ.contains(&name.as_str()) {
