@@ -476,13 +476,7 @@ fn a_misspelt_landmark_is_refused_naming_the_one_meant() {
     ] {
         std::fs::write(&landmarks, good.replace(meant, slip)).unwrap();
         let out = dir.join("out");
-        let (code, _, stderr) = common::kneeprep(&[
-            "coords",
-            specimen.join("pipeline.toml").to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ]);
+        let (code, stderr) = common::quiet_coords(&specimen.join("pipeline.toml"), &out);
         assert_eq!(code, 2, "{slip}: {stderr}");
         for needle in [
             "landmarks.csv",
@@ -498,13 +492,7 @@ fn a_misspelt_landmark_is_refused_naming_the_one_meant() {
         format!("{good}lat_epicondyle,48.0,-11.0,22.5\n"),
     )
     .unwrap();
-    let (code, _, stderr) = common::kneeprep(&[
-        "coords",
-        specimen.join("pipeline.toml").to_str().unwrap(),
-        "--out",
-        dir.join("out").to_str().unwrap(),
-        "--quiet",
-    ]);
+    let (code, stderr) = common::quiet_coords(&specimen.join("pipeline.toml"), &dir.join("out"));
     assert_eq!(code, 2, "{stderr}");
     assert!(
         stderr.contains(
@@ -513,6 +501,48 @@ fn a_misspelt_landmark_is_refused_naming_the_one_meant() {
         ),
         "{stderr}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// An insertions file with the LCL's femoral point and one of the sMCL's swapped passes the
+/// surface check (both lie on the femur) but stops coords, naming each fibre on the wrong
+/// side, before frames.json is written.
+#[test]
+fn collateral_insertions_swapped_are_refused() {
+    let dir = common::temp_dir("cli-insertion-sides");
+    let specimen = phantom_specimen(&dir);
+    let path = specimen.join("insertions.csv");
+    let mut lines: Vec<Vec<String>> = std::fs::read_to_string(&path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let row = |lines: &[Vec<String>], fibre: &str| {
+        lines
+            .iter()
+            .position(|l| l[0] == fibre && l[1] == "femur")
+            .unwrap()
+    };
+    let (lcl, smcl) = (row(&lines, "LCL"), row(&lines, "sMCL_Prox_C"));
+    let lcl_point: Vec<String> = lines[lcl].drain(2..5).collect();
+    let smcl_point: Vec<String> = lines[smcl].drain(2..5).collect();
+    lines[lcl].splice(2..2, smcl_point);
+    lines[smcl].splice(2..2, lcl_point);
+    let text: String = lines.iter().map(|l| l.join(",") + "\n").collect();
+    std::fs::write(&path, text).unwrap();
+    let out = dir.join("out");
+    let (code, stderr) = common::quiet_coords(&specimen.join("pipeline.toml"), &out);
+    assert_eq!(code, 2, "{stderr}");
+    for needle in [
+        "insertions.csv: ",
+        "sMCL_Prox_C's femoral insertion lies",
+        "mm lateral of the transepicondylar axis's midpoint",
+        "LCL's femoral insertion lies",
+        "expected lateral: are medial and lateral structures' rows swapped",
+    ] {
+        assert!(stderr.contains(needle), "{stderr:?} lacks {needle:?}");
+    }
+    assert!(!out.join("frames.json").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -356,13 +356,7 @@ fn landmarks_are_found_the_right_way_round_without_fibula_or_patella() {
         let pipeline = specimen.join("pipeline_without.toml");
         std::fs::write(&pipeline, without(&tissues)).unwrap();
         let out = dir.join(format!("without_{}", tissues.len()));
-        let (code, _, stderr) = common::kneeprep(&[
-            "coords",
-            pipeline.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ]);
+        let (code, stderr) = common::quiet_coords(&pipeline, &out);
         assert_eq!(code, 0, "{stderr}");
         let frames: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("frames.json")).unwrap()).unwrap();

@@ -16,6 +16,7 @@
 
 pub mod build;
 pub mod checks;
+pub mod insertion_sides;
 pub mod ligaments;
 pub mod options;
 pub mod validate;

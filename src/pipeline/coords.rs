@@ -46,7 +46,7 @@ use crate::frames::Frame;
 use crate::io;
 use crate::io::picture::{self, Panel};
 use crate::mesh::distance::DistanceField;
-use crate::model::ligaments;
+use crate::model::{insertion_sides, ligaments};
 use crate::pipeline::segment_to_mesh::{self, MeshStage};
 use crate::progress::Ui;
 use crate::tissue::Tissue;
@@ -618,6 +618,20 @@ pub fn run(
             .map_err(|e| Error::Frame(e.into()))?;
 
     let femur_from_scanner = femur.frame_from_scanner();
+    if let (Some((_, _, fibres)), Some(path)) = (&insertions, &pipeline.input.insertions) {
+        let wrong = insertion_sides::wrong_sides(fibres, &femur_from_scanner);
+        if !wrong.is_empty() {
+            let each: Vec<String> = wrong.iter().map(ToString::to_string).collect();
+            return Err(Error::Points(io::points::PointsError {
+                path: path.clone(),
+                message: format!(
+                    "{}: are medial and lateral structures' rows swapped, or the points the \
+                     other knee's?",
+                    each.join("; ")
+                ),
+            }));
+        }
+    }
     let imaged = imaged_pose(&femur, &tibia, pipeline.specimen.side);
     let warnings: Vec<String> = imaged_pose::implausible(&imaged).into_iter().collect();
     for w in &warnings {

@@ -129,6 +129,18 @@ pub fn lenhart_bodies(knee: &Path, dir: &Path) -> PathBuf {
     path
 }
 
+/// `kneeprep coords PIPELINE --out OUT --quiet`: the exit code and stderr.
+pub fn quiet_coords(pipeline: &Path, out: &Path) -> (i32, String) {
+    let (code, _, stderr) = kneeprep(&[
+        "coords",
+        pipeline.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    (code, stderr)
+}
+
 /// `kneeprep kinematics` on one lenhart2015 dynamic-MRI trial (`passive`, `elastic`,
 /// `inertia`) in the frames of a run (`frames.json`), written to `csv`: (exit code, stderr).
 pub fn lenhart_trial_kinematics(
