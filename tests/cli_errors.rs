@@ -546,6 +546,27 @@ fn collateral_insertions_swapped_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A configured split of the femoral cartilage outside it is refused naming the pipeline
+/// file and the key (it failed later, in the model, asking for a lateral cartilage in
+/// `[input]`).
+#[test]
+fn a_cartilage_split_outside_the_cartilage_is_refused() {
+    let dir = common::temp_dir("cli-split");
+    let specimen = phantom_specimen(&dir);
+    let pipeline = specimen.join("pipeline.toml");
+    let mut text = std::fs::read_to_string(&pipeline).unwrap();
+    text.push_str("[cut]\ncartilage_split_y_mm = 100.0\n");
+    std::fs::write(&pipeline, text).unwrap();
+    let (code, stderr) = common::quiet_coords(&pipeline, &dir.join("out"));
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("pipeline.toml: [cut] cartilage_split_y_mm is 100, outside the femoral_cartilage (FemCS Y ")
+            && stderr.contains("expected a plane through it"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Landmarks that make a valid frame the wrong way round stop coords with what the label map
 /// says instead: medial and lateral swapped (FemCS Y points medially, the knee would flex
 /// backwards), both on one epicondyle (Y in no particular direction), the knee declared of

@@ -68,6 +68,13 @@ pub enum CuttingError {
     },
     #[error("{what}: the mesh is empty or has no section to cut at")]
     Empty { what: String },
+    #[error("[cut] cartilage_split_y_mm is {y_mm}, outside the {what} (FemCS Y {low_mm:.1} to {high_mm:.1} mm): expected a plane through it, leaving a medial and a lateral part")]
+    SplitOutside {
+        what: String,
+        y_mm: f64,
+        low_mm: f64,
+        high_mm: f64,
+    },
 }
 
 /// A medial/lateral split.
@@ -110,6 +117,14 @@ pub fn split_medial_lateral(
     let empty = || CuttingError::Empty { what: what.into() };
     let [lo, hi] = measure::bounds(mesh).ok_or_else(empty)?;
     let (y, placed) = match options.cartilage_split_y_mm {
+        Some(y) if !(lo.y < y && y < hi.y) => {
+            return Err(CuttingError::SplitOutside {
+                what: what.into(),
+                y_mm: y,
+                low_mm: lo.y,
+                high_mm: hi.y,
+            })
+        }
         Some(y) => (y, "configured"),
         None => {
             let (a, b) = (lo.y + 0.3 * (hi.y - lo.y), lo.y + 0.7 * (hi.y - lo.y));
@@ -428,6 +443,24 @@ mod tests {
             mesh.flip();
         }
         mesh
+    }
+
+    #[test]
+    fn a_configured_split_must_pass_through_the_cartilage() {
+        let ball = crate::mesh::shapes::icosphere(Point3::origin(), 10.0, 3);
+        let at = |y: f64| CutOptions {
+            cartilage_split_y_mm: Some(y),
+            ..Default::default()
+        };
+        let split = split_medial_lateral("ball", &ball, &at(2.0)).unwrap();
+        assert!(split.medial_volume_mm3 > split.lateral_volume_mm3);
+        assert_eq!(split.placed, "configured");
+        let outside = split_medial_lateral("ball", &ball, &at(12.0)).unwrap_err();
+        assert_eq!(
+            outside.to_string(),
+            "[cut] cartilage_split_y_mm is 12, outside the ball (FemCS Y -10.0 to 10.0 mm): \
+             expected a plane through it, leaving a medial and a lateral part"
+        );
     }
 
     #[test]

@@ -739,7 +739,14 @@ pub fn run(
         ),
     ] {
         if let Some(mesh) = femcs_meshes.get(&tissue) {
-            let split = cut::split_medial_lateral(tissue.name(), mesh, &pipeline.cut)?;
+            let split = cut::split_medial_lateral(tissue.name(), mesh, &pipeline.cut).map_err(
+                |e| match e {
+                    outside @ cut::CuttingError::SplitOutside { .. } => {
+                        input_error(pipeline_path.to_path_buf(), outside.to_string())
+                    }
+                    other => other.into(),
+                },
+            )?;
             for (name, piece) in names.iter().zip([&split.medial, &split.lateral]) {
                 let path = femcs.join(format!("{name}.stl"));
                 io::stl::write(&path, piece, name, pipeline.mesh.stl).map_err(output(&path))?;
