@@ -546,24 +546,39 @@ fn collateral_insertions_swapped_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A configured split of the femoral cartilage outside it is refused naming the pipeline
-/// file and the key (it failed later, in the model, asking for a lateral cartilage in
-/// `[input]`).
+/// `[cut]` options that put a cut outside its tissue are refused naming the pipeline file
+/// and the key: a split of the femoral cartilage beside it (it failed later, in the model,
+/// asking for a lateral cartilage in `[input]`), and a wedge axis off the meniscus's ring
+/// (offset 50 mm: five sectors over 46°, simulated until the sweep stopped at 21°).
 #[test]
-fn a_cartilage_split_outside_the_cartilage_is_refused() {
-    let dir = common::temp_dir("cli-split");
+fn cuts_outside_their_tissue_are_refused() {
+    let dir = common::temp_dir("cli-cuts");
     let specimen = phantom_specimen(&dir);
     let pipeline = specimen.join("pipeline.toml");
-    let mut text = std::fs::read_to_string(&pipeline).unwrap();
-    text.push_str("[cut]\ncartilage_split_y_mm = 100.0\n");
-    std::fs::write(&pipeline, text).unwrap();
-    let (code, stderr) = common::quiet_coords(&pipeline, &dir.join("out"));
-    assert_eq!(code, 2, "{stderr}");
-    assert!(
-        stderr.contains("pipeline.toml: [cut] cartilage_split_y_mm is 100, outside the femoral_cartilage (FemCS Y ")
-            && stderr.contains("expected a plane through it"),
-        "{stderr}"
-    );
+    let good = std::fs::read_to_string(&pipeline).unwrap();
+    for (table, needles) in [
+        (
+            "[cut]\ncartilage_split_y_mm = 100.0",
+            [
+                "pipeline.toml: [cut] cartilage_split_y_mm is 100, outside the femoral_cartilage (FemCS Y ",
+                "expected a plane through it",
+            ],
+        ),
+        (
+            "[cut]\ncenter_offset_mm = 50.0",
+            [
+                "pipeline.toml: the wedges' axis sees the ",
+                "expected at least 180°: the axis, [cut] center_offset_mm = 50 from its centroid",
+            ],
+        ),
+    ] {
+        std::fs::write(&pipeline, format!("{good}{table}\n")).unwrap();
+        let (code, stderr) = common::quiet_coords(&pipeline, &dir.join("out"));
+        assert_eq!(code, 2, "{table}: {stderr}");
+        for needle in needles {
+            assert!(stderr.contains(needle), "{table}: {stderr:?} lacks {needle:?}");
+        }
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

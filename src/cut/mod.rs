@@ -68,6 +68,12 @@ pub enum CuttingError {
     },
     #[error("{what}: the mesh is empty or has no section to cut at")]
     Empty { what: String },
+    #[error("the wedges' axis sees the {what} over {span_deg:.0}° only, expected at least 180°: the axis, [cut] center_offset_mm = {offset_mm} from its centroid towards the midline, lies outside the meniscus's ring")]
+    AxisOutside {
+        what: String,
+        span_deg: f64,
+        offset_mm: f64,
+    },
     #[error("[cut] cartilage_split_y_mm is {y_mm}, outside the {what} (FemCS Y {low_mm:.1} to {high_mm:.1} mm): expected a plane through it, leaving a medial and a lateral part")]
     SplitOutside {
         what: String,
@@ -94,6 +100,12 @@ pub struct Split {
     #[serde(skip)]
     pub lateral: TriMesh,
 }
+
+/// The least angle a meniscus may span about the wedges' axis (rad): half a turn. A
+/// meniscus is a ring open between its horns (lenhart2015: 258° and 291°; the demo 269° and
+/// 308°); an axis that sees it over less lies outside it, and its sectors are no wedges
+/// (an offset of 50 mm: 42° in 5 pieces).
+const MIN_MENISCUS_SPAN: f64 = std::f64::consts::PI;
 
 fn check_balance(what: &str, pieces: f64, whole: f64) -> Result<(), CuttingError> {
     let percent = (pieces - whole) / whole * 100.0;
@@ -282,6 +294,13 @@ pub fn wedges(
         start = (std::f64::consts::TAU - gap_start).rem_euclid(std::f64::consts::TAU);
     }
     let span = std::f64::consts::TAU - gap;
+    if span < MIN_MENISCUS_SPAN {
+        return Err(CuttingError::AxisOutside {
+            what: what.into(),
+            span_deg: span.to_degrees(),
+            offset_mm: options.center_offset_mm,
+        });
+    }
     let step = options.wedge_angle_deg.to_radians();
     let count = (span / step).ceil().max(1.0) as usize;
     let mut bounds: Vec<f64> = (0..=count).map(|k| start + step * k as f64).collect();
@@ -460,6 +479,23 @@ mod tests {
             outside.to_string(),
             "[cut] cartilage_split_y_mm is 12, outside the ball (FemCS Y -10.0 to 10.0 mm): \
              expected a plane through it, leaving a medial and a lateral part"
+        );
+    }
+
+    #[test]
+    fn an_axis_outside_the_meniscus_ring_is_refused() {
+        let ring = c_ring();
+        let anterior = Vector3::new(0.0, 0.0, -1.0);
+        let offset = |mm: f64| CutOptions {
+            center_offset_mm: mm,
+            ..Default::default()
+        };
+        let error = wedges("ring", &ring, anterior, &offset(60.0)).unwrap_err();
+        let message = error.to_string();
+        assert!(
+            matches!(error, CuttingError::AxisOutside { span_deg, .. } if span_deg < 180.0)
+                && message.contains("center_offset_mm = 60"),
+            "{message}"
         );
     }
 

@@ -164,6 +164,17 @@ fn landmarks_not_read(
     Ok(not_read)
 }
 
+/// A cutting error that `[cut]`'s options caused, named with the pipeline file; any other as
+/// it is.
+fn cutting_error(pipeline_path: &Path) -> impl Fn(cut::CuttingError) -> Error + '_ {
+    move |e| match e {
+        e @ (cut::CuttingError::SplitOutside { .. } | cut::CuttingError::AxisOutside { .. }) => {
+            input_error(pipeline_path.to_path_buf(), e.to_string())
+        }
+        other => other.into(),
+    }
+}
+
 fn input_error(path: PathBuf, message: String) -> Error {
     Error::Config(crate::config::ConfigError { path, message })
 }
@@ -739,14 +750,8 @@ pub fn run(
         ),
     ] {
         if let Some(mesh) = femcs_meshes.get(&tissue) {
-            let split = cut::split_medial_lateral(tissue.name(), mesh, &pipeline.cut).map_err(
-                |e| match e {
-                    outside @ cut::CuttingError::SplitOutside { .. } => {
-                        input_error(pipeline_path.to_path_buf(), outside.to_string())
-                    }
-                    other => other.into(),
-                },
-            )?;
+            let split = cut::split_medial_lateral(tissue.name(), mesh, &pipeline.cut)
+                .map_err(cutting_error(pipeline_path))?;
             for (name, piece) in names.iter().zip([&split.medial, &split.lateral]) {
                 let path = femcs.join(format!("{name}.stl"));
                 io::stl::write(&path, piece, name, pipeline.mesh.stl).map_err(output(&path))?;
@@ -757,7 +762,8 @@ pub fn run(
     }
     for tissue in [Tissue::MedialMeniscus, Tissue::LateralMeniscus] {
         if let Some(mesh) = femcs_meshes.get(&tissue) {
-            let w = cut::wedges(tissue.name(), mesh, anterior, &pipeline.cut)?;
+            let w = cut::wedges(tissue.name(), mesh, anterior, &pipeline.cut)
+                .map_err(cutting_error(pipeline_path))?;
             for wedge in &w.wedges {
                 let path = femcs
                     .join(tissue.name())
