@@ -13,7 +13,7 @@ use kneeprep::{phantom, pipeline};
 #[derive(Parser)]
 #[command(version, about)]
 struct Cli {
-    /// Print nothing to stderr on success (no progress, no notes).
+    /// Print nothing on success: no progress, no notes, no summary (`nifti-info` still prints its answer).
     #[arg(long, global = true)]
     quiet: bool,
     /// Also log what each stage decided (landmarks, cuts, meniscus shifts, calibration,
