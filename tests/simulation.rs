@@ -1536,6 +1536,8 @@ fn physiological_checks() {
     assert_eq!(bone.from_deg, bearing[0][0]);
     assert_eq!(bone.at_deg, largest[0]);
     assert!((bone.force_n - largest[guard]).abs() < 1e-6);
+    // At the back of the tibia, behind the plateau's centre (demo, 1 mm: 21.1 mm posterior).
+    assert!(bone.on_the_tibia_mm[0] < -10.0, "{bone:?}");
     // Each structure's peak strain, as recomputed from the written fibre lengths over the
     // written slack lengths (printed to 6 and 3 decimals: within 0.01 %); the posterior
     // capsule's while it is on, below 31°.

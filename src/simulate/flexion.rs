@@ -387,21 +387,28 @@ pub fn tibiofemoral_contact_points(system: &System, row: &FlexionRow) -> [Option
     on_the_plateaus(system, row, tibiofemoral_centres(system, row))
 }
 
-/// World points (mm) at `row` in TibCS as (anterior, lateral) mm: anterior positive on either
-/// side, lateral along TibCS Y.
+/// A world point (mm) at `row` in TibCS as (anterior, lateral, proximal) mm: anterior
+/// positive on either side, lateral along TibCS Y, proximal against TibCS X (which points
+/// distally).
+pub fn on_the_tibia(system: &System, row: &FlexionRow, world: Point3<f64>) -> [f64; 3] {
+    let tibcs_from_world = (System::tibia_pose(&row.configuration.tibia)
+        * system.model.joints.femcs_from_tibcs())
+    .inverse();
+    let anterior_sign = crate::frames::grood_suntay::side_sign(system.model.side);
+    let p = tibcs_from_world * world;
+    [anterior_sign * p.z, p.y, -p.x]
+}
+
+/// World points (mm) at `row` in TibCS as (anterior, lateral) mm ([`on_the_tibia`]).
 fn on_the_plateaus(
     system: &System,
     row: &FlexionRow,
     points: [Option<Point3<f64>>; 2],
 ) -> [Option<[f64; 2]>; 2] {
-    let tibcs_from_world = (System::tibia_pose(&row.configuration.tibia)
-        * system.model.joints.femcs_from_tibcs())
-    .inverse();
-    let anterior_sign = crate::frames::grood_suntay::side_sign(system.model.side);
     points.map(|point| {
         point.map(|world| {
-            let p = tibcs_from_world * world;
-            [anterior_sign * p.z, p.y]
+            let [anterior, lateral, _] = on_the_tibia(system, row, world);
+            [anterior, lateral]
         })
     })
 }

@@ -155,10 +155,23 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             "the femur's and the tibia's bones never touch (the bone guard bears nothing)".into(),
             match &s.bone_on_bone {
                 None => "never".into(),
-                Some(b) => format!(
-                    "from {:.0}°; at most {:.1} N at {:.0}°, {:.2} mm deep",
-                    b.from_deg, b.force_n, b.at_deg, b.depth_mm
-                ),
+                Some(b) => {
+                    let [anterior, lateral, proximal] = b.on_the_tibia_mm;
+                    let along = |mm: f64, plus: &str, minus: &str| {
+                        format!("{:.1} mm {}", mm.abs(), if mm >= 0.0 { plus } else { minus })
+                    };
+                    format!(
+                        "from {:.0}°; at most {:.1} N at {:.0}°, {:.2} mm deep, centred {}, {} \
+                         and {} of TibCS's origin",
+                        b.from_deg,
+                        b.force_n,
+                        b.at_deg,
+                        b.depth_mm,
+                        along(anterior, "anterior", "posterior"),
+                        along(lateral, "lateral", "medial"),
+                        along(proximal, "proximal", "distal")
+                    )
+                }
             },
             s.bone_on_bone.is_none(),
         ),
@@ -296,12 +309,15 @@ pub struct BoneOnBone {
     pub force_n: f64,
     pub depth_mm: f64,
     pub at_deg: f64,
+    /// Its centre of pressure there on the tibia, in TibCS as (anterior, lateral, proximal)
+    /// mm ([`flexion::on_the_tibia`]).
+    pub on_the_tibia_mm: [f64; 3],
     /// The first output angle at which it bears (deg).
     pub from_deg: f64,
 }
 
 /// [`Sanity::bone_on_bone`] of `rows`.
-fn bone_on_bone(system: &System, rows: &[FlexionRow]) -> Option<BoneOnBone> {
+fn bone_on_bone<'r>(system: &System, rows: &'r [FlexionRow]) -> Option<BoneOnBone> {
     let guards: Vec<usize> = system
         .model
         .contacts
@@ -310,26 +326,27 @@ fn bone_on_bone(system: &System, rows: &[FlexionRow]) -> Option<BoneOnBone> {
         .filter(|(_, c)| c.kind == crate::model::ContactKind::BoneGuard)
         .map(|(i, _)| i)
         .collect();
-    let bearing = |r: &FlexionRow| {
+    // The guard bearing most at `r`: its force, depth and centre of pressure.
+    let bearing = |r: &'r FlexionRow| {
         guards
             .iter()
-            .map(|&i| {
-                (
-                    r.evaluation.contact_force_n[i],
-                    r.evaluation.contact_depth_mm[i],
-                )
+            .filter_map(|&i| {
+                let point = r.evaluation.contact_point_mm[i]?;
+                let force = r.evaluation.contact_force_n[i];
+                (force > 0.0).then_some((force, r.evaluation.contact_depth_mm[i], point))
             })
-            .filter(|(force, _)| *force > 0.0)
             .max_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(force, depth)| (r.flexion_deg, force, depth))
+            .map(|bearing| (r, bearing))
     };
-    let bearings: Vec<(f64, f64, f64)> = rows.iter().filter_map(bearing).collect();
-    let (at_deg, force_n, depth_mm) = *bearings.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let bearings: Vec<_> = rows.iter().filter_map(bearing).collect();
+    let (row, (force_n, depth_mm, point)) =
+        *bearings.iter().max_by(|a, b| a.1 .0.total_cmp(&b.1 .0))?;
     Some(BoneOnBone {
         force_n,
         depth_mm,
-        at_deg,
-        from_deg: bearings[0].0,
+        at_deg: row.flexion_deg,
+        on_the_tibia_mm: flexion::on_the_tibia(system, row, point),
+        from_deg: bearings[0].0.flexion_deg,
     })
 }
 
@@ -579,6 +596,7 @@ mod tests {
                         force_n: 0.01,
                         depth_mm: 0.002,
                         at_deg: 120.0,
+                        on_the_tibia_mm: [-20.0, 3.5, -6.0],
                         from_deg: 118.0,
                     }),
                     ..measured()
