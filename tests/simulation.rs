@@ -1117,22 +1117,13 @@ fn the_pose_table_gives_back_the_kinematics() {
     let body_count = r.stage.model.bodies.len();
     assert_eq!(header.len(), 1 + 16 * body_count);
     assert_eq!(poses.len(), 131);
-    let (code, _, stderr) = common::kneeprep(&[
-        "kinematics",
-        r.out.join("poses.csv").to_str().unwrap(),
-        "--frames",
-        frames.to_str().unwrap(),
-        "--bodies",
-        dir.join("bodies.json").to_str().unwrap(),
-        "--femur-body",
-        "femur",
-        "--tibia-body",
-        "tibia",
-        "--pose-unit",
-        "mm",
-        "--out",
-        dir.join("kinematics.csv").to_str().unwrap(),
-    ]);
+    // `kneeprep kinematics` of the run's poses with `bodies` into `out`, and `unit`'s flags.
+    let kinematics = |bodies: &str, unit: &[&str], out: &str| {
+        let poses = r.out.join("poses.csv");
+        let (bodies, out) = (dir.join(bodies), dir.join(out));
+        common::kinematics(&poses, &frames, &bodies, ["femur", "tibia"], unit, &out)
+    };
+    let (code, stderr) = kinematics("bodies.json", &["--pose-unit", "mm"], "kinematics.csv");
     assert_eq!(code, 0, "{stderr}");
     let (_, back) = csv(&dir.join("kinematics.csv"));
     let (_, run_rows) = csv(&r.out.join("kinematics.csv"));
@@ -1154,20 +1145,7 @@ fn the_pose_table_gives_back_the_kinematics() {
         .collect();
     let bodies = serde_json::json!({ "femur": in_metres, "tibia": in_metres });
     std::fs::write(dir.join("bodies_m.json"), bodies.to_string()).unwrap();
-    let (code, _, stderr) = common::kneeprep(&[
-        "kinematics",
-        r.out.join("poses.csv").to_str().unwrap(),
-        "--frames",
-        frames.to_str().unwrap(),
-        "--bodies",
-        dir.join("bodies_m.json").to_str().unwrap(),
-        "--femur-body",
-        "femur",
-        "--tibia-body",
-        "tibia",
-        "--out",
-        dir.join("metres.csv").to_str().unwrap(),
-    ]);
+    let (code, stderr) = kinematics("bodies_m.json", &[], "metres.csv");
     assert_eq!(code, 2, "{stderr}");
     assert!(
         stderr.contains("poses.csv: row 0:")

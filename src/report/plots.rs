@@ -160,18 +160,21 @@ fn draw<DB: DrawingBackend>(
                 .configure_series_labels()
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
-                .label_font(("sans-serif", 13))
+                .label_font(("sans-serif", LEGEND_FONT_PX))
                 .draw()?;
         }
     }
     root.present()
 }
 
+/// The legends' font size (px), which [`legend_box`] measures with.
+const LEGEND_FONT_PX: u32 = 13;
+
 /// A rectangle in the backend's pixels: left, top, right, bottom.
 type PixelBox = (i32, i32, i32, i32);
 
 /// Where plotters will draw the legend of `names` (its default, the middle of the right edge,
-/// with the label font [`draw`] sets), padded by two pixels; `None` without names, or if the
+/// in [`LEGEND_FONT_PX`]), padded by two pixels; `None` without names, or if the
 /// built-in font could not measure them.
 fn legend_box<DB: DrawingBackend>(
     chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
@@ -180,7 +183,7 @@ fn legend_box<DB: DrawingBackend>(
     if names.is_empty() {
         return None;
     }
-    let font: TextStyle = ("sans-serif", 13).into_font().into();
+    let font: TextStyle = ("sans-serif", LEGEND_FONT_PX).into_font().into();
     let mut text = plotters::element::MultiLineText::<_, &str>::new((0, 0), &font);
     for name in names {
         text.push_line(*name);
@@ -348,7 +351,7 @@ fn draw_bars<DB: DrawingBackend>(
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .label_font(("sans-serif", 13))
+        .label_font(("sans-serif", LEGEND_FONT_PX))
         .draw()?;
     root.present()
 }

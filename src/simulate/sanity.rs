@@ -11,6 +11,7 @@
 
 use serde::Serialize;
 
+use crate::model::ContactKind;
 use crate::simulate::calibration::Calibration;
 use crate::simulate::flexion::{self, FlexionRow};
 use crate::simulate::system::System;
@@ -316,16 +317,21 @@ pub struct BoneOnBone {
     pub from_deg: f64,
 }
 
-/// [`Sanity::bone_on_bone`] of `rows`.
-fn bone_on_bone<'r>(system: &System, rows: &'r [FlexionRow]) -> Option<BoneOnBone> {
-    let guards: Vec<usize> = system
+/// The indices of the model's contact pairs of `kind`.
+fn pairs_of(system: &System, kind: ContactKind) -> Vec<usize> {
+    system
         .model
         .contacts
         .iter()
         .enumerate()
-        .filter(|(_, c)| c.kind == crate::model::ContactKind::BoneGuard)
+        .filter(|(_, c)| c.kind == kind)
         .map(|(i, _)| i)
-        .collect();
+        .collect()
+}
+
+/// [`Sanity::bone_on_bone`] of `rows`.
+fn bone_on_bone<'r>(system: &System, rows: &'r [FlexionRow]) -> Option<BoneOnBone> {
+    let guards = pairs_of(system, ContactKind::BoneGuard);
     // The guard bearing most at `r`: its force, depth and centre of pressure.
     let bearing = |r: &'r FlexionRow| {
         guards
@@ -361,13 +367,7 @@ pub fn measure(
     calibration: &Calibration,
 ) -> Sanity {
     let model = &system.model;
-    let cartilage: Vec<usize> = model
-        .contacts
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.kind == crate::model::ContactKind::Tibiofemoral)
-        .map(|(i, _)| i)
-        .collect();
+    let cartilage = pairs_of(system, ContactKind::Tibiofemoral);
     let (mut deepest, mut deepest_at) = (0.0, 0.0);
     for r in rows {
         for &i in &cartilage {

@@ -141,15 +141,17 @@ pub fn quiet_coords(pipeline: &Path, out: &Path) -> (i32, String) {
     (code, stderr)
 }
 
-/// `kneeprep kinematics` on one lenhart2015 dynamic-MRI trial (`passive`, `elastic`,
-/// `inertia`) in the frames of a run (`frames.json`), written to `csv`: (exit code, stderr).
-pub fn lenhart_trial_kinematics(
+/// `kneeprep --quiet kinematics POSES --frames FRAMES --bodies BODIES` of the `femur` and
+/// `tibia` bodies, with the `extra` flags, written to `csv`: (exit code, stderr).
+pub fn kinematics(
     poses: &Path,
     frames: &Path,
     bodies: &Path,
+    [femur, tibia]: [&str; 2],
+    extra: &[&str],
     csv: &Path,
 ) -> (i32, String) {
-    let (code, _, stderr) = kneeprep(&[
+    let mut args = vec![
         "--quiet",
         "kinematics",
         poses.to_str().unwrap(),
@@ -158,13 +160,33 @@ pub fn lenhart_trial_kinematics(
         "--bodies",
         bodies.to_str().unwrap(),
         "--femur-body",
-        "femur_distal_r",
+        femur,
         "--tibia-body",
-        "tibia_proximal_r",
+        tibia,
         "--out",
         csv.to_str().unwrap(),
-    ]);
+    ];
+    args.extend(extra);
+    let (code, _, stderr) = kneeprep(&args);
     (code, stderr)
+}
+
+/// [`kinematics`] of one lenhart2015 dynamic-MRI trial (`passive`, `elastic`, `inertia`) in
+/// the frames of a run (`frames.json`).
+pub fn lenhart_trial_kinematics(
+    poses: &Path,
+    frames: &Path,
+    bodies: &Path,
+    csv: &Path,
+) -> (i32, String) {
+    kinematics(
+        poses,
+        frames,
+        bodies,
+        ["femur_distal_r", "tibia_proximal_r"],
+        &[],
+        csv,
+    )
 }
 
 /// Write `text` to the test log even when the test passes: straight to the process's stderr,
