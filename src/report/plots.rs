@@ -104,6 +104,8 @@ fn draw<DB: DrawingBackend>(
             .configure_mesh()
             .x_desc(&plot.x_label)
             .y_desc(&plot.y_label)
+            .x_label_formatter(&tick_label)
+            .y_label_formatter(&tick_label)
             .label_style(("sans-serif", 13))
             .axis_desc_style(("sans-serif", 14))
             .draw()?;
@@ -153,11 +155,22 @@ fn draw<DB: DrawingBackend>(
             .filter(|s| s.highlight)
             .map(|s| s.name.as_str())
             .collect();
-        let legend_box = legend_box(&chart, &legend);
-        name_grey_lines(&mut chart, &plot.series, legend_box)?;
-        if labelled {
+        // A panel of one curve that its title names needs no legend to say so.
+        let named_by_title = plot.series.len() == 1 && plot.series[0].name == plot.title;
+        let curves = Occupancy::of(&chart, &plot.series);
+        let legend_box = match labelled && !named_by_title {
+            true => legend_place(&chart, &legend, &curves),
+            false => None,
+        };
+        name_grey_lines(&mut chart, &plot.series, legend_box, &curves)?;
+        if let Some(legend_box) = legend_box {
+            let (xs, ys) = chart.plotting_area().get_pixel_range();
             chart
                 .configure_series_labels()
+                .position(SeriesLabelPosition::Coordinate(
+                    legend_box.0 + LEGEND_PAD_PX - xs.start,
+                    legend_box.1 + LEGEND_PAD_PX - ys.start,
+                ))
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .label_font(("sans-serif", LEGEND_FONT_PX))
@@ -167,52 +180,202 @@ fn draw<DB: DrawingBackend>(
     root.present()
 }
 
-/// The legends' font size (px), which [`legend_box`] measures with.
+/// A tick's value without the zeros plotters pads it with (20, not 20.0; 0.5, not 0.50):
+/// ticks are round numbers, and six decimals hold any a panel of these plots needs.
+fn tick_label(value: &f64) -> String {
+    let text = format!("{value:.6}");
+    let text = text.trim_end_matches('0').trim_end_matches('.');
+    match text {
+        "-0" => "0".to_string(),
+        _ => text.to_string(),
+    }
+}
+
+/// The legends' font size (px), which [`legend_place`] measures with.
 const LEGEND_FONT_PX: u32 = 13;
+
+/// The step (px) of the scan for a legend's place where no edge or corner is clear.
+const LEGEND_SCAN_PX: usize = 8;
+
+/// The clear pixels kept around a legend or a grey curve's name.
+const LEGEND_PAD_PX: i32 = 3;
 
 /// A rectangle in the backend's pixels: left, top, right, bottom.
 type PixelBox = (i32, i32, i32, i32);
 
-/// Where plotters will draw the legend of `names` (its default, the middle of the right edge,
-/// in [`LEGEND_FONT_PX`]), padded by two pixels; `None` without names, or if the
-/// built-in font could not measure them.
-fn legend_box<DB: DrawingBackend>(
+/// Which pixels of a panel's plotting area its curves pass through, as summed-area tables
+/// (one entry more than the area in each direction), so that any box's count is four reads.
+struct Occupancy {
+    /// The area's left and top pixel and its width.
+    origin: (i32, i32),
+    width: usize,
+    height: usize,
+    /// Highlighted curves' pixels counted four times, grey ones once: a legend over a grey
+    /// curve hides less than one over a curve the legend names.
+    weighted: Vec<u32>,
+    highlighted: Vec<u32>,
+}
+
+impl Occupancy {
+    fn of<DB: DrawingBackend>(
+        chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+        series: &[Series],
+    ) -> Self {
+        let (xs, ys) = chart.plotting_area().get_pixel_range();
+        let (width, height) = (
+            (xs.end - xs.start).max(0) as usize,
+            (ys.end - ys.start).max(0) as usize,
+        );
+        let mut weighted = vec![0u32; width * height];
+        let mut highlighted = vec![0u32; width * height];
+        let mut mark = |(x, y): (i32, i32), highlight: bool| {
+            let (x, y) = (x - xs.start, y - ys.start);
+            if x < 0 || y < 0 || x as usize >= width || y as usize >= height {
+                return;
+            }
+            let at = y as usize * width + x as usize;
+            weighted[at] += if highlight { 4 } else { 1 };
+            highlighted[at] += u32::from(highlight);
+        };
+        for s in series {
+            let pixels: Vec<(i32, i32)> = s
+                .points
+                .iter()
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .map(|p| chart.backend_coord(p))
+                .collect();
+            if s.dots || pixels.len() == 1 {
+                pixels.iter().for_each(|&p| mark(p, s.highlight));
+                continue;
+            }
+            for pair in pixels.windows(2) {
+                let (a, b) = (pair[0], pair[1]);
+                let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).clamp(1, 10_000);
+                for step in 0..steps {
+                    let t = f64::from(step) / f64::from(steps);
+                    let along =
+                        |from: i32, to: i32| from + (f64::from(to - from) * t).round() as i32;
+                    mark((along(a.0, b.0), along(a.1, b.1)), s.highlight);
+                }
+            }
+            if let Some(&last) = pixels.last() {
+                mark(last, s.highlight);
+            }
+        }
+        Self {
+            origin: (xs.start, ys.start),
+            width,
+            height,
+            weighted: summed_area(&weighted, width, height),
+            highlighted: summed_area(&highlighted, width, height),
+        }
+    }
+
+    /// The counts of `table` inside `b` (clipped to the area).
+    fn count(&self, table: &[u32], b: &PixelBox) -> u32 {
+        let clip = |v: i32, origin: i32, size: usize| (v - origin).clamp(0, size as i32) as usize;
+        let (l, r) = (
+            clip(b.0, self.origin.0, self.width),
+            clip(b.2, self.origin.0, self.width),
+        );
+        let (t, u) = (
+            clip(b.1, self.origin.1, self.height),
+            clip(b.3, self.origin.1, self.height),
+        );
+        let at = |x: usize, y: usize| table[y * (self.width + 1) + x];
+        at(r, u) + at(l, t) - at(l, u) - at(r, t)
+    }
+}
+
+/// The summed-area table of a `width` × `height` grid: entry (x, y) of the
+/// (`width` + 1) × (`height` + 1) answer holds the sum over every cell left of x and above y.
+fn summed_area(cells: &[u32], width: usize, height: usize) -> Vec<u32> {
+    let mut table = vec![0u32; (width + 1) * (height + 1)];
+    for y in 0..height {
+        let mut row = 0;
+        for x in 0..width {
+            row += cells[y * width + x];
+            table[(y + 1) * (width + 1) + x + 1] = table[y * (width + 1) + x + 1] + row;
+        }
+    }
+    table
+}
+
+/// The size (px) `lines` take in `font`, as plotters lays them out; `None` if the built-in
+/// font could not measure them.
+fn text_size(font: &TextStyle, lines: &[&str]) -> Option<(i32, i32)> {
+    let mut text = plotters::element::MultiLineText::<_, &str>::new((0, 0), font);
+    for line in lines {
+        text.push_line(*line);
+    }
+    text.estimate_dimension().ok()
+}
+
+/// Where to draw the legend of `names` (in [`LEGEND_FONT_PX`]), padded by
+/// [`LEGEND_PAD_PX`]: of the eight places along the plotting area's edges and corners, the
+/// one over the fewest of the curves' pixels (highlighted ones weigh more), the first of equal
+/// ones in the order upper right, upper left, lower right, lower left, then the edges' middles.
+/// `None` without names, or if the built-in font could not measure them.
+fn legend_place<DB: DrawingBackend>(
     chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     names: &[&str],
+    curves: &Occupancy,
 ) -> Option<PixelBox> {
     if names.is_empty() {
         return None;
     }
     let font: TextStyle = ("sans-serif", LEGEND_FONT_PX).into_font().into();
-    let mut text = plotters::element::MultiLineText::<_, &str>::new((0, 0), &font);
-    for name in names {
-        text.push_line(*name);
-    }
-    let (w, h) = text.estimate_dimension().ok()?;
+    let (w, h) = text_size(&font, names)?;
     // plotters' legend: a 30 px mark area and 10 px margins around the text.
     let (w, h) = (w + 30 + 20, h + 20);
     let (xs, ys) = chart.plotting_area().get_pixel_range();
-    let left = xs.end - w - 5;
-    let top = ys.start + ((ys.end - ys.start) - h) / 2;
-    Some((left - 2, top - 2, left + w + 2, top + h + 2))
+    let (left, centre, right) = (xs.start + 5, (xs.start + xs.end - w) / 2, xs.end - w - 5);
+    let (top, middle, bottom) = (ys.start + 5, (ys.start + ys.end - h) / 2, ys.end - h - 5);
+    let pad = LEGEND_PAD_PX;
+    let places = [
+        (right, top),
+        (left, top),
+        (right, bottom),
+        (left, bottom),
+        (right, middle),
+        (left, middle),
+        (centre, top),
+        (centre, bottom),
+    ];
+    let anywhere = (left..=right.max(left))
+        .step_by(LEGEND_SCAN_PX)
+        .flat_map(|x| {
+            (top..=bottom.max(top))
+                .step_by(LEGEND_SCAN_PX)
+                .map(move |y| (x, y))
+        });
+    places
+        .into_iter()
+        .chain(anywhere)
+        .map(|(x, y)| (x - pad, y - pad, x + w + pad, y + h + pad))
+        .min_by_key(|b| curves.count(&curves.weighted, b))
 }
 
-/// Each grey series' name beside its highest point where it overlaps neither the legend nor
-/// a name already placed, else beside the next highest point that does (the last of equal
-/// ones first), in grey; a series with no such point goes unnamed. The legend lists only the
-/// highlighted series, and a grey curve rising to 100 N should say which structure it is.
+/// Each grey series' name beside its highest point where it overlaps neither the legend, nor
+/// a name already placed, nor a highlighted curve, else beside the highest point clear of the
+/// legend and the names alone (the last of equal points first), in grey; a series with no such
+/// point goes unnamed. The legend lists only the highlighted series, and a grey curve rising
+/// to 100 N should say which structure it is.
 fn name_grey_lines<DB: DrawingBackend>(
     chart: &mut ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     series: &[Series],
     legend: Option<PixelBox>,
+    curves: &Occupancy,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    const HEIGHT_PX: i32 = 12;
-    const CHAR_PX: i32 = 6;
+    let font = ("sans-serif", GREY_NAME_FONT_PX).into_font();
     let (xs, ys) = chart.plotting_area().get_pixel_range();
     let mut placed: Vec<PixelBox> = legend.into_iter().collect();
     for s in series.iter().filter(|s| !s.highlight && !s.name.is_empty()) {
-        let width = CHAR_PX * s.name.chars().count() as i32;
-        // The name's box beside a point: left of it where it would run past the right edge.
+        let Some((width, height)) = text_size(&font.clone().into(), &[&s.name]) else {
+            continue;
+        };
+        // The name's box beside a point, padded: left of it where it would run past the
+        // right edge.
         let beside = |point: &(f64, f64)| {
             let (x, y) = chart.backend_coord(point);
             let (left, anchor) = if x + width > xs.end {
@@ -220,9 +383,13 @@ fn name_grey_lines<DB: DrawingBackend>(
             } else {
                 (x, HPos::Left)
             };
-            ((left, y - HEIGHT_PX, left + width, y), anchor)
+            let pad = LEGEND_PAD_PX;
+            (
+                (left - pad, y - height - pad, left + width + pad, y),
+                anchor,
+            )
         };
-        let free = |b: &PixelBox| {
+        let apart = |b: &PixelBox| {
             b.1 >= ys.start
                 && placed
                     .iter()
@@ -232,22 +399,27 @@ fn name_grey_lines<DB: DrawingBackend>(
             s.points.iter().filter(|p| p.1.is_finite()).collect();
         highest_first.reverse();
         highest_first.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let Some((point, (text_box, anchor))) = highest_first
-            .into_iter()
-            .map(|p| (p, beside(p)))
-            .find(|(_, (b, _))| free(b))
+        let boxes: Vec<_> = highest_first.into_iter().map(|p| (p, beside(p))).collect();
+        let clear = |b: &PixelBox| apart(b) && curves.count(&curves.highlighted, b) == 0;
+        let Some(&(point, (text_box, anchor))) = boxes
+            .iter()
+            .find(|(_, (b, _))| clear(b))
+            .or_else(|| boxes.iter().find(|(_, (b, _))| apart(b)))
         else {
             continue;
         };
         placed.push(text_box);
-        let style = ("sans-serif", 11)
-            .into_font()
+        let style = font
+            .clone()
             .color(&RGBColor(110, 110, 110))
             .pos(Pos::new(anchor, VPos::Bottom));
         chart.draw_series(std::iter::once(Text::new(s.name.clone(), *point, style)))?;
     }
     Ok(())
 }
+
+/// The grey curves' names' font size (px).
+const GREY_NAME_FONT_PX: u32 = 11;
 
 /// Something drawn the same way on any plotters backend.
 trait Drawing {
@@ -333,6 +505,7 @@ fn draw_bars<DB: DrawingBackend>(
             }
         })
         .y_desc(y_label)
+        .y_label_formatter(&tick_label)
         .label_style(("sans-serif", 12))
         .axis_desc_style(("sans-serif", 14))
         .draw()?;
@@ -404,17 +577,48 @@ mod tests {
         assert!((varied.start - 0.9).abs() < 1e-12 && (varied.end - 3.1).abs() < 1e-12);
     }
 
-    #[test]
-    fn grey_series_are_named_where_the_legend_and_other_names_leave_room() {
-        let line = |name: &str, highlight: bool, f: fn(f64) -> f64| Series {
+    /// A curve from 0° to 130° (one point a degree).
+    fn line(name: &str, highlight: bool, f: fn(f64) -> f64) -> Series {
+        Series {
             name: name.into(),
             points: (0..=130).map(|d| (f64::from(d), f(f64::from(d)))).collect(),
             highlight,
             dots: false,
+        }
+    }
+
+    /// The SVG of one 900 × 560 panel of `series`.
+    fn svg_of(title: &str, series: Vec<Series>) -> String {
+        let plot = Plot {
+            title: title.into(),
+            x_label: "flexion (deg)".into(),
+            y_label: "force (N)".into(),
+            series,
         };
+        render(&[plot], 1, (900, 560)).svg
+    }
+
+    /// The (x, y) attributes of each text element of `svg` that reads `text`.
+    fn texts(svg: &str, text: &str) -> Vec<(f64, f64)> {
+        let attribute = |element: &str, name: &str| -> f64 {
+            let value = element.split_once(&format!(" {name}=\"")).unwrap().1;
+            value.split('"').next().unwrap().parse().unwrap()
+        };
+        svg.split("<text")
+            .skip(1)
+            .filter(|element| {
+                let content = element.split_once('>').map_or("", |(_, c)| c);
+                content.split('<').next().unwrap_or("").trim() == text
+            })
+            .map(|element| (attribute(element, "x"), attribute(element, "y")))
+            .collect()
+    }
+
+    #[test]
+    fn grey_series_are_named_apart_from_each_other_and_off_highlighted_curves() {
         let series = vec![
-            line("ACL", true, |d| 200.0 - d),
-            // Its peak, 100 N at 130°, lies under the legend (the right edge's middle).
+            // Just above FFL's peak, 100 N at 130°, where its name would go.
+            line("PCL", true, |_| 101.0),
             line("FFL", false, |d| d * 100.0 / 130.0),
             line("quiet", false, |_| 0.0),
             // One point, where "quiet" is named already (its last of equal highest points).
@@ -425,34 +629,60 @@ mod tests {
                 dots: false,
             },
         ];
-        let plot = Plot {
-            title: "forces".into(),
-            x_label: "flexion (deg)".into(),
-            y_label: "force (N)".into(),
-            series,
-        };
-        let svg = render(&[plot], 1, (900, 560)).svg;
-        // The x attribute of each text element that reads `name`.
-        let xs = |name: &str| -> Vec<f64> {
-            svg.split("<text")
-                .skip(1)
-                .filter(|element| {
-                    let content = element.split_once('>').map_or("", |(_, c)| c);
-                    content.split('<').next().unwrap_or("").trim() == name
-                })
-                .map(|element| {
-                    let x = element.split_once("x=\"").unwrap().1;
-                    x.split('"').next().unwrap().parse().unwrap()
-                })
-                .collect()
-        };
-        assert_eq!((xs("ACL").len(), xs("twin").len()), (1, 0));
-        let (ffl, quiet) = (xs("FFL"), xs("quiet"));
-        // quiet is named at 130° against the right edge; FFL left of that, off the legend.
+        let svg = svg_of("forces", series);
+        assert_eq!(texts(&svg, "twin").len(), 0);
+        let (ffl, quiet) = (texts(&svg, "FFL"), texts(&svg, "quiet"));
+        // quiet is named at 130° against the right edge; FFL lower and left of its peak.
         assert!(
-            ffl.len() == 1 && quiet.len() == 1 && ffl[0] < quiet[0] - 5.0,
+            ffl.len() == 1 && quiet.len() == 1 && ffl[0].0 < quiet[0].0 - 5.0,
             "{ffl:?} {quiet:?}"
         );
+    }
+
+    #[test]
+    fn the_legend_goes_where_the_curves_leave_room() {
+        let legend_x = |f: fn(f64) -> f64| {
+            let svg = svg_of(
+                "forces",
+                vec![line("ACL", true, f), line("PCL", true, |_| 0.0)],
+            );
+            let at = texts(&svg, "ACL");
+            assert_eq!(at.len(), 1, "one legend entry");
+            at[0]
+        };
+        // A rising curve fills the upper right, a falling one the upper left.
+        let (rising, falling) = (legend_x(|d| d), legend_x(|d| 130.0 - d));
+        assert!(
+            rising.0 < 450.0 && falling.0 > 450.0,
+            "{rising:?} {falling:?}"
+        );
+        assert!(
+            rising.1 < 150.0 && falling.1 < 150.0,
+            "{rising:?} {falling:?}"
+        );
+    }
+
+    #[test]
+    fn a_curve_its_panel_s_title_names_has_no_legend() {
+        let svg = svg_of("varus", vec![line("varus", true, |d| d)]);
+        assert_eq!(texts(&svg, "varus").len(), 1, "the title alone");
+        let svg = svg_of("angles", vec![line("varus", true, |d| d)]);
+        assert_eq!(texts(&svg, "varus").len(), 1, "the legend");
+    }
+
+    #[test]
+    fn ticks_read_without_padded_zeros() {
+        for (value, text) in [
+            (20.0, "20"),
+            (0.525, "0.525"),
+            (0.5, "0.5"),
+            (-2.5, "-2.5"),
+            (-0.0, "0"),
+            (0.1 + 0.2, "0.3"),
+            (1500.0, "1500"),
+        ] {
+            assert_eq!(tick_label(&value), text);
+        }
     }
 
     #[test]
