@@ -58,9 +58,21 @@ impl Error {
             Error::Cutting(_) => 1,
             Error::Simulation(crate::pipeline::simulate::SimulationError::Model(_)) => 2,
             Error::Simulation(_) => 1,
+            Error::Output { source, .. } if chosen_badly(source) => 2,
             Error::Surface(SurfaceError::NotClosed { .. }) | Error::Output { .. } => 1,
         }
     }
+}
+
+/// Whether an output could not be written for where the user asked for it (`--out` under a
+/// file, a path that cannot exist, a directory they may not write), not for the machine
+/// (a full disk, a failing device).
+fn chosen_badly(source: &std::io::Error) -> bool {
+    use std::io::ErrorKind::*;
+    matches!(
+        source.kind(),
+        NotFound | PermissionDenied | NotADirectory | ReadOnlyFilesystem | IsADirectory
+    )
 }
 
 /// A bone frame that could not be built from the geometry.

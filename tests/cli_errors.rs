@@ -329,6 +329,27 @@ fn a_phantom_needs_finite_angles() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// An output directory that cannot be made where `--out` asks for it is bad input (exit 2),
+/// named: under a regular file, or in a directory the kernel's, not the user's.
+#[test]
+fn an_out_that_cannot_be_made_is_bad_input() {
+    let dir = common::temp_dir("cli-out-unmakeable");
+    let file = dir.join("a_file");
+    std::fs::write(&file, "not a directory").unwrap();
+    for out in [
+        file.join("phantom"),
+        PathBuf::from("/proc/kneeprep-phantom"),
+    ] {
+        let (code, _, stderr) = common::kneeprep(&["phantom", "--out", out.to_str().unwrap()]);
+        assert_eq!(code, 2, "{}: {stderr}", out.display());
+        assert!(
+            stderr.contains("cannot write") && stderr.contains(out.to_str().unwrap()),
+            "{stderr}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// `kneeprep coords` of the phantom `specimen` with each (landmarks.csv, pipeline.toml) text
 /// of `inputs`, each in a directory of its own under `dir` beside copies of the specimen's
 /// label map and insertions, two at a time (a coords run of the phantom keeps about one core
