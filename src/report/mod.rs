@@ -1,5 +1,6 @@
 //! Pictures and reports a person checks a run with.
 
+mod baseline_text;
 pub mod html;
 pub mod knee_poses;
 pub mod model_report;

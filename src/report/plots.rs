@@ -8,6 +8,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontStyle;
 
+use super::baseline_text::BaselineText;
+
 /// One curve.
 pub struct Series {
     pub name: String,
@@ -33,7 +35,7 @@ pub struct Picture {
     pub svg: String,
 }
 
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+pub(crate) static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -434,7 +436,11 @@ fn picture(drawing: &impl Drawing, size: (u32, u32)) -> Picture {
     register_font();
     let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
     drawing
-        .draw(BitMapBackend::with_buffer(&mut buffer, size).into_drawing_area())
+        .draw(
+            BaselineText::new(BitMapBackend::with_buffer(&mut buffer, size))
+                .expect("the built-in font loads")
+                .into_drawing_area(),
+        )
         .expect("drawing into memory cannot fail");
     let image = image::RgbImage::from_raw(size.0, size.1, buffer).expect("buffer of the size");
     let mut svg = String::new();

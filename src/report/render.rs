@@ -469,7 +469,9 @@ fn overlay(
     windows: &[Window],
 ) {
     super::plots::register_font();
-    let root = BitMapBackend::with_buffer(buffer, size).into_drawing_area();
+    let root = super::baseline_text::BaselineText::new(BitMapBackend::with_buffer(buffer, size))
+        .expect("the built-in font loads")
+        .into_drawing_area();
     let font = |px: u32| ("sans-serif", px).into_font();
     let text = |s: &str, at: (i32, i32), px: u32, colour: RGBColor| {
         root.draw(&Text::new(s.to_string(), at, font(px).color(&colour)))
