@@ -314,10 +314,11 @@ fn text_size(font: &TextStyle, lines: &[&str]) -> Option<(i32, i32)> {
 }
 
 /// Where to draw the legend of `names` (in [`LEGEND_FONT_PX`]), padded by
-/// [`LEGEND_PAD_PX`]: of the eight places along the plotting area's edges and corners, the
-/// one over the fewest of the curves' pixels (highlighted ones weigh more), the first of equal
-/// ones in the order upper right, upper left, lower right, lower left, then the edges' middles.
-/// `None` without names, or if the built-in font could not measure them.
+/// [`LEGEND_PAD_PX`]: the place over the fewest of the curves' pixels (highlighted ones weigh
+/// more), first of equals the eight places along the plotting area's corners and edges in the
+/// order upper right, upper left, lower right, lower left, the edges' middles, then those of a
+/// scan of the whole area every [`LEGEND_SCAN_PX`]. `None` without names, or if the built-in
+/// font could not measure them.
 fn legend_place<DB: DrawingBackend>(
     chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     names: &[&str],
