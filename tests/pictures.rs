@@ -58,6 +58,15 @@ fn the_contour_of_a_sphere_lies_on_its_mask_boundary() {
     eprintln!("{red_pixels} contour pixels, {off_edge} more than a voxel from the mask's edge");
     assert!(red_pixels > 500, "the three contours are drawn");
     assert_eq!(off_edge, 0);
+    // The band above the slices holds their text (black, anti-aliased), and no slice.
+    let written = (0..w)
+        .flat_map(|x| (0..40).map(move |y| (x, y)))
+        .filter(|&(x, y)| {
+            let c = image.get_pixel(x, y).0;
+            c[0] < 100 && c[0] == c[1] && c[1] == c[2] && *image.get_pixel(x, y) != TISSUE
+        })
+        .count();
+    assert!(written > 300, "{written} text pixels above the slices");
     // Not blank: the mask shows.
     let dark = image.pixels().filter(|p| **p == TISSUE).count();
     assert!(dark > 3 * 2000);

@@ -1083,6 +1083,11 @@ fn the_report_links_every_picture_and_needs_no_network() {
     assert!(pictures.len() >= 14, "{pictures:?}");
     for p in &pictures {
         assert!(html.contains(&format!("<img src=\"{p}\"")), "{p}");
+        // Each is captioned with what it shows, not its file name alone.
+        assert!(
+            html.contains(&format!("<figcaption><code>{p}</code>: ")),
+            "{p} has no caption"
+        );
     }
     for section in [
         "Meshes",

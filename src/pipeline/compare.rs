@@ -545,6 +545,7 @@ fn compare_ligaments(
     let panels: Vec<Plot> = differences
         .iter()
         .map(|d| Plot {
+            equal_axes: false,
             title: match d.present_in {
                 "both" => format!("{} (RMS {:.1} N)", d.structure, d.rms_n),
                 only => format!("{} ({only} only; RMS {:.1} N)", d.structure, d.rms_n),
@@ -634,6 +635,7 @@ fn compare_menisci(
     let panels: Vec<Plot> = differences
         .iter()
         .map(|d| Plot {
+            equal_axes: false,
             title: format!("{} (RMS {:.2} mm)", d.position, d.rms_mm),
             x_label: "femur rotation (deg)".into(),
             y_label: format!("{} (mm, TibCS)", d.position),
@@ -784,6 +786,7 @@ fn compare_kinematics(
                 dots: table.course != Course::Sweep,
             };
             Plot {
+                equal_axes: false,
                 title: format!(
                     "{} (RMS {:.2} {unit})",
                     column.trim_end_matches(&format!("_{unit}")),

@@ -20,8 +20,9 @@
 //! - `ligaments.json` (with `[input] insertions`): the 45 fibres checked against the
 //!   protocol's catalogue, with their properties, ends in FemCS, lengths in the scan's pose
 //!   and each end's distance to its body's surface;
-//! - `qc/tibial_ellipses.png`: left, each slice's major + minor axis against depth (the chosen
-//!   slice in red); right, the chosen slice's contour (blue) and its ellipse (red), in TibCS.
+//! - `qc/tibial_ellipses.png`: left, each slice's major + minor axis against its depth, the
+//!   most contoured slice marked; right, that slice's contour and fitted ellipse in TibCS, to
+//!   scale, seen from above with anterior up.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -44,7 +45,6 @@ use crate::frames::placement::{self, Placement};
 use crate::frames::tibia::{tibia_frame, TibiaDiagnostics};
 use crate::frames::Frame;
 use crate::io;
-use crate::io::picture::{self, Panel};
 use crate::mesh::distance::DistanceField;
 use crate::model::{insertion_sides, ligaments};
 use crate::pipeline::segment_to_mesh::{self, MeshStage};
@@ -797,10 +797,15 @@ pub fn run(
     )
     .map_err(output(&path))?;
     let path = out_dir.join("qc").join("meniscus_wedges.png");
-    io::atomic::write_bytes(&path, &wedge_picture(&cuts)).map_err(output(&path))?;
+    io::atomic::write_bytes(&path, &wedge_picture(&cuts, pipeline.specimen.side))
+        .map_err(output(&path))?;
 
     let path = out_dir.join("qc").join("tibial_ellipses.png");
-    io::atomic::write_bytes(&path, &ellipse_picture(&tibia_diagnostics)).map_err(output(&path))?;
+    io::atomic::write_bytes(
+        &path,
+        &ellipse_picture(&tibia_diagnostics, pipeline.specimen.side),
+    )
+    .map_err(output(&path))?;
     ui.note(&format!(
         "frames written to {}",
         out_dir.join("frames.json").display()
@@ -896,69 +901,104 @@ pub struct CutsJson {
     pub menisci: BTreeMap<&'static str, cut::Wedges>,
 }
 
-/// Both menisci seen along FemCS X (Y across, Z up), wedges in alternating colours.
-fn wedge_picture(cuts: &CutsJson) -> Vec<u8> {
-    let mut image = image::RgbImage::from_pixel(900, 600, picture::WHITE);
-    let points = cuts.menisci.values().flat_map(|w| {
-        w.wedges
-            .iter()
-            .flat_map(|x| x.mesh.vertices.iter().map(|p| (p.y, p.z)))
-    });
-    let panel = Panel::fit(30, 30, 840, 540, points, true);
-    panel.frame(&mut image);
-    for w in cuts.menisci.values() {
-        for wedge in &w.wedges {
-            let colour = if wedge.number % 2 == 0 {
-                picture::BLUE
-            } else {
-                picture::ORANGE
-            };
+/// Both menisci seen along FemCS X from above, to scale, anterior up whichever the `side`:
+/// wedges in alternating colours, each numbered as its STL file, and each meniscus's wedge
+/// axis.
+fn wedge_picture(cuts: &CutsJson, side: crate::config::Side) -> Vec<u8> {
+    use crate::report::plots::{render_shapes, Shapes};
+    // FemCS Z is posterior on a right knee, anterior on a left one.
+    let anterior = crate::frames::grood_suntay::side_sign(side);
+    let seen = |p: [f64; 3]| (p[1], anterior * p[2]);
+    let mut groups = [("odd wedges", vec![]), ("even wedges", vec![])];
+    let mut notes = vec![];
+    for wedges in cuts.menisci.values() {
+        for wedge in &wedges.wedges {
+            let triangles = &mut groups[1 - wedge.number % 2].1;
             for t in 0..wedge.mesh.triangles.len() {
-                let [a, b, c] = wedge.mesh.corners(t);
-                panel.triangle(&mut image, (a.y, a.z), (b.y, b.z), (c.y, c.z), colour);
+                triangles.push(wedge.mesh.corners(t).map(|c| seen(c.coords.into())));
             }
+            notes.push((wedge.number.to_string(), seen(wedge.centroid_mm)));
         }
-        panel.marker(
-            &mut image,
-            w.axis_point_mm[1],
-            w.axis_point_mm[2],
-            3,
-            picture::RED,
-        );
     }
-    picture::png(&image)
+    let shapes = Shapes {
+        title: "meniscus wedges from above, numbered from the anterior horn".into(),
+        x_label: "lateral (mm, FemCS Y)".into(),
+        y_label: match side {
+            crate::config::Side::Right => "anterior (mm, FemCS −Z)".into(),
+            crate::config::Side::Left => "anterior (mm, FemCS Z)".into(),
+        },
+        groups: groups
+            .into_iter()
+            .map(|(name, triangles)| (name.to_string(), triangles))
+            .collect(),
+        marks: vec![(
+            "wedge axis".into(),
+            cuts.menisci
+                .values()
+                .map(|w| seen(w.axis_point_mm))
+                .collect(),
+        )],
+        notes,
+    };
+    render_shapes(&shapes, (900, 600))
 }
 
-/// The tibial ellipse picture (see the module docs), 1000 × 480 px.
-fn ellipse_picture(d: &TibiaDiagnostics) -> Vec<u8> {
-    let mut image = image::RgbImage::from_pixel(1000, 480, picture::WHITE);
+/// The tibial ellipse picture (see the module docs): two 600 × 480 px panels, the right one
+/// to scale, with the knee's anterior up whichever its `side`.
+fn ellipse_picture(d: &TibiaDiagnostics, side: crate::config::Side) -> Vec<u8> {
+    use crate::report::plots::{render, Plot, Series};
     let sums: Vec<(f64, f64)> = d
         .slices
         .iter()
         .map(|s| (s.depth_mm, 2.0 * (s.semi_major_mm + s.semi_minor_mm)))
         .collect();
-    let left = Panel::fit(40, 40, 440, 400, sums.iter().copied(), false);
-    left.frame(&mut image);
-    left.line(&mut image, &sums, picture::BLUE);
-    if let Some(&(x, y)) = sums.get(d.chosen) {
-        left.marker(&mut image, x, y, 4, picture::RED);
-    }
-    let contour: Vec<(f64, f64)> = d.chosen_contour.iter().map(|p| (p[0], p[1])).collect();
-    let right = Panel::fit(520, 40, 440, 400, contour.iter().copied(), true);
-    right.frame(&mut image);
-    let mut closed = contour.clone();
-    closed.extend(contour.first());
-    right.line(&mut image, &closed, picture::BLUE);
+    let series = |name: &str, points: Vec<(f64, f64)>, dots: bool| Series {
+        name: name.into(),
+        points,
+        highlight: true,
+        dots,
+    };
+    let slices = Plot {
+        title: "the tibia's slices: the most contoured is TibCS's".into(),
+        x_label: "depth below the tibia's proximal end (mm)".into(),
+        y_label: "major + minor axis of its ellipse (mm)".into(),
+        series: vec![
+            series("each slice", sums.clone(), false),
+            series(
+                "most contoured",
+                sums.get(d.chosen).into_iter().copied().collect(),
+                true,
+            ),
+        ],
+        equal_axes: false,
+    };
+    // TibCS Z is posterior on a right knee, anterior on a left one.
+    let anterior = crate::frames::grood_suntay::side_sign(side);
+    let mut contour: Vec<(f64, f64)> = d
+        .chosen_contour
+        .iter()
+        .map(|p| (p[0], anterior * p[1]))
+        .collect();
+    contour.extend(contour.first().copied());
+    let mut section = vec![series("contour", contour, false)];
     if let Some(e) = &d.chosen_ellipse {
         // In TibCS the ellipse is centred at the origin with its major axis along Y.
-        let outline: Vec<(f64, f64)> = (0..=360)
-            .map(|i| {
-                let t = f64::from(i).to_radians();
-                (e.semi_major * t.cos(), e.semi_minor * t.sin())
-            })
+        let outline = (0..=360)
+            .map(|i| f64::from(i).to_radians())
+            .map(|t| (e.semi_major * t.cos(), e.semi_minor * t.sin()))
             .collect();
-        right.line(&mut image, &outline, picture::RED);
-        right.marker(&mut image, 0.0, 0.0, 3, picture::RED);
+        section.push(series("fitted ellipse", outline, false));
+        section.push(series("TibCS origin", vec![(0.0, 0.0)], true));
     }
-    picture::png(&image)
+    let chosen = Plot {
+        title: "the most contoured slice, from above".into(),
+        x_label: "lateral (mm, TibCS Y)".into(),
+        y_label: match side {
+            crate::config::Side::Right => "anterior (mm, TibCS −Z)".into(),
+            crate::config::Side::Left => "anterior (mm, TibCS Z)".into(),
+        },
+        series: section,
+        equal_axes: true,
+    };
+    render(&[slices, chosen], 2, (600, 480)).png
 }

@@ -175,6 +175,22 @@ impl<B: DrawingBackend> DrawingBackend for BaselineText<B> {
     }
 }
 
+/// Write each of `lines` — its text, its top-left corner (px) and its size (px) — in black
+/// onto `image`.
+pub fn write_onto(image: &mut image::RgbImage, lines: &[(String, (i32, i32), u32)]) {
+    super::plots::register_font();
+    let (w, h) = image.dimensions();
+    let backend = BitMapBackend::with_buffer(image.as_mut(), (w, h));
+    let root = BaselineText::new(backend)
+        .expect("the built-in font loads")
+        .into_drawing_area();
+    for (text, at, px) in lines {
+        root.draw(&Text::new(text.as_str(), *at, ("sans-serif", *px)))
+            .expect("drawing into memory cannot fail");
+    }
+    root.present().expect("drawing into memory cannot fail");
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

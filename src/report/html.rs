@@ -51,6 +51,65 @@ fn inputs_table(w: &mut String, title: &str, inputs: &[Value]) {
     let _ = writeln!(w, "</table>");
 }
 
+/// What the run's picture at `path` (relative to the run directory) shows and which file
+/// holds its numbers; `None` for a picture this version does not write.
+fn caption(path: &str) -> Option<String> {
+    let path = path.replace("_uncalibrated", "");
+    let (folder, file) = path.split_once('/')?;
+    let name = file.rsplit_once('.')?.0;
+    let text = match (folder, name) {
+        ("plots", "kinematics") => {
+            "the tibia's Grood–Suntay rotations and translations \
+            against the femur's rotation (kinematics.csv), and where on each plateau the femur \
+            presses and each meniscus sits (contact_points.csv, meniscus_positions.csv)"
+        }
+        ("plots", "ligament_forces") => {
+            "each structure's force, the resultant of its fibres' \
+            (ligament_forces.csv; fiber_forces.csv per fibre)"
+        }
+        ("plots", "contact_forces") => "the contact forces by group (contact_forces.csv)",
+        ("plots", "calibration") => {
+            "each group's force at full extension, target and \
+            achieved by the slack lengths (calibration.json, slack_lengths.csv)"
+        }
+        ("plots", "convergence") => {
+            "the solver's residual, evaluations and smallest \
+            increment at each output angle (convergence.csv)"
+        }
+        ("plots", "fibre_strains") => {
+            "each fibre's strain, its length against its slack \
+            length (fiber_lengths.csv, slack_lengths.csv)"
+        }
+        ("plots", "fibres_in_bone") => {
+            "how deep the fibres whose straight lines pass through \
+            bone lie inside it (sanity.json)"
+        }
+        ("plots", "knee_poses") => {
+            "the model in its poses at extension, every 30° and the last \
+            angle: from the side, from the front and the plateau from above (poses.csv)"
+        }
+        ("plots", "knee_flexion") => "the sweep as an animation, a frame every 5° (poses.csv)",
+        ("qc", "tibial_ellipses") => {
+            "TibCS: the ellipse fitted to each of the tibia's \
+            slices, and the most contoured slice with its ellipse (frames.json)"
+        }
+        ("qc", "meniscus_wedges") => {
+            "the menisci's wedges from above, numbered as their \
+            femcs/<meniscus>/wedge_NN.stl (cuts.json)"
+        }
+        ("qc", slices) => {
+            let tissue = slices.strip_suffix("_slices")?;
+            return Some(format!(
+                "three slices of the label map through the {}'s centre, its surface's section \
+                 in red (meshes/{tissue}.stl)",
+                tissue.replace('_', " ")
+            ));
+        }
+        _ => return None,
+    };
+    Some(text.to_string())
+}
+
 fn escape(text: &str) -> String {
     text.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -474,8 +533,9 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
         for p in &run.pictures {
             let _ = writeln!(
                 w,
-                "<figure><img src=\"{0}\" alt=\"{0}\"><figcaption>{0}</figcaption></figure>",
-                escape(p)
+                "<figure><img src=\"{0}\" alt=\"{0}\"><figcaption><code>{0}</code>{1}</figcaption></figure>",
+                escape(p),
+                caption(p).map_or(String::new(), |c| format!(": {}", escape(&c)))
             );
         }
     }
@@ -493,6 +553,23 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pictures_are_captioned_by_what_they_show() {
+        let slices = caption("qc/medial_meniscus_slices.png").unwrap();
+        assert!(
+            slices.contains("medial meniscus's") && slices.contains("meshes/medial_meniscus.stl")
+        );
+        assert_eq!(
+            caption("plots/ligament_forces_uncalibrated.png"),
+            caption("plots/ligament_forces.svg")
+        );
+        assert!(caption("plots/ligament_forces.png")
+            .unwrap()
+            .contains("ligament_forces.csv"));
+        assert_eq!(caption("plots/unknown.png"), None);
+        assert_eq!(caption("qc/femur.png"), None);
+    }
 
     #[test]
     fn escapes_and_links() {

@@ -27,6 +27,9 @@ pub struct Plot {
     pub x_label: String,
     pub y_label: String,
     pub series: Vec<Series>,
+    /// A millimetre across is a millimetre up: for shapes, such as a section and its fitted
+    /// ellipse, rather than curves.
+    pub equal_axes: bool,
 }
 
 /// A picture in both formats.
@@ -96,21 +99,11 @@ fn draw<DB: DrawingBackend>(
                 .iter()
                 .flat_map(|s| s.points.iter().map(|p| p.1)),
         );
-        let mut chart = ChartBuilder::on(&area)
-            .caption(&plot.title, ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(xs, ys)?;
-        chart
-            .configure_mesh()
-            .x_desc(&plot.x_label)
-            .y_desc(&plot.y_label)
-            .x_label_formatter(&tick_label)
-            .y_label_formatter(&tick_label)
-            .label_style(("sans-serif", 13))
-            .axis_desc_style(("sans-serif", 14))
-            .draw()?;
+        let (xs, ys) = match plot.equal_axes {
+            true => to_scale(&area, &plot.title, xs, ys),
+            false => (xs, ys),
+        };
+        let mut chart = axes(&area, [&plot.title, &plot.x_label, &plot.y_label], xs, ys)?;
         let mut colour = 0;
         let mut labelled = false;
         for s in &plot.series {
@@ -166,20 +159,88 @@ fn draw<DB: DrawingBackend>(
         };
         name_grey_lines(&mut chart, &plot.series, legend_box, &curves)?;
         if let Some(legend_box) = legend_box {
-            let (xs, ys) = chart.plotting_area().get_pixel_range();
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::Coordinate(
-                    legend_box.0 + LEGEND_PAD_PX - xs.start,
-                    legend_box.1 + LEGEND_PAD_PX - ys.start,
-                ))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", LEGEND_FONT_PX))
-                .draw()?;
+            draw_legend(&mut chart, legend_box)?;
         }
     }
     root.present()
+}
+
+/// A panel's chart: data coordinates across and up.
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A panel on `area` titled `text[0]`, its axes labelled `text[1]` (across) and `text[2]`
+/// (up) over `xs` × `ys`, drawn with its grid.
+fn axes<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    text: [&str; 3],
+    xs: std::ops::Range<f64>,
+    ys: std::ops::Range<f64>,
+) -> Result<Chart<'a, DB>, DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(text[0], TITLE_FONT)
+        .margin(MARGIN_PX)
+        .x_label_area_size(X_LABEL_AREA_PX)
+        .y_label_area_size(Y_LABEL_AREA_PX)
+        .build_cartesian_2d(xs, ys)?;
+    chart
+        .configure_mesh()
+        .x_desc(text[1])
+        .y_desc(text[2])
+        .x_label_formatter(&tick_label)
+        .y_label_formatter(&tick_label)
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()?;
+    Ok(chart)
+}
+
+/// The chart's legend, in the box `place` ([`legend_place`]).
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    place: PixelBox,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (xs, ys) = chart.plotting_area().get_pixel_range();
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::Coordinate(
+            place.0 + LEGEND_PAD_PX - xs.start,
+            place.1 + LEGEND_PAD_PX - ys.start,
+        ))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", LEGEND_FONT_PX))
+        .draw()
+}
+
+/// A panel's title font, and the margin and label areas (px) around its plotting area.
+const TITLE_FONT: (&str, u32) = ("sans-serif", 18);
+const MARGIN_PX: i32 = 12;
+const X_LABEL_AREA_PX: i32 = 40;
+const Y_LABEL_AREA_PX: i32 = 60;
+
+/// `xs` and `ys` widened about their middles so that one unit spans as many pixels across as
+/// up in the plotting area a panel titled `title` will have on `area` (plotters lays it out
+/// inside the margin, below the title and its padding, right of and above the label areas).
+fn to_scale<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    xs: std::ops::Range<f64>,
+    ys: std::ops::Range<f64>,
+) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let (w, h) = area.dim_in_pixel();
+    let font: TextStyle = TITLE_FONT.into_font().into();
+    let title_px = area
+        .estimate_text_size(title, &font)
+        .map_or(0, |(_, h)| h as i32);
+    let title_block = title_px + 2 * (title_px / 2).min(5);
+    let width = f64::from((w as i32 - 2 * MARGIN_PX - Y_LABEL_AREA_PX).max(1));
+    let height = f64::from((h as i32 - 2 * MARGIN_PX - title_block - X_LABEL_AREA_PX).max(1));
+    let per_pixel = ((xs.end - xs.start) / width).max((ys.end - ys.start) / height);
+    let widened = |r: std::ops::Range<f64>, pixels: f64| {
+        let (middle, half) = ((r.start + r.end) / 2.0, per_pixel * pixels / 2.0);
+        (middle - half)..(middle + half)
+    };
+    (widened(xs, width), widened(ys, height))
 }
 
 /// A tick's value without the zeros plotters pads it with (20, not 20.0; 0.5, not 0.50):
@@ -219,10 +280,7 @@ struct Occupancy {
 }
 
 impl Occupancy {
-    fn of<DB: DrawingBackend>(
-        chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
-        series: &[Series],
-    ) -> Self {
+    fn of<DB: DrawingBackend>(chart: &Chart<DB>, series: &[Series]) -> Self {
         let (xs, ys) = chart.plotting_area().get_pixel_range();
         let (width, height) = (
             (xs.end - xs.start).max(0) as usize,
@@ -320,7 +378,7 @@ fn text_size(font: &TextStyle, lines: &[&str]) -> Option<(i32, i32)> {
 /// scan of the whole area every [`LEGEND_SCAN_PX`]. `None` without names, or if the built-in
 /// font could not measure them.
 fn legend_place<DB: DrawingBackend>(
-    chart: &ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    chart: &Chart<DB>,
     names: &[&str],
     curves: &Occupancy,
 ) -> Option<PixelBox> {
@@ -365,7 +423,7 @@ fn legend_place<DB: DrawingBackend>(
 /// point goes unnamed. The legend lists only the highlighted series, and a grey curve rising
 /// to 100 N should say which structure it is.
 fn name_grey_lines<DB: DrawingBackend>(
-    chart: &mut ChartContext<DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    chart: &mut Chart<DB>,
     series: &[Series],
     legend: Option<PixelBox>,
     curves: &Occupancy,
@@ -435,6 +493,19 @@ trait Drawing {
 /// Draw `drawing` at `size` pixels, once into a bitmap (PNG) and once as SVG.
 fn picture(drawing: &impl Drawing, size: (u32, u32)) -> Picture {
     register_font();
+    let mut svg = String::new();
+    drawing
+        .draw(SVGBackend::with_string(&mut svg, size).into_drawing_area())
+        .expect("drawing into a string cannot fail");
+    Picture {
+        png: png(drawing, size),
+        svg,
+    }
+}
+
+/// Draw `drawing` at `size` pixels into a PNG.
+fn png(drawing: &impl Drawing, size: (u32, u32)) -> Vec<u8> {
+    register_font();
     let mut buffer = vec![0u8; (size.0 * size.1 * 3) as usize];
     drawing
         .draw(
@@ -444,14 +515,92 @@ fn picture(drawing: &impl Drawing, size: (u32, u32)) -> Picture {
         )
         .expect("drawing into memory cannot fail");
     let image = image::RgbImage::from_raw(size.0, size.1, buffer).expect("buffer of the size");
-    let mut svg = String::new();
-    drawing
-        .draw(SVGBackend::with_string(&mut svg, size).into_drawing_area())
-        .expect("drawing into a string cannot fail");
-    Picture {
-        png: crate::io::picture::png(&image),
-        svg,
+    crate::io::picture::png(&image)
+}
+
+/// A triangle's corners in a picture's plane (data units).
+pub type Triangle = [(f64, f64); 3];
+
+/// Filled triangles drawn to scale, for pieces of a mesh seen along an axis: each group in its
+/// own colour with a legend entry, named points as black dots, and short notes centred at
+/// points.
+pub struct Shapes {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub groups: Vec<(String, Vec<Triangle>)>,
+    pub marks: Vec<(String, Vec<(f64, f64)>)>,
+    pub notes: Vec<(String, (f64, f64))>,
+}
+
+impl Drawing for Shapes {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        root.fill(&WHITE)?;
+        let corners = || self.groups.iter().flat_map(|(_, t)| t.iter().flatten());
+        let xs = range(corners().map(|p| p.0));
+        let ys = range(corners().map(|p| p.1));
+        let (xs, ys) = to_scale(&root, &self.title, xs, ys);
+        let mut chart = axes(&root, [&self.title, &self.x_label, &self.y_label], xs, ys)?;
+        for (k, (name, triangles)) in self.groups.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            chart
+                .draw_series(
+                    triangles
+                        .iter()
+                        .map(|t| Polygon::new(t.to_vec(), colour.filled())),
+                )?
+                .label(name)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled())
+                });
+        }
+        let black = BLACK.filled();
+        for (name, points) in &self.marks {
+            chart
+                .draw_series(points.iter().map(|&p| Circle::new(p, 3, black)))?
+                .label(name)
+                .legend(move |(x, y)| Circle::new((x + 6, y), 3, black));
+        }
+        let note = ("sans-serif", 11)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        chart.draw_series(
+            self.notes
+                .iter()
+                .map(|(text, at)| Text::new(text.clone(), *at, note.clone())),
+        )?;
+        // The legend keeps off the shapes: their corners stand for them.
+        let footprint: Vec<Series> = self
+            .groups
+            .iter()
+            .map(|(name, triangles)| Series {
+                name: name.clone(),
+                points: triangles.iter().flatten().copied().collect(),
+                highlight: true,
+                dots: true,
+            })
+            .collect();
+        let names: Vec<&str> = self
+            .groups
+            .iter()
+            .map(|(n, _)| n.as_str())
+            .chain(self.marks.iter().map(|(n, _)| n.as_str()))
+            .collect();
+        let curves = Occupancy::of(&chart, &footprint);
+        if let Some(place) = legend_place(&chart, &names, &curves) {
+            draw_legend(&mut chart, place)?;
+        }
+        root.present()
     }
+}
+
+/// Draw `shapes` at `size` pixels into a PNG.
+pub fn render_shapes(shapes: &Shapes, size: (u32, u32)) -> Vec<u8> {
+    png(shapes, size)
 }
 
 struct Lines<'a> {
@@ -597,6 +746,7 @@ mod tests {
     /// The SVG of one 900 × 560 panel of `series`.
     fn svg_of(title: &str, series: Vec<Series>) -> String {
         let plot = Plot {
+            equal_axes: false,
             title: title.into(),
             x_label: "flexion (deg)".into(),
             y_label: "force (N)".into(),
@@ -677,6 +827,85 @@ mod tests {
         assert_eq!(texts(&svg, "varus").len(), 1, "the legend");
     }
 
+    /// On a wide panel a circle drawn to scale stays round: its pixels span as far across as
+    /// up (within two pixels), where drawn to fill the panel it spans 2.6 times as far.
+    #[test]
+    fn a_circle_to_scale_is_round() {
+        let extents = |equal_axes: bool| {
+            let plot = Plot {
+                // Titled by its one curve's name, so without a legend, whose mark is in its colour.
+                title: "circle".into(),
+                x_label: "Y (mm)".into(),
+                y_label: "Z (mm)".into(),
+                series: vec![Series {
+                    name: "circle".into(),
+                    points: (0..=360)
+                        .map(|d| f64::from(d).to_radians())
+                        .map(|t| (10.0 * t.cos(), 10.0 * t.sin()))
+                        .collect(),
+                    highlight: true,
+                    dots: false,
+                }],
+                equal_axes,
+            };
+            let picture = render(&[plot], 1, (900, 400));
+            let image = image::load_from_memory(&picture.png).unwrap().to_rgb8();
+            let (mut lo, mut hi) = ((u32::MAX, u32::MAX), (0, 0));
+            for (x, y, p) in image.enumerate_pixels() {
+                if p.0 == [31, 119, 180] {
+                    lo = (lo.0.min(x), lo.1.min(y));
+                    hi = (hi.0.max(x), hi.1.max(y));
+                }
+            }
+            (f64::from(hi.0 - lo.0), f64::from(hi.1 - lo.1))
+        };
+        let (across, up) = extents(true);
+        assert!((across - up).abs() <= 2.0, "{across} × {up} px");
+        let (across, up) = extents(false);
+        assert!(across > 2.0 * up, "{across} × {up} px");
+    }
+
+    /// A square of two triangles on a wide panel is drawn square, filled in its group's
+    /// colour, and its mark and note are drawn over it.
+    #[test]
+    fn shapes_are_drawn_to_scale_and_filled() {
+        let shapes = Shapes {
+            title: "square".into(),
+            x_label: "Y (mm)".into(),
+            y_label: "Z (mm)".into(),
+            groups: vec![(
+                "square".into(),
+                vec![
+                    [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0)],
+                    [(0.0, 0.0), (10.0, 10.0), (0.0, 10.0)],
+                ],
+            )],
+            marks: vec![("centre".into(), vec![(5.0, 5.0)])],
+            notes: vec![("1".into(), (2.0, 8.0))],
+        };
+        let png = render_shapes(&shapes, (900, 400));
+        let image = image::load_from_memory(&png).unwrap().to_rgb8();
+        let (mut lo, mut hi, mut filled) = ((u32::MAX, u32::MAX), (0, 0), 0);
+        for (x, y, p) in image.enumerate_pixels() {
+            // The legend's swatch is in the colour too; it lies right of the square.
+            if p.0 == [31, 119, 180] && x < 700 {
+                lo = (lo.0.min(x), lo.1.min(y));
+                hi = (hi.0.max(x), hi.1.max(y));
+                filled += 1;
+            }
+        }
+        let (across, up) = (f64::from(hi.0 - lo.0), f64::from(hi.1 - lo.1));
+        assert!((across - up).abs() <= 2.0, "{across} × {up} px");
+        // Filled but for the mark and the note.
+        assert!(
+            f64::from(filled) > 0.95 * across * up,
+            "{filled} of {across} × {up} px"
+        );
+        let black = |x: u32, y: u32| image.get_pixel(x, y).0 == [0, 0, 0];
+        let middle = ((lo.0 + hi.0) / 2, (lo.1 + hi.1) / 2);
+        assert!(black(middle.0, middle.1), "the centre's mark");
+    }
+
     #[test]
     fn ticks_read_without_padded_zeros() {
         for (value, text) in [
@@ -695,6 +924,7 @@ mod tests {
     #[test]
     fn a_sine_is_drawn_with_its_axes() {
         let plot = Plot {
+            equal_axes: false,
             title: "sine".into(),
             x_label: "angle (deg)".into(),
             y_label: "value (1)".into(),
@@ -721,6 +951,7 @@ mod tests {
     fn samples_are_drawn_as_dots_not_joined() {
         let coloured = |dots: bool| {
             let plot = Plot {
+                equal_axes: false,
                 title: "trial".into(),
                 x_label: "flexion (deg)".into(),
                 y_label: "varus (deg)".into(),

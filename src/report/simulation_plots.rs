@@ -34,6 +34,7 @@ pub fn pictures(
 ) -> Vec<(&'static str, Picture)> {
     let x = |r: &FlexionRow| r.flexion_deg;
     let coordinate = |title: &str, unit: &str, f: &dyn Fn(&FlexionRow) -> f64| Plot {
+        equal_axes: false,
         title: title.into(),
         x_label: "femur rotation (deg)".into(),
         y_label: unit.into(),
@@ -56,6 +57,7 @@ pub fn pictures(
             coordinate("anterior", "anterior (mm)", &|r| r.coordinates.anterior_mm),
             coordinate("proximal", "proximal (mm)", &|r| r.coordinates.proximal_mm),
             Plot {
+                equal_axes: false,
                 title: "on each plateau: the femur's centre of pressure, the meniscus".into(),
                 x_label: "femur rotation (deg)".into(),
                 y_label: "anterior (mm, TibCS)".into(),
@@ -95,6 +97,7 @@ pub fn pictures(
     let highlighted = ["ACL", "PCL", "LCL", "sMCL_Prox", "POL"];
     let ligaments = plots::render(
         &[Plot {
+            equal_axes: false,
             title: "ligament forces (resultant per structure)".into(),
             x_label: "femur rotation (deg)".into(),
             y_label: "force (N)".into(),
@@ -126,6 +129,7 @@ pub fn pictures(
         .collect();
     let contacts = plots::render(
         &[Plot {
+            equal_axes: false,
             title: "contact forces".into(),
             x_label: "femur rotation (deg)".into(),
             y_label: "force (N)".into(),
@@ -182,6 +186,7 @@ pub fn pictures(
     }
     let in_bone = plots::render(
         &[Plot {
+            equal_axes: false,
             title: "fibres inside bone (straight lines deeper than the tolerance)".into(),
             x_label: "femur rotation (deg)".into(),
             y_label: "depth in bone (mm)".into(),
@@ -243,6 +248,7 @@ fn fibre_strain_plot(system: &System, rows: &[FlexionRow]) -> Picture {
             .iter()
             .all(|s| system.model.resected_structures.iter().any(|r| r == s));
         Plot {
+            equal_axes: false,
             title: if resected {
                 format!("{title} (resected)")
             } else {
@@ -276,6 +282,7 @@ fn convergence_plot(rows: &[FlexionRow], statics: &StaticsOptions) -> Picture {
         dots: false,
     };
     let panel = |title: &str, y_label: &str, series: Vec<Series>| Plot {
+        equal_axes: false,
         title: title.into(),
         x_label: "femur rotation (deg)".into(),
         y_label: y_label.into(),

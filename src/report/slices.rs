@@ -1,7 +1,8 @@
 //! `qc/<tissue>_slices.png`: three slices of the label map through a tissue's centre — one
 //! across each voxel axis — with the tissue's voxels dark grey, other tissues' light grey, and
 //! the tissue's surface cut by the same plane drawn in red over them. A surface that follows
-//! its mask runs along the edge of the dark region.
+//! its mask runs along the edge of the dark region. The picture says so above the slices,
+//! and names each slice's voxel plane and the axes across and up it.
 
 use image::{Rgb, RgbImage};
 use nalgebra::{Point3, Vector3};
@@ -65,8 +66,19 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
         .map(|(&(_, _, v), z)| segmentation.dims[v] as u32 * z)
         .max()
         .unwrap_or(1)
-        + 20;
+        + TOP_PX
+        + 10;
     let mut image = RgbImage::from_pixel(width, height, picture::WHITE);
+    let axis = ["i", "j", "k"];
+    let tissue = segmentation.tissues.get(n).map_or("tissue", |t| t.name());
+    let mut lines = vec![(
+        format!(
+            "{tissue}: the label map through its centre — its voxels dark grey, other tissues' \
+             light grey, its surface's section red"
+        ),
+        (10, 6),
+        13,
+    )];
     let mut left = 10u32;
     for (&(fixed, u, v), &z) in panels.iter().zip(&zooms) {
         let layer = centre[fixed].round() as usize;
@@ -88,8 +100,10 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
                 for dy in 0..z {
                     for dx in 0..z {
                         // Rows grow downwards; voxel index v grows upwards in the picture.
-                        let (px, py) =
-                            (left + a as u32 * z + dx, 10 + (nv - 1 - b) as u32 * z + dy);
+                        let (px, py) = (
+                            left + a as u32 * z + dx,
+                            TOP_PX + (nv - 1 - b) as u32 * z + dy,
+                        );
                         image.put_pixel(px, py, colour);
                     }
                 }
@@ -115,16 +129,31 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
                     // Voxel centres sit at the middle of their z × z pixel block.
                     (
                         f64::from(left) + (p[u] + 0.5) * f64::from(z),
-                        10.0 + (nv as f64 - 0.5 - p[v]) * f64::from(z),
+                        f64::from(TOP_PX) + (nv as f64 - 0.5 - p[v]) * f64::from(z),
                     )
                 })
                 .collect();
             draw_polyline(&mut image, &pixels, picture::RED);
         }
+        lines.push((
+            format!(
+                "{} = {} ({} across, {} up)",
+                axis[fixed],
+                layer.min(segmentation.dims[fixed] - 1),
+                axis[u],
+                axis[v]
+            ),
+            (left as i32, 28),
+            12,
+        ));
         left += nu as u32 * z + 10;
     }
+    super::baseline_text::write_onto(&mut image, &lines);
     image
 }
+
+/// The band above the slices for the picture's text (px).
+const TOP_PX: u32 = 48;
 
 fn draw_polyline(image: &mut RgbImage, points: &[(f64, f64)], colour: Rgb<u8>) {
     for w in points.windows(2) {
