@@ -903,7 +903,7 @@ pub struct CutsJson {
 
 /// Both menisci seen along FemCS X from above, to scale, anterior up whichever the `side`:
 /// wedges in alternating colours, each numbered as its STL file, and each meniscus's wedge
-/// axis.
+/// axis with the meniscus's name.
 fn wedge_picture(cuts: &CutsJson, side: crate::config::Side) -> Vec<u8> {
     use crate::report::plots::{render_shapes, Shapes};
     // FemCS Z is posterior on a right knee, anterior on a left one.
@@ -911,7 +911,7 @@ fn wedge_picture(cuts: &CutsJson, side: crate::config::Side) -> Vec<u8> {
     let seen = |p: [f64; 3]| (p[1], anterior * p[2]);
     let mut groups = [("odd wedges", vec![]), ("even wedges", vec![])];
     let mut notes = vec![];
-    for wedges in cuts.menisci.values() {
+    for (meniscus, wedges) in &cuts.menisci {
         for wedge in &wedges.wedges {
             let triangles = &mut groups[1 - wedge.number % 2].1;
             for t in 0..wedge.mesh.triangles.len() {
@@ -919,6 +919,9 @@ fn wedge_picture(cuts: &CutsJson, side: crate::config::Side) -> Vec<u8> {
             }
             notes.push((wedge.number.to_string(), seen(wedge.centroid_mm)));
         }
+        // Its name below its axis's mark, inside the ring.
+        let (y, up) = seen(wedges.axis_point_mm);
+        notes.push((meniscus.replace('_', " "), (y, up - 3.0)));
     }
     let shapes = Shapes {
         title: "meniscus wedges from above, numbered from the anterior horn".into(),
