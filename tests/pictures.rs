@@ -60,7 +60,7 @@ fn the_contour_of_a_sphere_lies_on_its_mask_boundary() {
     assert_eq!(off_edge, 0);
     // The band above the slices holds their text (black, anti-aliased), and no slice.
     let written = (0..w)
-        .flat_map(|x| (0..40).map(move |y| (x, y)))
+        .flat_map(|x| (0..60).map(move |y| (x, y)))
         .filter(|&(x, y)| {
             let c = image.get_pixel(x, y).0;
             c[0] < 100 && c[0] == c[1] && c[1] == c[2] && *image.get_pixel(x, y) != TISSUE

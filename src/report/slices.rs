@@ -71,14 +71,18 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
     let mut image = RgbImage::from_pixel(width, height, picture::WHITE);
     let axis = ["i", "j", "k"];
     let tissue = segmentation.tissues.get(n).map_or("tissue", |t| t.name());
-    let mut lines = vec![(
-        format!(
-            "{tissue}: the label map through its centre — its voxels dark grey, other tissues' \
-             light grey, its surface's section red"
+    let mut lines = vec![
+        (
+            format!("the {} through its centre", tissue.replace('_', " ")),
+            (10, 6),
+            13,
         ),
-        (10, 6),
-        13,
-    )];
+        (
+            "dark grey: its voxels; light grey: other tissues'; red: its surface's section".into(),
+            (10, 24),
+            12,
+        ),
+    ];
     let mut left = 10u32;
     for (&(fixed, u, v), &z) in panels.iter().zip(&zooms) {
         let layer = centre[fixed].round() as usize;
@@ -143,7 +147,7 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
                 axis[u],
                 axis[v]
             ),
-            (left as i32, 28),
+            (left as i32, 44),
             12,
         ));
         left += nu as u32 * z + 10;
@@ -153,7 +157,7 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
 }
 
 /// The band above the slices for the picture's text (px).
-const TOP_PX: u32 = 48;
+const TOP_PX: u32 = 64;
 
 fn draw_polyline(image: &mut RgbImage, points: &[(f64, f64)], colour: Rgb<u8>) {
     for w in points.windows(2) {
