@@ -25,19 +25,11 @@ fn pictures(dir: &Path, sub: &str) -> Vec<String> {
     found
 }
 
-/// Write `report.html` into `dir`. `timings_s` are the command's stages and their seconds;
-/// the mesh stage's own timings are added from `mesh_report.json`. `stopped`: the error a
+/// Write `report.html` into `dir`. `timings_s` are the command's stages and their seconds
+/// (the page adds the mesh stage's own steps from `mesh_report.json`). `stopped`: the error a
 /// run that failed stopped with, which the page shows above what it finished.
 pub fn write(dir: &Path, timings_s: &[(String, f64)], stopped: Option<&str>) -> Result<(), Error> {
     let mesh_report = json(dir, "mesh_report.json");
-    let mut timings: Vec<(String, f64)> = mesh_report
-        .as_ref()
-        .and_then(|m| m["timings_s"].as_object().cloned())
-        .into_iter()
-        .flatten()
-        .filter_map(|(k, v)| v.as_f64().map(|v| (format!("segment-to-mesh: {k}"), v)))
-        .collect();
-    timings.extend(timings_s.iter().cloned());
     let calibration =
         json(dir, "calibration.json").or_else(|| json(dir, "calibration_uncalibrated.json"));
     let sanity = json(dir, "sanity.json").or_else(|| json(dir, "sanity_uncalibrated.json"));
@@ -49,7 +41,7 @@ pub fn write(dir: &Path, timings_s: &[(String, f64)], stopped: Option<&str>) -> 
         calibration,
         sanity,
         assessment: json(dir, "assessment.json"),
-        timings_s: timings,
+        timings_s: timings_s.to_vec(),
         pictures: [pictures(dir, "plots"), pictures(dir, "qc")].concat(),
         stopped: stopped.map(str::to_string),
         simulation_inputs: json(dir, "simulation_inputs.json"),

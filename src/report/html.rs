@@ -14,7 +14,7 @@ pub struct RunFiles {
     pub calibration: Option<Value>,
     pub sanity: Option<Value>,
     pub assessment: Option<Value>,
-    /// Stage → seconds.
+    /// The command's stages → seconds (the mesh stage's own steps are `mesh_report`'s).
     pub timings_s: Vec<(String, f64)>,
     /// Pictures that exist, relative to the run directory.
     pub pictures: Vec<String>,
@@ -49,6 +49,34 @@ fn inputs_table(w: &mut String, title: &str, inputs: &[Value]) {
         );
     }
     let _ = writeln!(w, "</table>");
+}
+
+/// The mesh stage's steps and their seconds from `mesh_report.json`'s `timings_s`, in the
+/// order the stage runs them (any other after, by name).
+fn mesh_steps(mesh_report: Option<&Value>) -> Vec<(String, f64)> {
+    const RUN_ORDER: [&str; 4] = [
+        "read_segmentation",
+        "extract_surfaces",
+        "smooth",
+        "write_meshes_and_pictures",
+    ];
+    let Some(timings) = mesh_report.and_then(|m| m["timings_s"].as_object()) else {
+        return vec![];
+    };
+    let mut steps: Vec<(&String, f64)> = timings
+        .iter()
+        .filter_map(|(step, t)| t.as_f64().map(|t| (step, t)))
+        .collect();
+    steps.sort_by_key(|(step, _)| {
+        RUN_ORDER
+            .iter()
+            .position(|s| s == step)
+            .unwrap_or(RUN_ORDER.len())
+    });
+    steps
+        .into_iter()
+        .map(|(step, t)| (step.replace('_', " "), t))
+        .collect()
 }
 
 /// What the run's picture at `path` (relative to the run directory) shows and which file
@@ -233,13 +261,28 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
         let _ = writeln!(w, "</ul>");
     }
 
-    if !run.timings_s.is_empty() {
+    let mesh_steps = mesh_steps(run.mesh_report.as_ref());
+    if !run.timings_s.is_empty() || !mesh_steps.is_empty() {
         let _ = writeln!(
             w,
             "<h2>Timings</h2><table><tr><th>stage</th><th>s</th></tr>"
         );
         for (stage, t) in &run.timings_s {
             let _ = writeln!(w, "<tr><td>{}</td><td>{t:.2}</td></tr>", escape(stage));
+        }
+        if !mesh_steps.is_empty() {
+            let _ = writeln!(
+                w,
+                "<tr><td colspan=\"2\"><em>the mesh stage's steps (mesh_report.json), as the \
+                 run that made the meshes timed them, within its first stage</em></td></tr>"
+            );
+        }
+        for (step, t) in &mesh_steps {
+            let _ = writeln!(
+                w,
+                "<tr><td style=\"padding-left:2em\">{}</td><td>{t:.2}</td></tr>",
+                escape(step)
+            );
         }
         let _ = writeln!(w, "</table>");
     }
@@ -553,6 +596,37 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_mesh_stage_s_steps_follow_the_command_s_stages_in_run_order() {
+        let mesh_report = serde_json::json!({"timings_s": {
+            "extract_surfaces": 2.0, "read_segmentation": 1.0, "smooth": 3.0,
+            "write_meshes_and_pictures": 4.0
+        }});
+        let page = page(&RunFiles {
+            resolved_toml: None,
+            mesh_report: Some(mesh_report),
+            frames: None,
+            model: None,
+            calibration: None,
+            sanity: None,
+            assessment: None,
+            timings_s: vec![("passive flexion".into(), 30.0)],
+            pictures: vec![],
+            stopped: None,
+            simulation_inputs: None,
+        });
+        let at = |text: &str| page.find(text).unwrap_or_else(|| panic!("{text}"));
+        let order = [
+            at("passive flexion"),
+            at("the mesh stage's steps"),
+            at("read segmentation"),
+            at("extract surfaces"),
+            at("smooth"),
+            at("write meshes and pictures"),
+        ];
+        assert!(order.windows(2).all(|p| p[0] < p[1]), "{order:?}");
+    }
 
     #[test]
     fn pictures_are_captioned_by_what_they_show() {
