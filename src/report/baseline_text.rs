@@ -1,8 +1,8 @@
 //! Text set on its baseline in the bitmap pictures.
 //!
 //! plotters 0.3.7 (feature `ab_glyph`) places each glyph by its own top, rounded toward zero,
-//! so at the plots' 11–14 px a '.' or ',' sits a pixel or two above the digits' baseline and a
-//! tick reads "20·5". [`BaselineText`] hands every drawing call to the backend it wraps except
+//! so at some sizes — 11 and 13 px, the ticks' among them — a '.' or ',' sits a pixel above
+//! the digits' baseline and a tick reads "20·5". [`BaselineText`] hands every drawing call to the backend it wraps except
 //! text, which it sets itself with ab_glyph: each glyph outlined at its pen position on one
 //! baseline, half the font size below the top of the box plotters lays the text out in, so
 //! anchors, rotations and measured sizes stay plotters' own. It draws in the one font the
