@@ -901,13 +901,21 @@ pub struct CutsJson {
     pub menisci: BTreeMap<&'static str, cut::Wedges>,
 }
 
+/// For a picture from above with anterior up, in a bone `frame` (FemCS or TibCS, whose Z is
+/// posterior on a right knee and anterior on a left one): the sign that turns Z into
+/// anterior, and the axis's label.
+fn anterior_up(side: crate::config::Side, frame: &str) -> (f64, String) {
+    let sign = crate::frames::grood_suntay::side_sign(side);
+    let z = if sign < 0.0 { "−Z" } else { "Z" };
+    (sign, format!("anterior (mm, {frame} {z})"))
+}
+
 /// Both menisci seen along FemCS X from above, to scale, anterior up whichever the `side`:
 /// wedges in alternating colours, each numbered as its STL file, and each meniscus's wedge
 /// axis with the meniscus's name.
 fn wedge_picture(cuts: &CutsJson, side: crate::config::Side) -> Vec<u8> {
     use crate::report::plots::{render_shapes, Shapes};
-    // FemCS Z is posterior on a right knee, anterior on a left one.
-    let anterior = crate::frames::grood_suntay::side_sign(side);
+    let (anterior, y_label) = anterior_up(side, "FemCS");
     let seen = |p: [f64; 3]| (p[1], anterior * p[2]);
     let mut groups = [("odd wedges", vec![]), ("even wedges", vec![])];
     let mut notes = vec![];
@@ -926,10 +934,7 @@ fn wedge_picture(cuts: &CutsJson, side: crate::config::Side) -> Vec<u8> {
     let shapes = Shapes {
         title: "meniscus wedges from above, numbered from the anterior horn".into(),
         x_label: "lateral (mm, FemCS Y)".into(),
-        y_label: match side {
-            crate::config::Side::Right => "anterior (mm, FemCS −Z)".into(),
-            crate::config::Side::Left => "anterior (mm, FemCS Z)".into(),
-        },
+        y_label,
         groups: groups
             .into_iter()
             .map(|(name, triangles)| (name.to_string(), triangles))
@@ -975,8 +980,7 @@ fn ellipse_picture(d: &TibiaDiagnostics, side: crate::config::Side) -> Vec<u8> {
         ],
         equal_axes: false,
     };
-    // TibCS Z is posterior on a right knee, anterior on a left one.
-    let anterior = crate::frames::grood_suntay::side_sign(side);
+    let (anterior, y_label) = anterior_up(side, "TibCS");
     let mut contour: Vec<(f64, f64)> = d
         .chosen_contour
         .iter()
@@ -996,10 +1000,7 @@ fn ellipse_picture(d: &TibiaDiagnostics, side: crate::config::Side) -> Vec<u8> {
     let chosen = Plot {
         title: "the most contoured slice, from above".into(),
         x_label: "lateral (mm, TibCS Y)".into(),
-        y_label: match side {
-            crate::config::Side::Right => "anterior (mm, TibCS −Z)".into(),
-            crate::config::Side::Left => "anterior (mm, TibCS Z)".into(),
-        },
+        y_label,
         series: section,
         equal_axes: true,
     };

@@ -105,7 +105,6 @@ fn draw<DB: DrawingBackend>(
         };
         let mut chart = axes(&area, [&plot.title, &plot.x_label, &plot.y_label], xs, ys)?;
         let mut colour = 0;
-        let mut labelled = false;
         for s in &plot.series {
             let (style, dash) = if s.highlight {
                 let c = COLOURS[colour % COLOURS.len()];
@@ -142,7 +141,6 @@ fn draw<DB: DrawingBackend>(
                         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
                 }
             }
-            labelled |= s.highlight;
         }
         let legend: Vec<&str> = plot
             .series
@@ -153,9 +151,9 @@ fn draw<DB: DrawingBackend>(
         // A panel of one curve that its title names needs no legend to say so.
         let named_by_title = plot.series.len() == 1 && plot.series[0].name == plot.title;
         let curves = Occupancy::of(&chart, &plot.series);
-        let legend_box = match labelled && !named_by_title {
-            true => legend_place(&chart, &legend, &curves),
-            false => None,
+        let legend_box = match named_by_title {
+            true => None,
+            false => legend_place(&chart, &legend, &curves),
         };
         name_grey_lines(&mut chart, &plot.series, legend_box, &curves)?;
         if let Some(legend_box) = legend_box {
