@@ -99,24 +99,46 @@ fn draw<DB: DrawingBackend>(
                 .iter()
                 .flat_map(|s| s.points.iter().map(|p| p.1)),
         );
+        let names = legend_names(plot);
+        let (area, beside) = match legend_column_px(&area, plot, &names, xs.clone(), ys.clone()) {
+            Some(column) => {
+                let (chart_area, column_area) =
+                    area.split_horizontally(area.dim_in_pixel().0 as i32 - column);
+                (chart_area, Some(column_area))
+            }
+            None => (area, None),
+        };
         let (xs, ys) = match plot.equal_axes {
             true => to_scale(&area, &plot.title, xs, ys),
             false => (xs, ys),
         };
         let mut chart = axes(&area, [&plot.title, &plot.x_label, &plot.y_label], xs, ys)?;
         let mut colour = 0;
+        let mut marks = vec![];
         for s in &plot.series {
-            let (style, dash) = if s.highlight {
+            let mark = if s.highlight {
                 let c = COLOURS[colour % COLOURS.len()];
                 let dash = DASHES[(colour / COLOURS.len()) % DASHES.len()];
                 colour += 1;
-                (c.stroke_width(2), dash)
+                Mark {
+                    style: c.stroke_width(2),
+                    dash,
+                    dots: s.dots,
+                }
             } else {
-                (RGBColor(170, 170, 170).stroke_width(1), None)
+                Mark {
+                    style: RGBColor(170, 170, 170).stroke_width(1),
+                    dash: None,
+                    dots: s.dots,
+                }
             };
             // Only a labelled series may have a legend entry: plotters lists every series
             // with a legend mark, named or not.
-            let label = s.highlight.then(|| s.name.clone());
+            let label = (s.highlight && beside.is_none()).then(|| s.name.clone());
+            if s.highlight {
+                marks.push((s.name.as_str(), mark));
+            }
+            let style = mark.style;
             if s.dots {
                 let dot = style.filled();
                 let drawn = chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, dot)))?;
@@ -125,7 +147,7 @@ fn draw<DB: DrawingBackend>(
                         .label(label)
                         .legend(move |(x, y)| Circle::new((x + 9, y), 3, dot));
                 }
-            } else if let Some((dash, gap)) = dash {
+            } else if let Some((dash, gap)) = mark.dash {
                 let line = DashedLineSeries::new(s.points.iter().copied(), dash, gap, style);
                 let drawn = chart.draw_series(line)?;
                 if let Some(label) = label {
@@ -142,22 +164,18 @@ fn draw<DB: DrawingBackend>(
                 }
             }
         }
-        let legend: Vec<&str> = plot
-            .series
-            .iter()
-            .filter(|s| s.highlight)
-            .map(|s| s.name.as_str())
-            .collect();
-        // A panel of one curve that its title names needs no legend to say so.
-        let named_by_title = plot.series.len() == 1 && plot.series[0].name == plot.title;
         let curves = Occupancy::of(&chart, &plot.series);
-        let legend_box = match named_by_title {
-            true => None,
-            false => legend_place(&chart, &legend, &curves),
+        let legend_box = match beside {
+            Some(_) => None,
+            None => legend_place(&chart, &names, &curves),
         };
         name_grey_lines(&mut chart, &plot.series, legend_box, &curves)?;
         if let Some(legend_box) = legend_box {
             draw_legend(&mut chart, legend_box)?;
+        }
+        if let Some(column) = beside {
+            let top = chart.plotting_area().get_pixel_range().1.start;
+            draw_legend_beside(&column, &marks, top - column.get_base_pixel().1)?;
         }
     }
     root.present()
@@ -208,6 +226,108 @@ fn draw_legend<'a, DB: DrawingBackend + 'a>(
         .border_style(BLACK)
         .label_font(("sans-serif", LEGEND_FONT_PX))
         .draw()
+}
+
+/// How a series is drawn, and its legend entry's mark: a line (dashed or not) or a dot.
+#[derive(Clone, Copy)]
+struct Mark {
+    style: ShapeStyle,
+    dash: Option<(i32, i32)>,
+    dots: bool,
+}
+
+/// The names a panel's legend lists: its highlighted series', none for a panel of one curve
+/// that its title names.
+fn legend_names(plot: &Plot) -> Vec<&str> {
+    let named_by_title = plot.series.len() == 1 && plot.series[0].name == plot.title;
+    match named_by_title {
+        true => vec![],
+        false => plot
+            .series
+            .iter()
+            .filter(|s| s.highlight)
+            .map(|s| s.name.as_str())
+            .collect(),
+    }
+}
+
+/// The size (px) of a legend of `names`, as plotters draws one: the text in
+/// [`LEGEND_FONT_PX`], a 30 px mark area and 10 px margins around it. `None` if the built-in
+/// font could not measure them.
+fn legend_size(names: &[&str]) -> Option<(i32, i32)> {
+    let font: TextStyle = ("sans-serif", LEGEND_FONT_PX).into_font().into();
+    let (w, h) = text_size(&font, names)?;
+    Some((w + 30 + 20, h + 20))
+}
+
+/// The width (px) of a column right of the panel on `area` for the legend of `names`, when
+/// even its best place inside the plotting area ([`legend_place`]) would cover a highlighted
+/// curve — a dozen fibres' strains near zero leave no corner free; `None` when it covers none,
+/// or when the column would take more than half the panel. The panel is laid out once, on a
+/// scratch bitmap, to find out: plotters places its plotting area alike on every backend.
+fn legend_column_px<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    plot: &Plot,
+    names: &[&str],
+    xs: std::ops::Range<f64>,
+    ys: std::ops::Range<f64>,
+) -> Option<i32> {
+    if names.is_empty() {
+        return None;
+    }
+    let (w, h) = area.dim_in_pixel();
+    let mut scratch = vec![0u8; w as usize * h as usize * 3];
+    let trial = BitMapBackend::with_buffer(&mut scratch, (w, h)).into_drawing_area();
+    let (xs, ys) = match plot.equal_axes {
+        true => to_scale(&trial, &plot.title, xs, ys),
+        false => (xs, ys),
+    };
+    let chart = axes(&trial, [&plot.title, &plot.x_label, &plot.y_label], xs, ys).ok()?;
+    let curves = Occupancy::of(&chart, &plot.series);
+    let inside = legend_place(&chart, names, &curves)?;
+    if curves.count(&curves.highlighted, &inside) == 0 {
+        return None;
+    }
+    let column = legend_size(names)?.0 + 2 * LEGEND_PAD_PX + MARGIN_PX;
+    (2 * column <= w as i32).then_some(column)
+}
+
+/// A legend of `marks` in `column`, right of a panel, its top at `top` px (the plotting
+/// area's), laid out as plotters lays out the legends inside a panel.
+fn draw_legend_beside<DB: DrawingBackend>(
+    column: &DrawingArea<DB, plotters::coord::Shift>,
+    marks: &[(&str, Mark)],
+    top: i32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let names: Vec<&str> = marks.iter().map(|(name, _)| *name).collect();
+    let Some((w, h)) = legend_size(&names) else {
+        return Ok(());
+    };
+    let left = LEGEND_PAD_PX;
+    column.draw(&Rectangle::new(
+        [(left, top), (left + w, top + h)],
+        WHITE.filled(),
+    ))?;
+    column.draw(&Rectangle::new([(left, top), (left + w, top + h)], BLACK))?;
+    let row = f64::from(h - 20) / marks.len().max(1) as f64;
+    let font = ("sans-serif", LEGEND_FONT_PX)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    for (k, (name, mark)) in marks.iter().enumerate() {
+        let y = top + 10 + (row * (k as f64 + 0.5)).round() as i32;
+        let x = left + 10;
+        let line = vec![(x, y), (x + 18, y)];
+        match (mark.dots, mark.dash) {
+            (true, _) => column.draw(&Circle::new((x + 9, y), 3, mark.style.filled()))?,
+            (false, Some((dash, gap))) => {
+                column.draw(&DashedPathElement::new(line, dash, gap, mark.style))?
+            }
+            (false, None) => column.draw(&PathElement::new(line, mark.style))?,
+        }
+        column.draw(&Text::new(name.to_string(), (x + 30, y), font.clone()))?;
+    }
+    Ok(())
 }
 
 /// A panel's title font, and the margin and label areas (px) around its plotting area.
@@ -383,10 +503,7 @@ fn legend_place<DB: DrawingBackend>(
     if names.is_empty() {
         return None;
     }
-    let font: TextStyle = ("sans-serif", LEGEND_FONT_PX).into_font().into();
-    let (w, h) = text_size(&font, names)?;
-    // plotters' legend: a 30 px mark area and 10 px margins around the text.
-    let (w, h) = (w + 30 + 20, h + 20);
+    let (w, h) = legend_size(names)?;
     let (xs, ys) = chart.plotting_area().get_pixel_range();
     let (left, centre, right) = (xs.start + 5, (xs.start + xs.end - w) / 2, xs.end - w - 5);
     let (top, middle, bottom) = (ys.start + 5, (ys.start + ys.end - h) / 2, ys.end - h - 5);
@@ -814,6 +931,57 @@ mod tests {
         assert!(
             rising.1 < 150.0 && falling.1 < 150.0,
             "{rising:?} {falling:?}"
+        );
+    }
+
+    /// Twelve level curves, one every twelfth of the panel's height, leave no place inside
+    /// for a legend of twelve: it goes right of the plotting area, past the end of the data,
+    /// every entry in order.
+    #[test]
+    fn a_legend_that_would_cover_curves_goes_beside_them() {
+        const LEVELS: [fn(f64) -> f64; 12] = [
+            |_| 0.0,
+            |_| 1.0,
+            |_| 2.0,
+            |_| 3.0,
+            |_| 4.0,
+            |_| 5.0,
+            |_| 6.0,
+            |_| 7.0,
+            |_| 8.0,
+            |_| 9.0,
+            |_| 10.0,
+            |_| 11.0,
+        ];
+        let names: Vec<String> = (0..12).map(|k| format!("fibre_{k}")).collect();
+        let series = names
+            .iter()
+            .zip(LEVELS)
+            .map(|(name, f)| line(name, true, f))
+            .collect();
+        let svg = svg_of("strains", series);
+        // The plotting area's right edge: the x axis runs to 136.5, 130 and 5 % of it.
+        let right_edge = |svg: &str| {
+            let tick = |text: &str| texts(svg, text)[0].0;
+            tick("120") + (tick("120") - tick("100")) * 16.5 / 20.0
+        };
+        let right_edge_beside = right_edge(&svg);
+        let entries: Vec<(f64, f64)> = names.iter().map(|n| texts(&svg, n)[0]).collect();
+        assert!(
+            entries.iter().all(|e| e.0 > right_edge_beside),
+            "{right_edge_beside} {entries:?}"
+        );
+        assert!(entries.windows(2).all(|p| p[1].1 > p[0].1), "{entries:?}");
+        // Two of them leave room inside.
+        let svg = svg_of(
+            "strains",
+            vec![line("low", true, |_| 0.0), line("high", true, |_| 11.0)],
+        );
+        let inside = texts(&svg, "low")[0].0;
+        assert!(inside < right_edge(&svg), "{inside} {}", right_edge(&svg));
+        assert!(
+            right_edge(&svg) > right_edge_beside + 100.0,
+            "the full width"
         );
     }
 
