@@ -5,6 +5,7 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 
 use kneeprep::config::{Pipeline, Side};
+use kneeprep::pipeline::report::Timings;
 use kneeprep::pipeline::stale::{self, Stage};
 use kneeprep::progress::Ui;
 use kneeprep::{phantom, pipeline};
@@ -219,14 +220,16 @@ fn clear_stale(
 }
 
 /// `body`, which writes a run into `out_dir`; when it fails, `report.html` there shows the
-/// error above what the run finished (best effort: the error is what the command returns).
+/// error above what the run finished, and the `earlier` timings that made its model (best
+/// effort: the error is what the command returns).
 fn reporting_a_stop<T>(
     out_dir: &Path,
+    earlier: &Timings,
     body: impl FnOnce() -> Result<T, kneeprep::Error>,
 ) -> Result<T, kneeprep::Error> {
     body().inspect_err(|e| {
         if out_dir.is_dir() {
-            let _ = pipeline::report::write(out_dir, &[], Some(&e.to_string()));
+            let _ = pipeline::report::write(out_dir, earlier, Some(&e.to_string()));
         }
     })
 }
@@ -276,11 +279,11 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let pipeline = Pipeline::load(&path)?;
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
-            let stage = reporting_a_stop(&out_dir, || {
+            let stage = reporting_a_stop(&out_dir, &Timings::default(), || {
                 let files = kneeprep::io::digest::ReadFiles::read(&pipeline.input_files());
                 pipeline::segment_to_mesh::run(&pipeline, &files, &out_dir, &ui)
             })?;
-            pipeline::report::write(&out_dir, &[], None)?;
+            pipeline::report::write(&out_dir, &Timings::default(), None)?;
             ui.note(&format!(
                 "{} surfaces written to {}",
                 stage.surfaces.len(),
@@ -295,17 +298,17 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
             let started = Instant::now();
-            reporting_a_stop(&out_dir, || {
+            reporting_a_stop(&out_dir, &Timings::default(), || {
                 pipeline::coords::run(&pipeline, &path, &out_dir, &ui)
             })?;
-            pipeline::report::write(
-                &out_dir,
-                &[(
+            let timings = Timings {
+                preparation_s: vec![(
                     "coords (all stages)".into(),
                     started.elapsed().as_secs_f64(),
                 )],
-                None,
-            )?;
+                ..Default::default()
+            };
+            pipeline::report::write(&out_dir, &timings, None)?;
         }
         Command::All {
             pipeline: path,
@@ -317,7 +320,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
             let out_dir = pipeline::output_dir(&pipeline, out.as_deref());
             clear_stale(&out_dir, Stage::Meshes, &pipeline_inputs(&pipeline), &ui)?;
             let simulate = then_simulate.then_some(allow_uncalibrated);
-            let timings = reporting_a_stop(&out_dir, || {
+            let timings = reporting_a_stop(&out_dir, &Timings::default(), || {
                 pipeline::every_stage(&pipeline, &path, &out_dir, simulate, &ui)
             })?;
             pipeline::report::write(&out_dir, &timings, None)?;
@@ -344,6 +347,8 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 Some(path) => path,
                 None => run.join("resolved.toml"),
             };
+            // Read before the run directory's earlier outputs are cleared.
+            let earlier = Timings::of_the_model_in(&run);
             // Into the run directory only the simulation is redone; into another, whatever
             // an earlier run left there is another model's.
             if pipeline::simulate::same_directory(&run, &out_dir) {
@@ -356,7 +361,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 ];
                 clear_stale(&out_dir, Stage::Meshes, &inputs, &ui)?;
             }
-            let sim = reporting_a_stop(&out_dir, || {
+            let sim = reporting_a_stop(&out_dir, &earlier, || {
                 pipeline::simulate::run_saved(
                     &run,
                     &pipeline_path,
@@ -365,7 +370,11 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                     &ui,
                 )
             })?;
-            pipeline::report::write(&out_dir, &sim.timings_s, None)?;
+            let timings = Timings {
+                simulation_s: sim.timings_s,
+                ..earlier
+            };
+            pipeline::report::write(&out_dir, &timings, None)?;
         }
         Command::Compare { a, b, out } => {
             let comparison = pipeline::compare::run(&a, &b, &out)?;
@@ -462,7 +471,7 @@ fn run(cli: Cli) -> Result<(), kneeprep::Error> {
                 .map_err(kneeprep::error::output(&specimen))?;
             let path = specimen.join("pipeline.toml");
             let pipeline = Pipeline::load(&path)?;
-            let timings = reporting_a_stop(&out, || {
+            let timings = reporting_a_stop(&out, &Timings::default(), || {
                 pipeline::every_stage(&pipeline, &path, &out, Some(false), &ui)
             })?;
             pipeline::report::write(&out, &timings, None)?;

@@ -528,7 +528,11 @@ fn the_saved_model_simulates_to_the_same_numbers_and_edits_take_effect() {
     assert_eq!(femur["sha256"], femur_sha256.as_str());
     // Everything the simulation wrote is an output `pipeline::stale` knows: a simulation
     // redone there removes it all, and leaves the pipeline as run.
-    kneeprep::pipeline::report::write(&again, &saved.timings_s, None).unwrap();
+    let timings = kneeprep::pipeline::report::Timings {
+        simulation_s: saved.timings_s.clone(),
+        ..Default::default()
+    };
+    kneeprep::pipeline::report::write(&again, &timings, None).unwrap();
     kneeprep::pipeline::stale::clear(&again, kneeprep::pipeline::stale::Stage::Simulation, &[])
         .unwrap();
     assert_eq!(common::files_under(&again), ["resolved.toml"]);
@@ -782,7 +786,11 @@ fn a_new_run_removes_every_file_an_earlier_run_wrote() {
     let r = run();
     let dir = common::temp_dir("simulation-stale-all").join("run");
     copy_tree(&r.out, &dir);
-    kneeprep::pipeline::report::write(&dir, &r.simulation.timings_s, None).unwrap();
+    let timings = kneeprep::pipeline::report::Timings {
+        simulation_s: r.simulation.timings_s.clone(),
+        ..Default::default()
+    };
+    kneeprep::pipeline::report::write(&dir, &timings, None).unwrap();
     assert!(
         common::files_under(&dir).len() > 100,
         "{:?}",
@@ -809,9 +817,21 @@ fn a_failed_rerun_leaves_no_earlier_results_beside_its_own() {
         resolved.replace("\nmax_iterations = 40\n", "\nmax_iterations = 1\n"),
     )
     .unwrap();
-    // The report the command line writes after a run (the shared run here is the library's).
-    kneeprep::pipeline::report::write(&dir, &[], None).unwrap();
-    for earlier in ["report.html", "kinematics.csv", "sanity.json", "plots"] {
+    // The report and timings the command line writes after a run (the shared run here is
+    // the library's).
+    let timings = kneeprep::pipeline::report::Timings {
+        preparation_s: vec![("meshes, frames, cutting, model".into(), 2.5)],
+        preparation_earlier: false,
+        simulation_s: vec![("passive flexion".into(), 9.0)],
+    };
+    kneeprep::pipeline::report::write(&dir, &timings, None).unwrap();
+    for earlier in [
+        "report.html",
+        "timings.json",
+        "kinematics.csv",
+        "sanity.json",
+        "plots",
+    ] {
         assert!(dir.join(earlier).exists(), "{earlier}");
     }
     let (code, _, stderr) = common::kneeprep(&["simulate", dir.to_str().unwrap(), "--quiet"]);
@@ -848,9 +868,28 @@ fn a_failed_rerun_leaves_no_earlier_results_beside_its_own() {
         "Physiological checks",
         "Slack-length calibration",
         "plots/kinematics.png",
+        "passive flexion",
     ] {
         assert!(!report.contains(earlier), "{earlier} in the report");
     }
+    // How long the model took to make is kept, as the earlier run's; the simulation's
+    // timings went with its results.
+    let kept = kneeprep::pipeline::report::Timings::of_the_model_in(&dir);
+    assert_eq!(
+        kept,
+        kneeprep::pipeline::report::Timings {
+            preparation_s: timings.preparation_s.clone(),
+            preparation_earlier: true,
+            simulation_s: vec![],
+        }
+    );
+    let timings_json = std::fs::read_to_string(dir.join("timings.json")).unwrap();
+    assert!(!timings_json.contains("passive flexion"), "{timings_json}");
+    assert!(
+        report.contains("the run that made the model (its timings.json)")
+            && report.contains("meshes, frames, cutting, model</td><td>2.50</td>"),
+        "{report}"
+    );
 }
 
 /// Slack-length targets that cannot be met within the bounds (`max_percent = 0.5`) stop
@@ -1069,7 +1108,11 @@ fn the_flexion_animation_has_a_frame_every_5_degrees() {
 #[test]
 fn the_report_links_every_picture_and_needs_no_network() {
     let r = run();
-    kneeprep::pipeline::report::write(&r.out, &[("test".into(), 1.0)], None).unwrap();
+    let timings = kneeprep::pipeline::report::Timings {
+        simulation_s: vec![("test".into(), 1.0)],
+        ..Default::default()
+    };
+    kneeprep::pipeline::report::write(&r.out, &timings, None).unwrap();
     let html = std::fs::read_to_string(r.out.join("report.html")).unwrap();
     let mut pictures = vec![];
     for sub in ["plots", "qc"] {

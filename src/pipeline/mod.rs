@@ -41,13 +41,16 @@ pub fn every_stage(
     out_dir: &Path,
     simulate: Option<bool>,
     ui: &crate::progress::Ui,
-) -> Result<Vec<(String, f64)>, crate::Error> {
+) -> Result<report::Timings, crate::Error> {
     let started = std::time::Instant::now();
     let stage = model::run(pipeline, path, out_dir, ui)?;
-    let mut timings = vec![(
-        "meshes, frames, cutting, model".to_string(),
-        started.elapsed().as_secs_f64(),
-    )];
+    let mut timings = report::Timings {
+        preparation_s: vec![(
+            "meshes, frames, cutting, model".to_string(),
+            started.elapsed().as_secs_f64(),
+        )],
+        ..Default::default()
+    };
     if let Some(allow_uncalibrated) = simulate {
         let run = simulate::run(
             pipeline,
@@ -57,7 +60,7 @@ pub fn every_stage(
             allow_uncalibrated,
             ui,
         )?;
-        timings.extend(run.timings_s);
+        timings.simulation_s = run.timings_s;
     }
     Ok(timings)
 }

@@ -1,6 +1,6 @@
 //! What an earlier run left in an output directory. Before a command writes its first file,
 //! every output of the stage it starts from and of the stages after it is removed, and
-//! `report.html`, which ties them together: so a run that fails leaves only what it
+//! `report.html` and `timings.json`, which tie them together: so a run that fails leaves only what it
 //! finished. Without this, an earlier run's `report.html` and tables (of another model)
 //! would be left next to this run's `model.json`, with nothing to tell them apart.
 //!
@@ -78,9 +78,13 @@ const EXTENSIONS: [&str; 6] = ["stl", "png", "svg", "gif", "csv", "json"];
 
 /// Every file under `out_dir` that the stages from `from` on may have written and that is
 /// there: their files (a simulation's also under its `_uncalibrated` name), the files with
-/// kneeprep's extensions in their directories, and `report.html`; and those directories.
+/// kneeprep's extensions in their directories, `report.html` and `timings.json`; and those
+/// directories.
 fn outputs(out_dir: &Path, from: Stage) -> (Vec<PathBuf>, Vec<PathBuf>) {
-    let mut files = vec![out_dir.join("report.html")];
+    let mut files = vec![
+        out_dir.join("report.html"),
+        out_dir.join(crate::pipeline::report::TIMINGS_FILE),
+    ];
     for (stage, names) in FILES.iter().filter(|(s, _)| *s >= from) {
         for name in *names {
             files.push(out_dir.join(name));

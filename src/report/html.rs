@@ -16,6 +16,9 @@ pub struct RunFiles {
     pub assessment: Option<Value>,
     /// The command's stages → seconds (the mesh stage's own steps are `mesh_report`'s).
     pub timings_s: Vec<(String, f64)>,
+    /// The stages → seconds of the earlier run that made the model this command simulated
+    /// (`kneeprep simulate`; its `timings.json`), empty when the command made it.
+    pub earlier_timings_s: Vec<(String, f64)>,
     /// Pictures that exist, relative to the run directory.
     pub pictures: Vec<String>,
     /// The error the run stopped with, when it did: the page says so first.
@@ -262,28 +265,46 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
     }
 
     let mesh_steps = mesh_steps(run.mesh_report.as_ref());
-    if !run.timings_s.is_empty() || !mesh_steps.is_empty() {
+    if !run.timings_s.is_empty() || !run.earlier_timings_s.is_empty() || !mesh_steps.is_empty() {
         let _ = writeln!(
             w,
             "<h2>Timings</h2><table><tr><th>stage</th><th>s</th></tr>"
         );
-        for (stage, t) in &run.timings_s {
-            let _ = writeln!(w, "<tr><td>{}</td><td>{t:.2}</td></tr>", escape(stage));
-        }
-        if !mesh_steps.is_empty() {
-            let _ = writeln!(
-                w,
-                "<tr><td colspan=\"2\"><em>the mesh stage's steps (mesh_report.json), as the \
-                 run that made the meshes timed them, within its first stage</em></td></tr>"
-            );
-        }
-        for (step, t) in &mesh_steps {
-            let _ = writeln!(
-                w,
-                "<tr><td style=\"padding-left:2em\">{}</td><td>{t:.2}</td></tr>",
-                escape(step)
-            );
-        }
+        // Rows under a heading are indented beneath it.
+        let group = |w: &mut String, heading: Option<&str>, rows: &[(String, f64)]| {
+            if rows.is_empty() {
+                return;
+            }
+            let indent = match heading {
+                Some(heading) => {
+                    let _ = writeln!(w, "<tr><td colspan=\"2\"><em>{heading}</em></td></tr>");
+                    " style=\"padding-left:2em\""
+                }
+                None => "",
+            };
+            for (stage, t) in rows {
+                let _ = writeln!(
+                    w,
+                    "<tr><td{indent}>{}</td><td>{t:.2}</td></tr>",
+                    escape(stage)
+                );
+            }
+        };
+        let earlier = !run.earlier_timings_s.is_empty();
+        group(
+            w,
+            Some("the run that made the model (its timings.json)"),
+            &run.earlier_timings_s,
+        );
+        group(w, earlier.then_some("this simulation"), &run.timings_s);
+        group(
+            w,
+            Some(
+                "the mesh stage's steps (mesh_report.json), as the run that made the meshes \
+                 timed them, within its first stage",
+            ),
+            &mesh_steps,
+        );
         let _ = writeln!(w, "</table>");
     }
 
@@ -598,7 +619,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_mesh_stage_s_steps_follow_the_command_s_stages_in_run_order() {
+    fn timings_read_in_run_order_the_model_s_the_simulation_s_the_mesh_stage_s_steps() {
         let mesh_report = serde_json::json!({"timings_s": {
             "extract_surfaces": 2.0, "read_segmentation": 1.0, "smooth": 3.0,
             "write_meshes_and_pictures": 4.0
@@ -612,12 +633,16 @@ mod tests {
             sanity: None,
             assessment: None,
             timings_s: vec![("passive flexion".into(), 30.0)],
+            earlier_timings_s: vec![("meshes, frames, cutting, model".into(), 9.0)],
             pictures: vec![],
             stopped: None,
             simulation_inputs: None,
         });
         let at = |text: &str| page.find(text).unwrap_or_else(|| panic!("{text}"));
         let order = [
+            at("the run that made the model"),
+            at("meshes, frames, cutting, model"),
+            at("this simulation"),
             at("passive flexion"),
             at("the mesh stage's steps"),
             at("read segmentation"),
@@ -691,6 +716,7 @@ mod tests {
             })),
             assessment: None,
             timings_s: vec![("coords".into(), 1.5)],
+            earlier_timings_s: vec![],
             pictures: vec!["plots/kinematics.png".into()],
             stopped: Some("passive flexion did not converge at 118.016° (<residual>)".into()),
             simulation_inputs: Some(serde_json::json!({
@@ -778,6 +804,7 @@ mod tests {
             })),
             assessment: None,
             timings_s: vec![],
+            earlier_timings_s: vec![],
             pictures: vec![],
             stopped,
             simulation_inputs: None,
