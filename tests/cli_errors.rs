@@ -995,7 +995,7 @@ fn simulate_needs_a_model_and_an_out_of_its_own_for_other_options() {
 }
 
 /// `--threads 1` and `--threads 2` write the same bytes: every file of an `all` run on a
-/// coarse phantom, but for the timings (`mesh_report.json`'s `timings_s`, `report.html`).
+/// coarse phantom, but for the timings (`mesh_report.json`'s `timings_s`, `timings.json`'s seconds, `report.html`).
 /// `--threads 0` is refused, and `--verbose` says how many there are.
 #[test]
 fn the_thread_count_changes_no_output() {
@@ -1087,6 +1087,10 @@ fn the_thread_count_changes_no_output() {
                     v
                 };
                 assert_eq!(untimed(&a), untimed(&b), "mesh_report.json");
+            }
+            // The same stages, in the same order; only the seconds differ.
+            "timings.json" => {
+                assert_eq!(common::timed_stages(&a), common::timed_stages(&b));
             }
             name => assert!(a == b, "{name} differs between 1 and 2 threads"),
         }

@@ -211,7 +211,7 @@ fn the_guard_fails_the_cli_run_naming_tissue_step_and_change() {
 /// bytes: every file of the run — meshes, frames, model, the simulation's tables, JSON and
 /// pictures — but for what names the run's own directory (`resolved.toml`'s paths and
 /// `mesh_report.json`'s, compared without them) and the timings (`mesh_report.json`'s
-/// `timings_s`, `report.html`).
+/// `timings_s`, `timings.json`'s seconds, `report.html`).
 #[test]
 fn same_input_same_bytes_whatever_the_thread_count() {
     let dir = common::temp_dir("determinism");
@@ -251,6 +251,13 @@ fn same_input_same_bytes_whatever_the_thread_count() {
                     v
                 };
                 assert_eq!(report(0), report(1));
+            }
+            // The same stages, in the same order; only the seconds differ.
+            "timings.json" => {
+                assert_eq!(
+                    common::timed_stages(&bytes(0, name)),
+                    common::timed_stages(&bytes(1, name))
+                );
             }
             "resolved.toml" => {
                 let text = |run: usize| {

@@ -216,3 +216,13 @@ pub fn files_under(dir: &Path) -> Vec<String> {
     files.sort();
     files
 }
+
+/// The stages a `timings.json` names, in order (preparation, simulation), without their
+/// seconds: what two runs of the same input share.
+pub fn timed_stages(bytes: &[u8]) -> (Vec<String>, Vec<String>) {
+    let timings: kneeprep::pipeline::report::Timings = serde_json::from_slice(bytes).unwrap();
+    let names = |stages: &[(String, f64)]| -> Vec<String> {
+        stages.iter().map(|(name, _)| name.clone()).collect()
+    };
+    (names(&timings.preparation_s), names(&timings.simulation_s))
+}
