@@ -71,3 +71,47 @@ fn the_contour_of_a_sphere_lies_on_its_mask_boundary() {
     let dark = image.pixels().filter(|p| **p == TISSUE).count();
     assert!(dark > 3 * 2000);
 }
+
+/// The columns (x) of `image` with text ink — dark grey, not the tissue's colour — in the
+/// rows `rows`.
+fn inked_columns(image: &image::RgbImage, rows: std::ops::Range<u32>) -> Vec<u32> {
+    (0..image.width())
+        .filter(|&x| {
+            rows.clone().any(|y| {
+                let c = image.get_pixel(x, y).0;
+                c[0] < 160 && c[0] == c[1] && c[1] == c[2] && *image.get_pixel(x, y) != TISSUE
+            })
+        })
+        .collect()
+}
+
+/// The text above the slices stays inside the picture and each slice's label clear of the
+/// next one's, however small the map: a map 6 voxels across once gave a 328 px picture under
+/// a 428 px line of text, and a slice 6 voxels wide a label three times its width.
+#[test]
+fn the_text_above_the_slices_fits_however_small_the_map() {
+    let affine = kneeprep::volume::affine(&Matrix3::identity(), &Vector3::zeros());
+    for dims in [[6, 6, 6], [60, 6, 60]] {
+        let labels = phantom::voxelize(dims, affine, |p| {
+            u8::from((1.5..4.5).contains(&p.y) && (1.5..4.5).contains(&p.x.min(p.z)))
+        });
+        let segmentation = Segmentation::from_labels(
+            &labels,
+            &std::collections::BTreeMap::from([(Tissue::Femur, 1)]),
+        )
+        .unwrap();
+        let image = slice_overlay(&segmentation, 0, &kneeprep::mesh::TriMesh::default());
+        let heading = inked_columns(&image, 0..40);
+        assert!(
+            heading.last().is_some_and(|&x| x + 5 < image.width()),
+            "{dims:?}: the heading reaches column {:?} of {}",
+            heading.last(),
+            image.width()
+        );
+        // The labels' row: three runs of ink, apart by more than a word's space.
+        let labels_row = inked_columns(&image, 42..62);
+        let runs = 1 + labels_row.windows(2).filter(|p| p[1] - p[0] > 8).count();
+        assert_eq!(runs, 3, "{dims:?}: {labels_row:?}");
+        assert!(labels_row.last().is_some_and(|&x| x + 5 < image.width()));
+    }
+}

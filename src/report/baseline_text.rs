@@ -175,6 +175,15 @@ impl<B: DrawingBackend> DrawingBackend for BaselineText<B> {
     }
 }
 
+/// How wide (px) `text` is set at `px` px, as [`write_onto`] sets it.
+pub fn width_px(text: &str, px: u32) -> u32 {
+    super::plots::register_font();
+    ("sans-serif", px)
+        .into_font()
+        .box_size(text)
+        .map_or(0, |(w, _)| w)
+}
+
 /// Write each of `lines` — its text, its top-left corner (px) and its size (px) — in black
 /// onto `image`.
 pub fn write_onto(image: &mut image::RgbImage, lines: &[(String, (i32, i32), u32)]) {

@@ -54,12 +54,49 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
         .iter()
         .map(|&(_, u, v)| zoom(segmentation.dims[u].max(segmentation.dims[v])))
         .collect();
-    let width: u32 = panels
+    let axis = ["i", "j", "k"];
+    let layers: Vec<usize> = panels
+        .iter()
+        .map(|&(fixed, _, _)| (centre[fixed].round() as usize).min(segmentation.dims[fixed] - 1))
+        .collect();
+    let labels: Vec<String> = panels
+        .iter()
+        .zip(&layers)
+        .map(|(&(fixed, u, v), layer)| {
+            format!(
+                "{} = {layer} ({} across, {} up)",
+                axis[fixed], axis[u], axis[v]
+            )
+        })
+        .collect();
+    // Each slice's slot is as wide as the slice or its label, whichever is wider, and the
+    // picture as wide as its slots or its heading: no text runs past the edge or into the
+    // next slice's.
+    let slots: Vec<u32> = panels
         .iter()
         .zip(&zooms)
-        .map(|(&(_, u, _), z)| segmentation.dims[u] as u32 * z + 10)
-        .sum::<u32>()
-        + 10;
+        .zip(&labels)
+        .map(|((&(_, u, _), z), label)| {
+            (segmentation.dims[u] as u32 * z).max(super::baseline_text::width_px(label, LABEL_PX))
+        })
+        .collect();
+    let tissue = segmentation.tissues.get(n).map_or("tissue", |t| t.name());
+    let heading = [
+        (
+            format!("the {} through its centre", tissue.replace('_', " ")),
+            13,
+        ),
+        (
+            "dark grey: its voxels; light grey: other tissues'; red: its surface's section".into(),
+            LABEL_PX,
+        ),
+    ];
+    let heading_px = heading
+        .iter()
+        .map(|(text, px)| super::baseline_text::width_px(text, *px))
+        .max()
+        .unwrap_or(0);
+    let width = (slots.iter().map(|w| w + 10).sum::<u32>() + 10).max(heading_px + 20);
     let height: u32 = panels
         .iter()
         .zip(&zooms)
@@ -69,28 +106,19 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
         + TOP_PX
         + 10;
     let mut image = RgbImage::from_pixel(width, height, picture::WHITE);
-    let axis = ["i", "j", "k"];
-    let tissue = segmentation.tissues.get(n).map_or("tissue", |t| t.name());
-    let mut lines = vec![
-        (
-            format!("the {} through its centre", tissue.replace('_', " ")),
-            (10, 6),
-            13,
-        ),
-        (
-            "dark grey: its voxels; light grey: other tissues'; red: its surface's section".into(),
-            (10, 24),
-            12,
-        ),
-    ];
+    let mut lines: Vec<(String, (i32, i32), u32)> = heading
+        .into_iter()
+        .zip([6, 24])
+        .map(|((text, px), top)| (text, (10, top), px))
+        .collect();
     let mut left = 10u32;
-    for (&(fixed, u, v), &z) in panels.iter().zip(&zooms) {
-        let layer = centre[fixed].round() as usize;
+    for (k, (&(fixed, u, v), &z)) in panels.iter().zip(&zooms).enumerate() {
+        let layer = layers[k];
         let (nu, nv) = (segmentation.dims[u], segmentation.dims[v]);
         for b in 0..nv {
             for a in 0..nu {
                 let mut c = [0usize; 3];
-                c[fixed] = layer.min(segmentation.dims[fixed] - 1);
+                c[fixed] = layer;
                 c[u] = a;
                 c[v] = b;
                 let m = segmentation.membership[index(c[0], c[1], c[2])];
@@ -139,18 +167,8 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
                 .collect();
             draw_polyline(&mut image, &pixels, picture::RED);
         }
-        lines.push((
-            format!(
-                "{} = {} ({} across, {} up)",
-                axis[fixed],
-                layer.min(segmentation.dims[fixed] - 1),
-                axis[u],
-                axis[v]
-            ),
-            (left as i32, 44),
-            12,
-        ));
-        left += nu as u32 * z + 10;
+        lines.push((labels[k].clone(), (left as i32, 44), LABEL_PX));
+        left += slots[k] + 10;
     }
     super::baseline_text::write_onto(&mut image, &lines);
     image
@@ -158,6 +176,9 @@ pub fn slice_overlay(segmentation: &Segmentation, n: usize, mesh: &TriMesh) -> R
 
 /// The band above the slices for the picture's text (px).
 const TOP_PX: u32 = 64;
+
+/// The size (px) of the key and of the slices' labels.
+const LABEL_PX: u32 = 12;
 
 fn draw_polyline(image: &mut RgbImage, points: &[(f64, f64)], colour: Rgb<u8>) {
     for w in points.windows(2) {
