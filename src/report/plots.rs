@@ -164,7 +164,7 @@ fn draw<DB: DrawingBackend>(
                 }
             }
         }
-        let curves = Occupancy::of(&chart, &plot.series);
+        let curves = Occupancy::of(&chart, &plot.series, &[]);
         let legend_box = match beside {
             Some(_) => None,
             None => legend_place(&chart, &names, &curves),
@@ -283,7 +283,7 @@ fn legend_column_px<DB: DrawingBackend>(
         false => (xs, ys),
     };
     let chart = axes(&trial, [&plot.title, &plot.x_label, &plot.y_label], xs, ys).ok()?;
-    let curves = Occupancy::of(&chart, &plot.series);
+    let curves = Occupancy::of(&chart, &plot.series, &[]);
     let inside = legend_place(&chart, names, &curves)?;
     if curves.count(&curves.highlighted, &inside) == 0 {
         return None;
@@ -398,7 +398,13 @@ struct Occupancy {
 }
 
 impl Occupancy {
-    fn of<DB: DrawingBackend>(chart: &Chart<DB>, series: &[Series]) -> Self {
+    /// The pixels of `series`' curves, and every pixel of the rectangles `filled` (data
+    /// coordinates: two opposite corners), such as bars, counted as highlighted.
+    fn of<DB: DrawingBackend>(
+        chart: &Chart<DB>,
+        series: &[Series],
+        filled: &[[(f64, f64); 2]],
+    ) -> Self {
         let (xs, ys) = chart.plotting_area().get_pixel_range();
         let (width, height) = (
             (xs.end - xs.start).max(0) as usize,
@@ -438,6 +444,15 @@ impl Occupancy {
             }
             if let Some(&last) = pixels.last() {
                 mark(last, s.highlight);
+            }
+        }
+        for [a, b] in filled {
+            let (a, b) = (chart.backend_coord(a), chart.backend_coord(b));
+            let clip = |v: i32, range: &std::ops::Range<i32>| v.clamp(range.start, range.end);
+            for y in clip(a.1.min(b.1), &ys)..clip(a.1.max(b.1), &ys) {
+                for x in clip(a.0.min(b.0), &xs)..clip(a.0.max(b.0), &xs) {
+                    mark((x, y), true);
+                }
             }
         }
         Self {
@@ -705,7 +720,7 @@ impl Drawing for Shapes {
             .map(|(n, _)| n.as_str())
             .chain(self.marks.iter().map(|(n, _)| n.as_str()))
             .collect();
-        let curves = Occupancy::of(&chart, &footprint);
+        let curves = Occupancy::of(&chart, &footprint, &[]);
         if let Some(place) = legend_place(&chart, &names, &curves) {
             draw_legend(&mut chart, place)?;
         }
@@ -781,22 +796,32 @@ fn draw_bars<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", 14))
         .draw()?;
     let width = 0.8 / series.len().max(1) as f64;
+    let mut bars = vec![];
     for (k, (name, values)) in series.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
-        chart
-            .draw_series(values.iter().enumerate().map(|(i, v)| {
+        let corners: Vec<[(f64, f64); 2]> = values
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
                 let x0 = i as f64 - 0.4 + k as f64 * width;
-                Rectangle::new([(x0, 0.0), (x0 + width * 0.9, *v)], colour.filled())
-            }))?
+                [(x0, 0.0), (x0 + width * 0.9, *v)]
+            })
+            .collect();
+        chart
+            .draw_series(
+                corners
+                    .iter()
+                    .map(|&corners| Rectangle::new(corners, colour.filled())),
+            )?
             .label(*name)
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
+        bars.extend(corners);
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", LEGEND_FONT_PX))
-        .draw()?;
+    let names: Vec<&str> = series.iter().map(|(name, _)| *name).collect();
+    let covered = Occupancy::of(&chart, &[], &bars);
+    if let Some(place) = legend_place(&chart, &names, &covered) {
+        draw_legend(&mut chart, place)?;
+    }
     root.present()
 }
 
@@ -983,6 +1008,27 @@ mod tests {
             right_edge(&svg) > right_edge_beside + 100.0,
             "the full width"
         );
+    }
+
+    /// A bar chart's legend keeps off the bars: left of bars rising to the right, right of
+    /// bars falling.
+    #[test]
+    fn a_bar_chart_s_legend_keeps_off_its_bars() {
+        let categories: Vec<String> = (0..10).map(|k| format!("group {k}")).collect();
+        let legend_x = |values: Vec<f64>| {
+            let svg = bars(
+                "calibration",
+                "force (N)",
+                &categories,
+                &[("target", values.clone()), ("achieved", values)],
+                (900, 480),
+            )
+            .svg;
+            texts(&svg, "target")[0].0
+        };
+        let rising = legend_x((1..=10).map(f64::from).collect());
+        let falling = legend_x((1..=10).rev().map(f64::from).collect());
+        assert!(rising < 450.0 && falling > 450.0, "{rising} {falling}");
     }
 
     #[test]
