@@ -773,10 +773,10 @@ fn draw_bars<DB: DrawingBackend>(
         * 1.1
         + 1e-3;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
+        .caption(title, TITLE_FONT)
+        .margin(MARGIN_PX)
+        .x_label_area_size(X_LABEL_AREA_PX)
+        .y_label_area_size(Y_LABEL_AREA_PX)
         .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
     chart
         .configure_mesh()
