@@ -1,8 +1,8 @@
 //! What an earlier run left in an output directory. Before a command writes its first file,
 //! every output of the stage it starts from and of the stages after it is removed, and
-//! `report.html` and `timings.json`, which tie them together: so a run that fails leaves only what it
-//! finished. Without this, an earlier run's `report.html` and tables (of another model)
-//! would be left next to this run's `model.json`, with nothing to tell them apart.
+//! `report.html` and `timings.json`, which tie them together: so a run that fails leaves
+//! only what it finished. Without this, an earlier run's `report.html` and tables (of another
+//! model) would be left next to this run's `model.json`, with nothing to tell them apart.
 //!
 //! Only what kneeprep writes is removed: the files each stage writes by name, and in the
 //! directories it writes into (`meshes/`, `qc/`, `femcs/`, `model/`, `plots/`) the files
