@@ -81,6 +81,25 @@ const EXTENSIONS: [&str; 6] = ["stl", "png", "svg", "gif", "csv", "json"];
 /// kneeprep's extensions in their directories, `report.html` and `timings.json`; and those
 /// directories.
 fn outputs(out_dir: &Path, from: Stage) -> (Vec<PathBuf>, Vec<PathBuf>) {
+    let mut files = named_files(out_dir, from);
+    files.extend(interrupted(&files));
+    files.retain(|f| f.is_file());
+    let directories: Vec<PathBuf> = named_directories(out_dir, from)
+        .into_iter()
+        .filter(|d| d.is_dir())
+        .collect();
+    for directory in &directories {
+        files_within(directory, &mut files);
+    }
+    // A named file may lie in one of the directories too.
+    files.sort();
+    files.dedup();
+    (files, directories)
+}
+
+/// The files the stages from `from` on write under `out_dir` by name (a simulation's also
+/// under its `_uncalibrated` name), `report.html` and `timings.json`, there or not.
+fn named_files(out_dir: &Path, from: Stage) -> Vec<PathBuf> {
     let mut files = vec![
         out_dir.join("report.html"),
         out_dir.join(crate::pipeline::report::TIMINGS_FILE),
@@ -94,21 +113,32 @@ fn outputs(out_dir: &Path, from: Stage) -> (Vec<PathBuf>, Vec<PathBuf>) {
             }
         }
     }
-    files.extend(interrupted(&files));
-    files.retain(|f| f.is_file());
-    let directories: Vec<PathBuf> = DIRECTORIES
+    files
+}
+
+/// The directories the stages from `from` on write into, there or not.
+fn named_directories(out_dir: &Path, from: Stage) -> Vec<PathBuf> {
+    DIRECTORIES
         .iter()
         .filter(|(s, _)| *s >= from)
         .map(|(_, d)| out_dir.join(d))
-        .filter(|d| d.is_dir())
-        .collect();
-    for directory in &directories {
-        files_within(directory, &mut files);
-    }
-    // A named file may lie in one of the directories too.
-    files.sort();
-    files.dedup();
-    (files, directories)
+        .collect()
+}
+
+/// The first path where the stages from `from` on would write a file and find a directory,
+/// or write into a directory and find something else: a run would only fail there once it
+/// got that far, after minutes of work.
+fn in_the_way(out_dir: &Path, from: Stage) -> Option<(PathBuf, &'static str)> {
+    let file_blocked = named_files(out_dir, from)
+        .into_iter()
+        .find(|f| f.exists() && !f.is_file())
+        .map(|f| (f, "a directory where this run writes a file"));
+    file_blocked.or_else(|| {
+        named_directories(out_dir, from)
+            .into_iter()
+            .find(|d| d.exists() && !d.is_dir())
+            .map(|d| (d, "a file where this run writes a directory"))
+    })
 }
 
 /// The temporary files an interrupted run left beside `named` ([`crate::io::atomic`]).
@@ -169,7 +199,8 @@ fn remove_empty(directory: &Path) {
 
 /// Remove from `out_dir` what the stages from `from` on wrote there in an earlier run (see
 /// the module), unless that includes one of `inputs` (then an error naming it, and nothing
-/// is removed); an `out_dir` that is a file is refused. Returns the files removed, relative
+/// is removed); an `out_dir` that is a file is refused, and so is a directory where a stage
+/// writes a file (`report.html/`, say) or a file where it writes a directory. Returns the files removed, relative
 /// to `out_dir`.
 pub fn clear(out_dir: &Path, from: Stage, inputs: &[PathBuf]) -> Result<Vec<PathBuf>, Error> {
     if out_dir.exists() && !out_dir.is_dir() {
@@ -178,6 +209,15 @@ pub fn clear(out_dir: &Path, from: Stage, inputs: &[PathBuf]) -> Result<Vec<Path
             message: "the output directory is a file, expected a directory (or a path to \
                       create one at)"
                 .into(),
+        }));
+    }
+    if let Some((path, what)) = in_the_way(out_dir, from) {
+        return Err(Error::Config(ConfigError {
+            path,
+            message: format!(
+                "{what}, expected nothing there or what kneeprep wrote (move it, or choose \
+                 another --out)"
+            ),
         }));
     }
     let (files, directories) = outputs(out_dir, from);
@@ -357,6 +397,36 @@ mod tests {
         assert!(file.exists());
         let missing = dir.join("new");
         assert!(clear(&missing, Stage::Meshes, &[]).unwrap().is_empty());
+    }
+
+    /// A directory where a run writes a file, or a file where it writes a directory, stops
+    /// the run before anything is removed, naming it: the run would fail there only at the
+    /// end. What an earlier stage writes, which this run does not, is no obstacle.
+    #[test]
+    fn what_stands_where_an_output_goes_stops_the_run_first() {
+        let dir = run_directory("in-the-way");
+        fs::create_dir(dir.join("timings.json")).unwrap();
+        let message = clear(&dir, Stage::Simulation, &[]).unwrap_err().to_string();
+        assert!(
+            message.contains("timings.json") && message.contains("a directory where"),
+            "{message}"
+        );
+        assert!(dir.join("kinematics.csv").exists(), "nothing removed");
+        fs::remove_dir(dir.join("timings.json")).unwrap();
+        fs::remove_dir_all(dir.join("plots")).unwrap();
+        touch(&dir, "plots");
+        let message = clear(&dir, Stage::Simulation, &[]).unwrap_err().to_string();
+        assert!(
+            message.contains("plots") && message.contains("a file where"),
+            "{message}"
+        );
+        fs::remove_file(dir.join("plots")).unwrap();
+        fs::remove_file(dir.join("frames.json")).unwrap();
+        fs::create_dir(dir.join("frames.json")).unwrap();
+        clear(&dir, Stage::Simulation, &[]).unwrap();
+        assert!(!dir.join("kinematics.csv").exists());
+        let message = clear(&dir, Stage::Frames, &[]).unwrap_err().to_string();
+        assert!(message.contains("frames.json"), "{message}");
     }
 
     fn walk(dir: &Path) -> Vec<String> {
