@@ -200,8 +200,8 @@ fn remove_empty(directory: &Path) {
 /// Remove from `out_dir` what the stages from `from` on wrote there in an earlier run (see
 /// the module), unless that includes one of `inputs` (then an error naming it, and nothing
 /// is removed); an `out_dir` that is a file is refused, and so is a directory where a stage
-/// writes a file (`report.html/`, say) or a file where it writes a directory. Returns the files removed, relative
-/// to `out_dir`.
+/// writes a file (`report.html/`, say) or a file where it writes a directory. Returns the
+/// files removed, relative to `out_dir`.
 pub fn clear(out_dir: &Path, from: Stage, inputs: &[PathBuf]) -> Result<Vec<PathBuf>, Error> {
     if out_dir.exists() && !out_dir.is_dir() {
         return Err(Error::Config(ConfigError {
