@@ -547,10 +547,10 @@ fn legend_place<DB: DrawingBackend>(
         .min_by_key(|b| curves.count(&curves.weighted, b))
 }
 
-/// Each grey series' name beside its highest point where it overlaps neither the legend, nor
-/// a name already placed, nor a highlighted curve, else beside the highest point clear of the
-/// legend and the names alone (the last of equal points first), in grey; a series with no such
-/// point goes unnamed. The legend lists only the highlighted series, and a grey curve rising
+/// Each grey series' name above its highest point where it overlaps neither the legend, nor
+/// a name already placed, nor a highlighted curve, else below its highest such point, else
+/// above the highest point clear of the legend and the names alone (the last of equal points
+/// first), in grey; a series with no such point goes unnamed. The legend lists only the highlighted series, and a grey curve rising
 /// to 100 N should say which structure it is.
 fn name_grey_lines<DB: DrawingBackend>(
     chart: &mut Chart<DB>,
@@ -565,23 +565,25 @@ fn name_grey_lines<DB: DrawingBackend>(
         let Some((width, height)) = text_size(&font.clone().into(), &[&s.name]) else {
             continue;
         };
-        // The name's box beside a point, padded: left of it where it would run past the
-        // right edge.
-        let beside = |point: &(f64, f64)| {
+        // The name's box beside a point, padded, above it or below it: left of it where it
+        // would run past the right edge.
+        let beside = |point: &(f64, f64), below: bool| {
             let (x, y) = chart.backend_coord(point);
-            let (left, anchor) = if x + width > xs.end {
+            let (left, h_pos) = if x + width > xs.end {
                 (x - width, HPos::Right)
             } else {
                 (x, HPos::Left)
             };
             let pad = LEGEND_PAD_PX;
-            (
-                (left - pad, y - height - pad, left + width + pad, y),
-                anchor,
-            )
+            let (top, bottom, v_pos) = match below {
+                false => (y - height - pad, y, VPos::Bottom),
+                true => (y, y + height + pad, VPos::Top),
+            };
+            ((left - pad, top, left + width + pad, bottom), h_pos, v_pos)
         };
         let apart = |b: &PixelBox| {
             b.1 >= ys.start
+                && b.3 <= ys.end
                 && placed
                     .iter()
                     .all(|p| b.0 >= p.2 || p.0 >= b.2 || b.1 >= p.3 || p.1 >= b.3)
@@ -590,12 +592,22 @@ fn name_grey_lines<DB: DrawingBackend>(
             s.points.iter().filter(|p| p.1.is_finite()).collect();
         highest_first.reverse();
         highest_first.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let boxes: Vec<_> = highest_first.into_iter().map(|p| (p, beside(p))).collect();
-        let clear = |b: &PixelBox| apart(b) && curves.count(&curves.highlighted, b) == 0;
-        let Some(&(point, (text_box, anchor))) = boxes
+        let above: Vec<_> = highest_first
             .iter()
-            .find(|(_, (b, _))| clear(b))
-            .or_else(|| boxes.iter().find(|(_, (b, _))| apart(b)))
+            .map(|p| (*p, beside(p, false)))
+            .collect();
+        let below: Vec<_> = highest_first
+            .iter()
+            .map(|p| (*p, beside(p, true)))
+            .collect();
+        let clear = |b: &PixelBox| apart(b) && curves.count(&curves.highlighted, b) == 0;
+        // Below a point only where no point has room above: a level line that a highlighted
+        // curve runs along, such as a slack length, is then named beneath it.
+        let Some(&(point, (text_box, h_pos, v_pos))) = above
+            .iter()
+            .chain(&below)
+            .find(|(_, (b, _, _))| clear(b))
+            .or_else(|| above.iter().find(|(_, (b, _, _))| apart(b)))
         else {
             continue;
         };
@@ -603,7 +615,7 @@ fn name_grey_lines<DB: DrawingBackend>(
         let style = font
             .clone()
             .color(&RGBColor(110, 110, 110))
-            .pos(Pos::new(anchor, VPos::Bottom));
+            .pos(Pos::new(h_pos, v_pos));
         chart.draw_series(std::iter::once(Text::new(s.name.clone(), *point, style)))?;
     }
     Ok(())
@@ -895,19 +907,25 @@ mod tests {
         render(&[plot], 1, (900, 560)).svg
     }
 
+    /// Each text element of `svg` that reads `text`: its attributes and content.
+    fn text_elements<'a>(svg: &'a str, text: &'a str) -> impl Iterator<Item = &'a str> {
+        svg.split("<text").skip(1).filter(move |element| {
+            let content = element.split_once('>').map_or("", |(_, c)| c);
+            content.split('<').next().unwrap_or("").trim() == text
+        })
+    }
+
+    /// The value of attribute `name` of a text element.
+    fn attribute<'a>(element: &'a str, name: &str) -> &'a str {
+        let value = element.split_once(&format!(" {name}=\"")).unwrap().1;
+        value.split('"').next().unwrap()
+    }
+
     /// The (x, y) attributes of each text element of `svg` that reads `text`.
     fn texts(svg: &str, text: &str) -> Vec<(f64, f64)> {
-        let attribute = |element: &str, name: &str| -> f64 {
-            let value = element.split_once(&format!(" {name}=\"")).unwrap().1;
-            value.split('"').next().unwrap().parse().unwrap()
-        };
-        svg.split("<text")
-            .skip(1)
-            .filter(|element| {
-                let content = element.split_once('>').map_or("", |(_, c)| c);
-                content.split('<').next().unwrap_or("").trim() == text
-            })
-            .map(|element| (attribute(element, "x"), attribute(element, "y")))
+        let number = |element: &str, name: &str| attribute(element, name).parse().unwrap();
+        text_elements(svg, text)
+            .map(|element| (number(element, "x"), number(element, "y")))
             .collect()
     }
 
@@ -927,12 +945,28 @@ mod tests {
             },
         ];
         let svg = svg_of("forces", series);
-        assert_eq!(texts(&svg, "twin").len(), 0);
-        let (ffl, quiet) = (texts(&svg, "FFL"), texts(&svg, "quiet"));
+        let (ffl, quiet, twin) = (
+            texts(&svg, "FFL"),
+            texts(&svg, "quiet"),
+            texts(&svg, "twin"),
+        );
         // quiet is named at 130° against the right edge; FFL lower and left of its peak.
         assert!(
             ffl.len() == 1 && quiet.len() == 1 && ffl[0].0 < quiet[0].0 - 5.0,
             "{ffl:?} {quiet:?}"
+        );
+        // twin, with no room above its point, below it: at the same point as quiet's name,
+        // but hung from it (plotters' SVG sets text by its top with dy 0.76em, by its bottom
+        // with dy -0.5ex).
+        let shift = |text| -> Vec<&str> {
+            text_elements(&svg, text)
+                .map(|element| attribute(element, "dy"))
+                .collect()
+        };
+        assert!(twin.len() == 1 && twin[0] == quiet[0], "{twin:?} {quiet:?}");
+        assert_eq!(
+            (shift("twin"), shift("quiet")),
+            (vec!["0.76em"], vec!["-0.5ex"])
         );
     }
 
