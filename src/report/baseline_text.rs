@@ -175,13 +175,12 @@ impl<B: DrawingBackend> DrawingBackend for BaselineText<B> {
     }
 }
 
-/// How wide (px) `text` is set at `px` px, as [`write_onto`] sets it.
+/// How wide (px) `text` is set at `px` px, as [`write_onto`] sets it (measured as the plots
+/// measure their text).
 pub fn width_px(text: &str, px: u32) -> u32 {
     super::plots::register_font();
-    ("sans-serif", px)
-        .into_font()
-        .box_size(text)
-        .map_or(0, |(w, _)| w)
+    let font = ("sans-serif", px).into_font().into();
+    super::plots::text_size(&font, &[text]).map_or(0, |(w, _)| w.max(0) as u32)
 }
 
 /// Write each of `lines` — its text, its top-left corner (px) and its size (px) — in black

@@ -496,7 +496,7 @@ fn summed_area(cells: &[u32], width: usize, height: usize) -> Vec<u32> {
 
 /// The size (px) `lines` take in `font`, as plotters lays them out; `None` if the built-in
 /// font could not measure them.
-fn text_size(font: &TextStyle, lines: &[&str]) -> Option<(i32, i32)> {
+pub(crate) fn text_size(font: &TextStyle, lines: &[&str]) -> Option<(i32, i32)> {
     let mut text = plotters::element::MultiLineText::<_, &str>::new((0, 0), font);
     for line in lines {
         text.push_line(*line);
