@@ -3,7 +3,23 @@
 
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// `pipelines/lenhart2015.toml` with `frames` (TOML tables) added, written into `dir` as
+/// `name`, its data paths made absolute.
+fn lenhart_pipeline_with(dir: &Path, name: &str, frames: &str) -> PathBuf {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml"),
+    )
+    .unwrap();
+    let absolute = text.replace(
+        "\"../../shared",
+        &format!("\"{}/../shared", env!("CARGO_MANIFEST_DIR")),
+    );
+    let pipeline = dir.join(name);
+    std::fs::write(&pipeline, format!("{absolute}\n{frames}")).unwrap();
+    pipeline
+}
 
 #[test]
 fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
@@ -14,16 +30,11 @@ fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
     let dir = common::temp_dir("kinematics");
     // The lenhart pipeline with shaft long axes (on this crop the protocol's lean; see
     // ARCHITECTURE.md, stage 3).
-    let text = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/lenhart2015.toml"),
-    )
-    .unwrap();
-    let absolute = text.replace(
-        "\"../../shared",
-        &format!("\"{}/../shared", env!("CARGO_MANIFEST_DIR")),
+    let pipeline = lenhart_pipeline_with(
+        &dir,
+        "shaft.toml",
+        "[frames.femur]\nlong_axis = \"shaft\"\n[frames.tibia]\nlong_axis = \"shaft\"\n",
     );
-    let pipeline = dir.join("shaft.toml");
-    std::fs::write(&pipeline, format!("{absolute}\n[frames.femur]\nlong_axis = \"shaft\"\n[frames.tibia]\nlong_axis = \"shaft\"\n")).unwrap();
     let out = dir.join("run");
     let (code, _, stderr) = common::kneeprep(&[
         "--quiet",
@@ -87,5 +98,69 @@ fn dynamic_mri_trials_convert_and_track_the_model_flexion() {
         stderr.contains("bad.csv") && stderr.contains("T11 … T44"),
         "{stderr}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The measured passive trial read through the most anatomical frames kneeprep offers — shaft
+/// long axes, FemCS Y through the condyle spheres — turns neither way over its 9–46°: about
+/// the protocol's frames it reads −1.5° of internal rotation per 10° of flexion (see
+/// `tests/simulation.rs`), here −0.02°. So the measured knee's external rotation through the
+/// protocol's frames is theirs; the simulated knee, read through these frames, still turns
+/// −0.8° per 10° there (a one-off run, docs/PHYSIOLOGY.md).
+#[test]
+fn the_measured_passive_trial_does_not_turn_through_the_condyles_axis() {
+    let Some(shared) = common::shared_data() else {
+        return;
+    };
+    let knee = shared.join("knees/lenhart2015");
+    let dir = common::temp_dir("kinematics_condyles");
+    let pipeline = lenhart_pipeline_with(
+        &dir,
+        "anatomical.toml",
+        "[frames.femur]\nlong_axis = \"shaft\"\nflexion_axis = \"condyle_spheres\"\n\
+         [frames.tibia]\nlong_axis = \"shaft\"\n",
+    );
+    let out = dir.join("run");
+    let (code, stderr) = common::quiet_coords(&pipeline, &out);
+    assert_eq!(code, 0, "{stderr}");
+    let csv = dir.join("passive.csv");
+    let (code, stderr) = common::lenhart_trial_kinematics(
+        &knee.join("experimental/dynamic_mri/passive_body_transformations.sto"),
+        &out.join("frames.json"),
+        &common::lenhart_bodies(&knee, &dir),
+        &csv,
+    );
+    assert_eq!(code, 0, "{stderr}");
+    let rows: Vec<Vec<f64>> = std::fs::read_to_string(&csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    // Least-squares slope of column `k` against flexion, per 10°.
+    let trend = |k: usize| {
+        let n = rows.len() as f64;
+        let mean = |j: usize| rows.iter().map(|r| r[j]).sum::<f64>() / n;
+        let (mx, my) = (mean(0), mean(k));
+        let sxy: f64 = rows.iter().map(|r| (r[0] - mx) * (r[k] - my)).sum();
+        let sxx: f64 = rows.iter().map(|r| (r[0] - mx).powi(2)).sum();
+        10.0 * sxy / sxx
+    };
+    let (flexion_lo, flexion_hi) = rows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, r| {
+            (a.0.min(r[0]), a.1.max(r[0]))
+        });
+    let (internal, varus) = (trend(2), trend(1));
+    eprintln!(
+        "passive trial through shaft axes and condyle spheres: flexion {flexion_lo:.1}–{flexion_hi:.1}°, \
+         per 10° internal {internal:+.2}°, varus {varus:+.2}°"
+    );
+    assert!((5.0..15.0).contains(&flexion_lo) && (40.0..50.0).contains(&flexion_hi));
+    assert!(
+        internal.abs() < 0.3,
+        "internal rotation {internal:+.2}° per 10°"
+    );
+    assert!(varus.abs() < 0.6, "varus {varus:+.2}° per 10°");
     std::fs::remove_dir_all(&dir).unwrap();
 }
