@@ -1527,6 +1527,7 @@ fn physiological_checks() {
         judged,
         [
             ("cartilage penetration", true),
+            ("contact depth within each body", false),
             ("bone on bone", false),
             ("fibres through bone", false),
             ("tibial internal rotation with flexion", false),
@@ -1547,7 +1548,11 @@ fn physiological_checks() {
             .map(String::as_str),
         Some("checks")
     );
-    assert_eq!(written["checks"][3]["met"], false);
+    assert_eq!(
+        written["checks"][4]["check"],
+        "tibial internal rotation with flexion"
+    );
+    assert_eq!(written["checks"][4]["met"], false);
     // The bone guard's force as contact_forces.csv writes it (to 6 decimals): from where it
     // first bears, its largest value and angle.
     let (header, contact) = csv(&r.out.join("contact_forces.csv"));

@@ -393,6 +393,10 @@ pub struct Contact {
     /// Total moment on A about A's origin (N·mm), world frame.
     pub moment_on_a: [f64; 3],
     pub depths: Vec<VertexDepth>,
+    /// The penetrating vertices, of either mesh, nearer the other body's far side
+    /// ([`FAR_SIDE_COS`]), and the deepest of their depths (mm; 0 for none).
+    pub far_side_vertices: usize,
+    pub far_side_depth_mm: f64,
 }
 
 impl Contact {
@@ -599,7 +603,19 @@ struct Hit {
     /// point of the other surface there: ∂depth/∂(vertex position) = −`toward_surface`.
     into_point: Point3<f64>,
     toward_surface: Vector3<f64>,
+    /// Its nearest point of the other surface lies ahead of it, the way its own surface faces
+    /// ([`FAR_SIDE_COS`]): it has passed the middle of the other body.
+    far_side: bool,
 }
+
+/// A penetrating vertex whose direction to its nearest point of the other surface lies within
+/// 60° of its own outward normal is nearer that body's far side than the side it entered by:
+/// it has gone through more than half of a sheet (a cartilage 1.6 mm thick, pressed 0.8 mm
+/// deep). Its depth, the distance to that nearest point, then reads the less the deeper it
+/// goes, and the contact force no longer grows with the overlap. Entering through the side it
+/// faces, the direction lies opposite its normal (cosine near −1); at a sheet's rim, across it
+/// (near 0).
+pub const FAR_SIDE_COS: f64 = 0.5;
 
 /// One evaluation's penetrating vertices and patches, frozen: [`evaluate_linearised`] moves
 /// the bodies with them held — each depth changed to first order in the vertex's motion, no
@@ -698,6 +714,7 @@ pub fn evaluate_linearised(
                 h.on_a,
                 q,
                 h.toward_surface,
+                h.far_side,
             )
         })
         .collect();
@@ -732,6 +749,11 @@ fn forces(
 ) -> Contact {
     let origin_a = Point3::from(state_a.world_from_body.translation.vector);
     let depths: Vec<f64> = hits.iter().map(|h| h.depth).collect();
+    let far_side: Vec<f64> = hits
+        .iter()
+        .filter(|h| h.far_side && h.depth > 0.0)
+        .map(|h| h.depth)
+        .collect();
     let mut total_force = Vector3::zeros();
     let mut total_moment = Vector3::zeros();
     let patches: Vec<Patch> = intersections
@@ -791,11 +813,13 @@ fn forces(
                 depth_mm: h.depth,
             })
             .collect(),
+        far_side_vertices: far_side.len(),
+        far_side_depth_mm: far_side.iter().copied().fold(0.0, f64::max),
     }
 }
 
 /// A penetrating vertex `v` (at `p` in its body's frame) of `from`, `depth` deep; at
-/// `into_point` in the other body's frame.
+/// `into_point` in the other body's frame, nearer its far side or not (`far_side`).
 #[allow(clippy::too_many_arguments)]
 fn hit(
     from: &ContactSurface,
@@ -806,6 +830,7 @@ fn hit(
     on_a: bool,
     into_point: Point3<f64>,
     toward_surface: Vector3<f64>,
+    far_side: bool,
 ) -> Hit {
     // Out of the other body: back along this vertex's own inward normal.
     let out = -(state_from.world_from_body.rotation * from.normals[v as usize]);
@@ -817,6 +842,7 @@ fn hit(
         normal_on_a: if on_a { out } else { -out },
         into_point,
         toward_surface,
+        far_side,
     }
 }
 
@@ -846,10 +872,22 @@ fn side_hits(
                 Depth::Inside {
                     depth,
                     toward_surface,
-                } => (
-                    Some(hit(from, state_from, v, p, depth, on_a, q, toward_surface)),
-                    0.0,
-                ),
+                } => {
+                    let facing = into_from_from.rotation * from.normals[v as usize];
+                    let far_side = toward_surface.dot(&facing) > FAR_SIDE_COS;
+                    let hit = hit(
+                        from,
+                        state_from,
+                        v,
+                        p,
+                        depth,
+                        on_a,
+                        q,
+                        toward_surface,
+                        far_side,
+                    );
+                    (Some(hit), 0.0)
+                }
                 Depth::Outside { clearance } => (None, clearance),
             };
             (hit, hint, clearance, q, gathered)
@@ -987,7 +1025,60 @@ fn intersections(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::shapes::icosphere;
+    use crate::mesh::shapes::{cuboid, icosphere};
+
+    /// A sphere of 10 mm pressed into a plate 1 mm thick: 0.3 mm in, every penetrating vertex
+    /// is nearest the face it entered by; 0.8 mm in, those more than 0.5 mm in are nearer the
+    /// plate's far face, at depths (their distance to it) that fall as they go deeper.
+    #[test]
+    fn vertices_past_the_middle_of_a_plate_are_counted_on_its_far_side() {
+        let plate = ContactSurface::new(cuboid(
+            Point3::new(-20.0, -20.0, -1.0),
+            Point3::new(20.0, 20.0, 0.0),
+        ))
+        .unwrap();
+        let sphere = ContactSurface::new(icosphere(Point3::origin(), 10.0, 5)).unwrap();
+        let pressed = |by_mm: f64| {
+            evaluate(
+                &sphere,
+                &BodyState::at_rest(Isometry3::translation(0.0, 0.0, 10.0 - by_mm)),
+                &plate,
+                &BodyState::at_rest(Isometry3::identity()),
+                &ContactParams::protocol(250.0),
+                &mut ContactCache::default(),
+            )
+        };
+        let shallow = pressed(0.3);
+        assert!(!shallow.depths.is_empty());
+        assert_eq!(shallow.far_side_vertices, 0);
+        assert_eq!(shallow.far_side_depth_mm, 0.0);
+        let deep = pressed(0.8);
+        let sphere_depths = |c: &Contact| -> Vec<f64> {
+            c.depths
+                .iter()
+                .filter(|d| d.on_a)
+                .map(|d| d.depth_mm)
+                .collect()
+        };
+        // 0.8 mm in, the vertices 0.5–0.8 mm in read 0.2–0.5 mm (to the far face).
+        let past = sphere
+            .mesh
+            .vertices
+            .iter()
+            .filter(|v| (-1.0..-0.5).contains(&(v.z + 10.0 - 0.8)))
+            .count();
+        assert!(
+            past > 0 && deep.far_side_vertices == past,
+            "{} of {past}",
+            deep.far_side_vertices
+        );
+        assert!(
+            (0.2 - 1e-9..=0.5).contains(&deep.far_side_depth_mm),
+            "{}",
+            deep.far_side_depth_mm
+        );
+        assert!(sphere_depths(&deep).iter().all(|d| *d <= 0.5 + 1e-9));
+    }
 
     /// The field lent by a contact surface answers as one built anew from its mesh, inside
     /// and outside.

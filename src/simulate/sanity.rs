@@ -152,6 +152,22 @@ fn checks(sanity: &Sanity, span: &Span, calibration: &Calibration) -> Vec<Check>
             s.max_cartilage_penetration_mm <= CARTILAGE_PENETRATION_LIMIT_MM,
         ),
         check(
+            "contact depth within each body",
+            format!(
+                "no penetrating vertex over {FAR_SIDE_TOLERANCE_MM} mm deep nearer the far side \
+                 of the body it is in than the side it entered by (past the middle of a sheet, \
+                 its depth reads the less the deeper it goes)"
+            ),
+            match &s.far_side_contact {
+                None => "none".into(),
+                Some(f) => format!(
+                    "from {:.0}° ({}); the deepest {:.2} mm, in {} at {:.0}° ({} such vertices there)",
+                    f.from_deg, f.first_pair, f.depth_mm, f.pair, f.at_deg, f.vertices
+                ),
+            },
+            s.far_side_contact.is_none(),
+        ),
+        check(
             "bone on bone",
             "the femur's and the tibia's bones never touch (the bone guard bears nothing)".into(),
             match &s.bone_on_bone {
@@ -255,6 +271,11 @@ pub struct Sanity {
     /// Deepest cartilage–cartilage penetration over the run (mm); the limit is 1.5.
     pub max_cartilage_penetration_mm: f64,
     pub max_cartilage_penetration_at_deg: f64,
+    /// Where penetrating contact vertices have gone more than halfway through the other body
+    /// ([`FarSideContact`]), `None` if none ever does deeper than [`FAR_SIDE_TOLERANCE_MM`]:
+    /// there the depths, and with them the penetration above and the contact force, fall short
+    /// of the overlap.
+    pub far_side_contact: Option<FarSideContact>,
     /// Where the femur's bone bears on the tibia's ([`BoneOnBone`]), `None` if it never does:
     /// the bone guard (SPEC section 5's tibia–femur pair) holds them apart, but a knee that
     /// needs it is not intact.
@@ -301,6 +322,63 @@ pub struct Sanity {
     /// to 90° of femur rotation, then over every 30° to the last angle: how far the knee's own
     /// flexion axis lies from FemCS Y, against which the rotations above are read.
     pub flexion_axes: Vec<flexion::FlexionAxis>,
+}
+
+/// How deep a contact vertex nearer the far side of the body it is in may be (mm) and the
+/// contact depth still count as measured: at a meniscus wedge's or a sheet's thin rim a
+/// vertex passes the middle a few hundredths of a millimetre in.
+pub const FAR_SIDE_TOLERANCE_MM: f64 = 0.1;
+
+/// Contact vertices more than [`FAR_SIDE_TOLERANCE_MM`] deep and nearer the far side of the
+/// body they are in than the side they entered by
+/// ([`contact::FAR_SIDE_COS`](crate::mechanics::contact::FAR_SIDE_COS)): through more than
+/// half of a cartilage sheet or a meniscus wedge.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FarSideContact {
+    /// Where the deepest is: its pair, its depth (mm), the output angle (deg), and how many
+    /// such vertices (of any depth) the pair has there.
+    pub pair: String,
+    pub depth_mm: f64,
+    pub at_deg: f64,
+    pub vertices: usize,
+    /// The first output angle at which a pair has one (deg), and that pair (the first in model
+    /// order).
+    pub from_deg: f64,
+    pub first_pair: String,
+}
+
+/// [`Sanity::far_side_contact`] of `rows`.
+fn far_side_contact(system: &System, rows: &[FlexionRow]) -> Option<FarSideContact> {
+    let names: Vec<&str> = system
+        .model
+        .contacts
+        .iter()
+        .map(|c| c.name.as_str())
+        .collect();
+    let mut found: Option<FarSideContact> = None;
+    for r in rows {
+        let e = &r.evaluation;
+        for (i, &depth_mm) in e.contact_far_side_depth_mm.iter().enumerate() {
+            if depth_mm <= FAR_SIDE_TOLERANCE_MM {
+                continue;
+            }
+            let f = found.get_or_insert_with(|| FarSideContact {
+                pair: names[i].into(),
+                depth_mm: 0.0,
+                at_deg: r.flexion_deg,
+                vertices: 0,
+                from_deg: r.flexion_deg,
+                first_pair: names[i].into(),
+            });
+            if depth_mm > f.depth_mm {
+                f.pair = names[i].into();
+                f.depth_mm = depth_mm;
+                f.at_deg = r.flexion_deg;
+                f.vertices = e.contact_far_side_vertices[i];
+            }
+        }
+    }
+    found
 }
 
 /// The bone guard's largest force over a run, and where it began to bear.
@@ -447,6 +525,7 @@ pub fn measure(
         resected_structures: model.resected_structures.clone(),
         max_cartilage_penetration_mm: deepest,
         max_cartilage_penetration_at_deg: deepest_at,
+        far_side_contact: far_side_contact(system, rows),
         bone_on_bone: bone_on_bone(system, rows),
         internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
             - rows[0].coordinates.internal_rad.to_degrees(),
@@ -516,6 +595,7 @@ mod tests {
             resected_structures: vec![],
             max_cartilage_penetration_mm: 1.5,
             max_cartilage_penetration_at_deg: 129.0,
+            far_side_contact: None,
             bone_on_bone: None,
             internal_rotation_change_0_90_deg: 12.0,
             internal_rotation_rises_0_90: true,
@@ -580,8 +660,8 @@ mod tests {
     #[test]
     fn each_check_fails_just_past_its_limit() {
         let natural = measured();
-        assert_eq!(met(&natural, &[0.0499, -0.0499]), vec![true; 8]);
-        let past: [(usize, Sanity); 7] = [
+        assert_eq!(met(&natural, &[0.0499, -0.0499]), vec![true; 9]);
+        let past: [(usize, Sanity); 8] = [
             (
                 0,
                 Sanity {
@@ -591,6 +671,20 @@ mod tests {
             ),
             (
                 1,
+                Sanity {
+                    far_side_contact: Some(FarSideContact {
+                        pair: "medial_tibiofemoral".into(),
+                        depth_mm: 0.8,
+                        at_deg: 120.0,
+                        vertices: 1,
+                        from_deg: 88.0,
+                        first_pair: "medial_tibiofemoral".into(),
+                    }),
+                    ..measured()
+                },
+            ),
+            (
+                2,
                 Sanity {
                     bone_on_bone: Some(BoneOnBone {
                         force_n: 0.01,
@@ -603,7 +697,7 @@ mod tests {
                 },
             ),
             (
-                2,
+                3,
                 Sanity {
                     fibres_in_bone: vec![FibreInBone {
                         fibre: "PCL_4".into(),
@@ -616,28 +710,28 @@ mod tests {
                 },
             ),
             (
-                3,
+                4,
                 Sanity {
                     internal_rotation_change_0_90_deg: -0.1,
                     ..measured()
                 },
             ),
             (
-                4,
+                5,
                 Sanity {
                     acl_peak_at_deg: Some(31.0),
                     ..measured()
                 },
             ),
             (
-                5,
+                6,
                 Sanity {
                     pcl_end_n: Some(20.0),
                     ..measured()
                 },
             ),
             (
-                6,
+                7,
                 Sanity {
                     capsule_above_31_n: Some(1e-6),
                     ..measured()
@@ -645,15 +739,15 @@ mod tests {
             ),
         ];
         for (failing, sanity) in past {
-            let expected: Vec<bool> = (0..8).map(|i| i != failing).collect();
+            let expected: Vec<bool> = (0..9).map(|i| i != failing).collect();
             assert_eq!(met(&sanity, &[0.0]), expected, "check {failing}");
         }
         let missed = checks(&natural, &SPAN, &calibration(&[0.01, 0.051]));
-        assert!(!missed[7].met);
+        assert!(!missed[8].met);
         assert!(
-            missed[7].measured.contains("missed: G1"),
+            missed[8].measured.contains("missed: G1"),
             "{}",
-            missed[7].measured
+            missed[8].measured
         );
     }
 
@@ -677,6 +771,7 @@ mod tests {
             names,
             [
                 "cartilage penetration",
+                "contact depth within each body",
                 "bone on bone",
                 "fibres through bone",
                 "tibial internal rotation with flexion",

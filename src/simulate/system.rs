@@ -199,6 +199,11 @@ pub struct Evaluation {
     /// Magnitude of each contact pair's force (N) and its deepest patch (mm).
     pub contact_force_n: Vec<f64>,
     pub contact_depth_mm: Vec<f64>,
+    /// Each contact pair's penetrating vertices nearer the other body's far side, and the
+    /// deepest of their depths (mm): where a depth no longer measures the overlap
+    /// ([`contact::FAR_SIDE_COS`]).
+    pub contact_far_side_vertices: Vec<usize>,
+    pub contact_far_side_depth_mm: Vec<f64>,
     /// Each contact pair's centre of pressure (world frame, mm): its patches' points weighted
     /// by their forces; `None` while it carries no force.
     pub contact_point_mm: Vec<Option<Point3<f64>>>,
@@ -594,6 +599,8 @@ impl System {
                     .map(|p| p.depth_mm)
                     .fold(0.0, f64::max);
                 out.contact_point_mm[*index] = centre_of_pressure(&result.patches);
+                out.contact_far_side_vertices[*index] = result.far_side_vertices;
+                out.contact_far_side_depth_mm[*index] = result.far_side_depth_mm;
                 (vec![(*a, on_a), (*b, on_a.negate())], linearisation)
             }
             Element::Load => {
@@ -623,6 +630,8 @@ impl System {
             fibre_length_mm: vec![0.0; self.model.fibres.len()],
             contact_force_n: vec![0.0; self.model.contacts.len()],
             contact_depth_mm: vec![0.0; self.model.contacts.len()],
+            contact_far_side_vertices: vec![0; self.model.contacts.len()],
+            contact_far_side_depth_mm: vec![0.0; self.model.contacts.len()],
             contact_point_mm: vec![None; self.model.contacts.len()],
             body_wrench: vec![Wrench::default(); self.model.bodies.len()],
         }
@@ -659,6 +668,10 @@ impl System {
                     evaluation.contact_force_n[*index] = out.contact_force_n[*index];
                     evaluation.contact_depth_mm[*index] = out.contact_depth_mm[*index];
                     evaluation.contact_point_mm[*index] = out.contact_point_mm[*index];
+                    evaluation.contact_far_side_vertices[*index] =
+                        out.contact_far_side_vertices[*index];
+                    evaluation.contact_far_side_depth_mm[*index] =
+                        out.contact_far_side_depth_mm[*index];
                     if let Some(l) = linearisation {
                         contacts[*index] = l;
                     }
