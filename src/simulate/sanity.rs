@@ -796,7 +796,13 @@ mod tests {
             fibres_in_bone: vec![fibre("LCL", 0.4, None)],
             ..measured()
         };
-        assert!(met(&shallow, &[0.0])[2]);
+        let through_bone = |sanity: &Sanity| {
+            checks(sanity, &SPAN, &calibration(&[0.0]))
+                .into_iter()
+                .find(|c| c.check == "fibres through bone")
+                .unwrap()
+        };
+        assert!(through_bone(&shallow).met);
         let deep = Sanity {
             fibres_in_bone: vec![
                 fibre("PCL_4", 3.9, Some(41.0)),
@@ -804,7 +810,8 @@ mod tests {
             ],
             ..measured()
         };
-        let c = &checks(&deep, &SPAN, &calibration(&[0.0]))[2];
+        let c = through_bone(&deep);
+        assert!(!c.met);
         assert_eq!(
             c.measured,
             "2 fibres, the deepest PCL_4 3.90 mm in the femur at 116°"
