@@ -965,7 +965,7 @@ fn uncalibrated_targets_stop_the_run_unless_allowed_and_mark_every_output() {
         assert!(f.contains("_uncalibrated."), "{f} is not marked");
     }
     assert!(
-        stderr.contains("physiological checks: 5 of 6 met (sanity_uncalibrated.json)"),
+        stderr.contains("physiological checks: 6 of 7 met (sanity_uncalibrated.json)"),
         "{stderr}"
     );
     assert!(
