@@ -1,6 +1,7 @@
 //! The physiological checks of a passive-flexion run (issue "The solver", SPEC section 7),
 //! measured on its rows and judged: the knee stays intact (cartilage penetration ≤ 1.5 mm, no
-//! fibre through bone), the tibia rotates internally over the first 90° (the screw-home
+//! fibre through bone), every contact depth is measured from the side a vertex entered by (none
+//! past the middle of the body it is in), the tibia rotates internally over the first 90° (the screw-home
 //! coupling of natural knees), the ACL is tightest near extension and the PCL in deep
 //! flexion, the posterior capsule is off above 30°, and the calibration met its targets
 //! within ±0.05 N. A check not met is a finding about the model, not an error: the run's
@@ -14,7 +15,7 @@ use serde::Serialize;
 use crate::model::ContactKind;
 use crate::simulate::calibration::Calibration;
 use crate::simulate::flexion::{self, FlexionRow};
-use crate::simulate::system::System;
+use crate::simulate::system::{Evaluation, System};
 use crate::simulate::through_bone::{self, BoneDepths, FibreInBone};
 
 /// Largest calibration error a met target may have (N), the issue's ±0.05 N.
@@ -347,17 +348,14 @@ pub struct FarSideContact {
     pub first_pair: String,
 }
 
-/// [`Sanity::far_side_contact`] of `rows`.
-fn far_side_contact(system: &System, rows: &[FlexionRow]) -> Option<FarSideContact> {
-    let names: Vec<&str> = system
-        .model
-        .contacts
-        .iter()
-        .map(|c| c.name.as_str())
-        .collect();
+/// [`Sanity::far_side_contact`] of the evaluations at the output angles (deg), in order, of
+/// the contact pairs `names`.
+fn far_side_contact<'e>(
+    names: &[&str],
+    rows: impl IntoIterator<Item = (f64, &'e Evaluation)>,
+) -> Option<FarSideContact> {
     let mut found: Option<FarSideContact> = None;
-    for r in rows {
-        let e = &r.evaluation;
+    for (flexion_deg, e) in rows {
         for (i, &depth_mm) in e.contact_far_side_depth_mm.iter().enumerate() {
             if depth_mm <= FAR_SIDE_TOLERANCE_MM {
                 continue;
@@ -365,15 +363,15 @@ fn far_side_contact(system: &System, rows: &[FlexionRow]) -> Option<FarSideConta
             let f = found.get_or_insert_with(|| FarSideContact {
                 pair: names[i].into(),
                 depth_mm: 0.0,
-                at_deg: r.flexion_deg,
+                at_deg: flexion_deg,
                 vertices: 0,
-                from_deg: r.flexion_deg,
+                from_deg: flexion_deg,
                 first_pair: names[i].into(),
             });
             if depth_mm > f.depth_mm {
                 f.pair = names[i].into();
                 f.depth_mm = depth_mm;
-                f.at_deg = r.flexion_deg;
+                f.at_deg = flexion_deg;
                 f.vertices = e.contact_far_side_vertices[i];
             }
         }
@@ -525,7 +523,14 @@ pub fn measure(
         resected_structures: model.resected_structures.clone(),
         max_cartilage_penetration_mm: deepest,
         max_cartilage_penetration_at_deg: deepest_at,
-        far_side_contact: far_side_contact(system, rows),
+        far_side_contact: far_side_contact(
+            &model
+                .contacts
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>(),
+            rows.iter().map(|r| (r.flexion_deg, &r.evaluation)),
+        ),
         bone_on_bone: bone_on_bone(system, rows),
         internal_rotation_change_0_90_deg: near(90.0).coordinates.internal_rad.to_degrees()
             - rows[0].coordinates.internal_rad.to_degrees(),
@@ -749,6 +754,39 @@ mod tests {
             "{}",
             missed[8].measured
         );
+    }
+
+    /// A vertex past the middle counts once it is deeper than the tolerance: the first angle
+    /// and pair with one, and the deepest, with its pair's count there.
+    #[test]
+    fn far_side_vertices_count_past_the_tolerance() {
+        let at = |depths: [f64; 2], counts: [usize; 2]| Evaluation {
+            contact_far_side_depth_mm: depths.to_vec(),
+            contact_far_side_vertices: counts.to_vec(),
+            ..Default::default()
+        };
+        let rows = [
+            at([0.0, FAR_SIDE_TOLERANCE_MM], [0, 3]),
+            at([0.3, 0.05], [2, 1]),
+            at([0.2, 0.5], [1, 7]),
+        ];
+        let names = ["a", "b"];
+        let found = far_side_contact(
+            &names,
+            rows.iter().enumerate().map(|(k, e)| (10.0 * k as f64, e)),
+        );
+        assert_eq!(
+            found,
+            Some(FarSideContact {
+                pair: "b".into(),
+                depth_mm: 0.5,
+                at_deg: 20.0,
+                vertices: 7,
+                from_deg: 10.0,
+                first_pair: "a".into(),
+            })
+        );
+        assert_eq!(far_side_contact(&names, [(0.0, &rows[0])]), None);
     }
 
     /// Without ACL, PCL or capsule fibres (resected) their checks are not made; the others
