@@ -153,8 +153,9 @@ fn number(v: &Value, digits: usize) -> String {
         .map_or_else(|| escape(&v.to_string()), |x| format!("{x:.digits$}"))
 }
 
-/// A list of records (a sanity check's findings) as a table, one column per key of the first;
-/// a list of plain values (names) as text; "none" when empty.
+/// A list of records (a sanity check's findings) as a table, one column per key of the first,
+/// a list of numbers in a cell (a point) as text; a list of plain values (names) as text;
+/// "none" when empty.
 fn table_of(rows: &[Value]) -> String {
     if rows.is_empty() {
         return "none".into();
@@ -181,6 +182,11 @@ fn table_of(rows: &[Value]) -> String {
             let cell = match &row[k.as_str()] {
                 Value::String(text) => escape(text),
                 Value::Null => "–".into(),
+                Value::Array(items) => items
+                    .iter()
+                    .map(|x| number(x, 2))
+                    .collect::<Vec<_>>()
+                    .join(", "),
                 v => number(v, 2),
             };
             let _ = write!(t, "<td>{cell}</td>");
@@ -584,9 +590,10 @@ table.text td,table.text th{{text-align:left}}</style></head><body>\n\
             .iter()
             .filter(|(k, _)| !["checks", "not_assessed"].contains(&k.as_str()))
         {
-            let cell = match v.as_array() {
-                Some(rows) => table_of(rows),
-                None => number(v, 3),
+            let cell = match v {
+                Value::Array(rows) => table_of(rows),
+                Value::Object(_) => table_of(std::slice::from_ref(v)),
+                v => number(v, 3),
             };
             let _ = writeln!(w, "<tr><td>{}</td><td>{cell}</td></tr>", escape(k));
         }
@@ -711,6 +718,7 @@ mod tests {
                     {"check": "ACL force", "expected": "< 30°", "measured": "130°", "met": false},
                 ],
                 "fibres_in_bone": [{"fibre": "PCL_4", "depth_mm": 3.9293}],
+                "bone_on_bone": {"force_n": 485.2391, "on_the_tibia_mm": [-21.0512, -16.4, 1.8]},
                 "nothing_found": [],
                 "resected_structures": ["ACL", "PCL"],
             })),
@@ -744,6 +752,11 @@ mod tests {
         assert!(page.contains("none"), "an empty list of findings");
         assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
         assert!(page.contains("<td>3.93</td>"));
+        // A record is a one-row table, a point in it a list, both rounded.
+        assert!(page.contains(
+            "<td>bone_on_bone</td><td><table><tr><th>force_n</th><th>on_the_tibia_mm</th></tr>\
+             <tr><td>485.24</td><td>-21.05, -16.40, 1.80</td></tr></table></td>"
+        ));
         assert!(page.contains("<td>resected_structures</td><td>ACL, PCL</td>"));
         assert!(page.contains("<h2>Model</h2><p>2 bodies, 0 ligament fibres"));
         assert!(page.contains(
