@@ -149,6 +149,9 @@ fn escape(text: &str) -> String {
 }
 
 fn number(v: &Value, digits: usize) -> String {
+    if v.is_i64() || v.is_u64() {
+        return v.to_string();
+    }
     v.as_f64()
         .map_or_else(|| escape(&v.to_string()), |x| format!("{x:.digits$}"))
 }
@@ -719,6 +722,7 @@ mod tests {
                 ],
                 "fibres_in_bone": [{"fibre": "PCL_4", "depth_mm": 3.9293}],
                 "bone_on_bone": {"force_n": 485.2391, "on_the_tibia_mm": [-21.0512, -16.4, 1.8]},
+                "far_side_contact": {"depth_mm": 1.2548, "vertices": 7},
                 "nothing_found": [],
                 "resected_structures": ["ACL", "PCL"],
             })),
@@ -752,7 +756,8 @@ mod tests {
         assert!(page.contains("none"), "an empty list of findings");
         assert!(page.contains("<th>fibre</th>") && page.contains("<td>PCL_4</td>"));
         assert!(page.contains("<td>3.93</td>"));
-        // A record is a one-row table, a point in it a list, both rounded.
+        // A record is a one-row table, a point in it a list, both rounded; a count is whole.
+        assert!(page.contains("<tr><td>1.25</td><td>7</td></tr>"));
         assert!(page.contains(
             "<td>bone_on_bone</td><td><table><tr><th>force_n</th><th>on_the_tibia_mm</th></tr>\
              <tr><td>485.24</td><td>-21.05, -16.40, 1.80</td></tr></table></td>"
