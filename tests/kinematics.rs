@@ -137,19 +137,18 @@ fn the_measured_passive_trial_does_not_turn_through_the_condyles_axis() {
         .skip(1)
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
-    // Least-squares slope of column `k` against flexion, per 10°.
+    // Per 10° of flexion, as `kneeprep compare` gives a trend.
+    let flexion: Vec<f64> = rows.iter().map(|r| r[0]).collect();
     let trend = |k: usize| {
-        let n = rows.len() as f64;
-        let mean = |j: usize| rows.iter().map(|r| r[j]).sum::<f64>() / n;
-        let (mx, my) = (mean(0), mean(k));
-        let sxy: f64 = rows.iter().map(|r| (r[0] - mx) * (r[k] - my)).sum();
-        let sxx: f64 = rows.iter().map(|r| (r[0] - mx).powi(2)).sum();
-        10.0 * sxy / sxx
+        10.0 * kneeprep::pipeline::compare::slope(
+            &flexion,
+            &rows.iter().map(|r| r[k]).collect::<Vec<_>>(),
+        )
     };
-    let (flexion_lo, flexion_hi) = rows
+    let (flexion_lo, flexion_hi) = flexion
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, r| {
-            (a.0.min(r[0]), a.1.max(r[0]))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &f| {
+            (lo.min(f), hi.max(f))
         });
     let (internal, varus) = (trend(2), trend(1));
     eprintln!(

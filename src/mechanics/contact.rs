@@ -749,11 +749,12 @@ fn forces(
 ) -> Contact {
     let origin_a = Point3::from(state_a.world_from_body.translation.vector);
     let depths: Vec<f64> = hits.iter().map(|h| h.depth).collect();
-    let far_side: Vec<f64> = hits
+    let (far_side_vertices, far_side_depth_mm) = hits
         .iter()
         .filter(|h| h.far_side && h.depth > 0.0)
-        .map(|h| h.depth)
-        .collect();
+        .fold((0, 0.0), |(n, deepest), h| {
+            (n + 1, f64::max(deepest, h.depth))
+        });
     let mut total_force = Vector3::zeros();
     let mut total_moment = Vector3::zeros();
     let patches: Vec<Patch> = intersections
@@ -813,8 +814,8 @@ fn forces(
                 depth_mm: h.depth,
             })
             .collect(),
-        far_side_vertices: far_side.len(),
-        far_side_depth_mm: far_side.iter().copied().fold(0.0, f64::max),
+        far_side_vertices,
+        far_side_depth_mm,
     }
 }
 

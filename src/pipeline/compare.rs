@@ -282,8 +282,9 @@ fn rms(differences: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-/// Least-squares slope of `y` against `x` (NaN for fewer than two distinct x).
-fn slope(x: &[f64], y: &[f64]) -> f64 {
+/// Least-squares slope of `y` against `x` (NaN for fewer than two distinct x): a trend of
+/// `compare.csv` per degree.
+pub fn slope(x: &[f64], y: &[f64]) -> f64 {
     let n = x.len() as f64;
     let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
     let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();

@@ -550,8 +550,8 @@ fn legend_place<DB: DrawingBackend>(
 /// Each grey series' name above its highest point where it overlaps neither the legend, nor
 /// a name already placed, nor a highlighted curve, else below its highest such point, else
 /// above the highest point clear of the legend and the names alone (the last of equal points
-/// first), in grey; a series with no such point goes unnamed. The legend lists only the highlighted series, and a grey curve rising
-/// to 100 N should say which structure it is.
+/// first), in grey; a series with no such point goes unnamed. The legend lists only the
+/// highlighted series, and a grey curve rising to 100 N should say which structure it is.
 fn name_grey_lines<DB: DrawingBackend>(
     chart: &mut Chart<DB>,
     series: &[Series],
