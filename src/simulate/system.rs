@@ -211,6 +211,57 @@ pub struct Evaluation {
     pub body_wrench: Vec<Wrench>,
 }
 
+/// What one element measured for the [`Evaluation`], beside its wrenches.
+enum Measured {
+    Nothing,
+    Fibre {
+        index: usize,
+        tension_n: f64,
+        force: Vector3<f64>,
+        length_mm: f64,
+    },
+    Contact {
+        index: usize,
+        force_n: f64,
+        depth_mm: f64,
+        point_mm: Option<Point3<f64>>,
+        far_side_vertices: usize,
+        far_side_depth_mm: f64,
+    },
+}
+
+impl Evaluation {
+    fn record(&mut self, measured: Measured) {
+        match measured {
+            Measured::Nothing => {}
+            Measured::Fibre {
+                index,
+                tension_n,
+                force,
+                length_mm,
+            } => {
+                self.fibre_tension_n[index] = tension_n;
+                self.fibre_force[index] = force;
+                self.fibre_length_mm[index] = length_mm;
+            }
+            Measured::Contact {
+                index,
+                force_n,
+                depth_mm,
+                point_mm,
+                far_side_vertices,
+                far_side_depth_mm,
+            } => {
+                self.contact_force_n[index] = force_n;
+                self.contact_depth_mm[index] = depth_mm;
+                self.contact_point_mm[index] = point_mm;
+                self.contact_far_side_vertices[index] = far_side_vertices;
+                self.contact_far_side_depth_mm[index] = far_side_depth_mm;
+            }
+        }
+    }
+}
+
 /// The force-weighted mean of the patches' points; `None` when they carry no force.
 fn centre_of_pressure(patches: &[contact::Patch]) -> Option<Point3<f64>> {
     let total: f64 = patches.iter().map(|p| p.force_n).sum();
@@ -473,16 +524,20 @@ impl System {
             .collect()
     }
 
-    /// Wrenches of element `e` on its bodies. A contact is evaluated in full (its
-    /// linearisation then returned too) or, with `frozen`, linearised about an earlier state.
+    /// Wrenches of element `e` on its bodies and what it measured. A contact is evaluated in
+    /// full (its linearisation then returned too) or, with `frozen`, linearised about an
+    /// earlier state.
     fn element_wrenches(
         &self,
         e: usize,
         motions: &Motions,
         flexion_rad: f64,
-        out: &mut Evaluation,
         frozen: Option<&[contact::Linearisation]>,
-    ) -> (Vec<(usize, Wrench)>, Option<contact::Linearisation>) {
+    ) -> (
+        Vec<(usize, Wrench)>,
+        Measured,
+        Option<contact::Linearisation>,
+    ) {
         let poses = &motions.poses;
         match &self.elements[e] {
             Element::Fibre {
@@ -498,9 +553,12 @@ impl System {
                 } else {
                     1.0
                 };
-                out.fibre_tension_n[*index] = tension * factor;
-                out.fibre_force[*index] = pull * factor;
-                out.fibre_length_mm[*index] = length;
+                let measured = Measured::Fibre {
+                    index: *index,
+                    tension_n: tension * factor,
+                    force: pull * factor,
+                    length_mm: length,
+                };
                 let w = w
                     .into_iter()
                     .map(|(b, w)| {
@@ -513,13 +571,17 @@ impl System {
                         )
                     })
                     .collect();
-                (w, None)
+                (w, measured, None)
             }
             Element::Spring {
                 law,
                 bodies,
                 points,
-            } => (line_force(law, bodies, points, motions).0.to_vec(), None),
+            } => (
+                line_force(law, bodies, points, motions).0.to_vec(),
+                Measured::Nothing,
+                None,
+            ),
             Element::WedgeJoint {
                 joint,
                 bodies: [i, j],
@@ -550,6 +612,7 @@ impl System {
                 let oj = Point3::from(world_from_mj.translation.vector);
                 (
                     vec![(*i, to_world(w.on_i, oi)), (*j, to_world(w.on_j, oj))],
+                    Measured::Nothing,
                     None,
                 )
             }
@@ -592,16 +655,23 @@ impl System {
                     force,
                     moment: Vector3::from(result.moment_on_a) + origin_a.cross(&force),
                 };
-                out.contact_force_n[*index] = force.norm();
-                out.contact_depth_mm[*index] = result
-                    .patches
-                    .iter()
-                    .map(|p| p.depth_mm)
-                    .fold(0.0, f64::max);
-                out.contact_point_mm[*index] = centre_of_pressure(&result.patches);
-                out.contact_far_side_vertices[*index] = result.far_side_vertices;
-                out.contact_far_side_depth_mm[*index] = result.far_side_depth_mm;
-                (vec![(*a, on_a), (*b, on_a.negate())], linearisation)
+                let measured = Measured::Contact {
+                    index: *index,
+                    force_n: force.norm(),
+                    depth_mm: result
+                        .patches
+                        .iter()
+                        .map(|p| p.depth_mm)
+                        .fold(0.0, f64::max),
+                    point_mm: centre_of_pressure(&result.patches),
+                    far_side_vertices: result.far_side_vertices,
+                    far_side_depth_mm: result.far_side_depth_mm,
+                };
+                (
+                    vec![(*a, on_a), (*b, on_a.negate())],
+                    measured,
+                    linearisation,
+                )
             }
             Element::Load => {
                 let (force, moment) = self.model.loads.wrench_on_tibia();
@@ -617,6 +687,7 @@ impl System {
                             moment: m,
                         },
                     )],
+                    Measured::Nothing,
                     None,
                 )
             }
@@ -647,37 +718,16 @@ impl System {
         let motions = self.motions(c, rates);
         let results: Vec<_> = (0..self.elements.len())
             .into_par_iter()
-            .map(|e| {
-                let mut out = self.empty_evaluation();
-                let (w, linearisation) =
-                    self.element_wrenches(e, &motions, c.flexion_rad, &mut out, None);
-                (w, out, linearisation)
-            })
+            .map(|e| self.element_wrenches(e, &motions, c.flexion_rad, None))
             .collect();
         let mut evaluation = self.empty_evaluation();
         let mut wrenches = Vec::with_capacity(results.len());
         let mut contacts = vec![contact::Linearisation::default(); self.model.contacts.len()];
-        for (e, (w, out, linearisation)) in results.into_iter().enumerate() {
-            match &self.elements[e] {
-                Element::Fibre { index, .. } => {
-                    evaluation.fibre_tension_n[*index] = out.fibre_tension_n[*index];
-                    evaluation.fibre_force[*index] = out.fibre_force[*index];
-                    evaluation.fibre_length_mm[*index] = out.fibre_length_mm[*index];
-                }
-                Element::Contact { index, .. } => {
-                    evaluation.contact_force_n[*index] = out.contact_force_n[*index];
-                    evaluation.contact_depth_mm[*index] = out.contact_depth_mm[*index];
-                    evaluation.contact_point_mm[*index] = out.contact_point_mm[*index];
-                    evaluation.contact_far_side_vertices[*index] =
-                        out.contact_far_side_vertices[*index];
-                    evaluation.contact_far_side_depth_mm[*index] =
-                        out.contact_far_side_depth_mm[*index];
-                    if let Some(l) = linearisation {
-                        contacts[*index] = l;
-                    }
-                }
-                _ => {}
+        for (w, measured, linearisation) in results {
+            if let (Measured::Contact { index, .. }, Some(l)) = (&measured, linearisation) {
+                contacts[*index] = l;
             }
+            evaluation.record(measured);
             for (b, wrench) in &w {
                 evaluation.body_wrench[*b].add(wrench);
             }
@@ -893,13 +943,12 @@ impl System {
                 });
                 let motions = self.motions(&moved, moved_rates.as_ref());
                 let mut body_wrench = linearisation.body_wrench.clone();
-                let mut scratch = self.empty_evaluation();
                 for &e in &elements {
                     for (b, w) in &linearisation.wrenches[e] {
                         body_wrench[*b].add(&w.negate());
                     }
-                    let (wrenches, _) =
-                        self.element_wrenches(e, &motions, moved.flexion_rad, &mut scratch, frozen);
+                    let (wrenches, _, _) =
+                        self.element_wrenches(e, &motions, moved.flexion_rad, frozen);
                     for (b, w) in wrenches {
                         body_wrench[b].add(&w);
                     }
