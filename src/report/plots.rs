@@ -548,9 +548,10 @@ fn legend_place<DB: DrawingBackend>(
 }
 
 /// Each grey series' name above its highest point where it overlaps neither the legend, nor
-/// a name already placed, nor a highlighted curve, else below its highest such point, else
-/// above the highest point clear of the legend and the names alone (the last of equal points
-/// first), in grey; a series with no such point goes unnamed. The legend lists only the
+/// a name already placed, nor a highlighted curve, else below its highest such point, else,
+/// clear of the legend and the names alone, above or below the point where it covers the
+/// fewest pixels of highlighted curves (the last of equal points first, above before below),
+/// in grey; a series with no such point goes unnamed. The legend lists only the
 /// highlighted series, and a grey curve rising to 100 N should say which structure it is.
 fn name_grey_lines<DB: DrawingBackend>(
     chart: &mut Chart<DB>,
@@ -607,7 +608,13 @@ fn name_grey_lines<DB: DrawingBackend>(
             .iter()
             .chain(&below)
             .find(|(_, (b, _, _))| clear(b))
-            .or_else(|| above.iter().find(|(_, (b, _, _))| apart(b)))
+            .or_else(|| {
+                above
+                    .iter()
+                    .chain(&below)
+                    .filter(|(_, (b, _, _))| apart(b))
+                    .min_by_key(|(_, (b, _, _))| curves.count(&curves.highlighted, b))
+            })
         else {
             continue;
         };
@@ -968,6 +975,48 @@ mod tests {
             (shift("twin"), shift("quiet")),
             (vec!["0.76em"], vec!["-0.5ex"])
         );
+    }
+
+    /// A level line with highlighted curves hugging it above on its right half and below on
+    /// its left, and a third zigzagging across it everywhere: no place is clear, and its name
+    /// goes where only the zigzag crosses it, not where the last resort used to put it
+    /// (above its last point, over the curve hugging it there).
+    #[test]
+    fn a_name_with_no_clear_place_covers_the_fewest_curves() {
+        let half = |name: &str, right: bool, y: f64| Series {
+            name: name.into(),
+            points: (0..=130)
+                .map(f64::from)
+                .filter(|d| (*d >= 65.0) == right)
+                .map(|d| (d, y))
+                .collect(),
+            highlight: true,
+            dots: false,
+        };
+        let series = vec![
+            line("range", true, |d| d * 200.0 / 130.0 - 100.0),
+            line("zigzag", true, |d| {
+                6.0 * (d * std::f64::consts::PI / 10.0).sin()
+            }),
+            half("above right", true, 2.0),
+            half("below left", false, -2.0),
+            line("slack length", false, |_| 0.0),
+        ];
+        let svg = svg_of("strains", series);
+        let named = text_elements(&svg, "slack length").collect::<Vec<_>>();
+        assert_eq!(named.len(), 1, "named once");
+        let x: f64 = attribute(named[0], "x").parse().unwrap();
+        match attribute(named[0], "dy") {
+            "-0.5ex" => assert!(
+                x < 450.0,
+                "above, at x = {x}: over the curve above the right half"
+            ),
+            "0.76em" => assert!(
+                x > 500.0,
+                "below, at x = {x}: over the curve below the left half"
+            ),
+            other => panic!("dy {other}"),
+        }
     }
 
     #[test]
