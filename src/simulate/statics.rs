@@ -70,8 +70,10 @@ pub struct StaticsOptions {
     /// is creeping along a kink of the vertex-based contact (a patch's deepest vertex
     /// changing), and on lenhart2015 such solves crept for 20–40 iterations, then failed and
     /// were retried anyway: giving up after 3 took the sweep from 1850 to 1604 evaluations,
-    /// the path within 0.038° and 0.031 mm of before; after 2 it failed at 119.875° even in
-    /// the smallest step. 0 never gives up early. Default 3.
+    /// the path within 0.038° and 0.031 mm of before. After 2 (2026-12-25) the sweep took
+    /// 1218 evaluations instead of 1368, but through the condyle spheres it stopped at 123.9°
+    /// in the smallest step; after 1 the default one stopped at 119.8°. 0 never gives up
+    /// early. Default 3.
     pub stall_iterations: usize,
 }
 
