@@ -1,9 +1,9 @@
 //! The physiological checks of a passive-flexion run (issue "The solver", SPEC section 7),
 //! measured on its rows and judged: the knee stays intact (cartilage penetration ≤ 1.5 mm, no
-//! fibre through bone), every contact depth is measured from the side a vertex entered by (none
-//! past the middle of the body it is in), the tibia rotates internally over the first 90° (the screw-home
-//! coupling of natural knees), the ACL is tightest near extension and the PCL in deep
-//! flexion, the posterior capsule is off above 30°, and the calibration met its targets
+//! fibre through bone), no contact vertex goes past the middle of the body it is in (where its
+//! depth stops measuring the overlap), the tibia rotates internally over the first 90° (the
+//! screw-home coupling of natural knees), the ACL is tightest near extension and the PCL in
+//! deep flexion, the posterior capsule is off above 30°, and the calibration met its targets
 //! within ±0.05 N. A check not met is a finding about the model, not an error: the run's
 //! outputs stand, and the checks say where the knee differs from a natural one. A check of a
 //! structure the model leaves out (`[model] resected_structures`) is not made, nor one the
