@@ -762,25 +762,37 @@ fn insertion_rules(d: &Dimensions) -> Vec<(&'static str, Tissue, Vector3<f64>, V
         rules.push((dist, Tibia, middle.0, middle.1));
         rules.push((dist, Tibia, v(-5.0, y * 0.6, -85.0), v(-1.0, 0.0, 0.0)));
     }
-    // POL: posterior of the medial epicondyle → posteromedial tibia, 8 mm below the plateau.
-    for (n, (a, b)) in [(0.3, -3.0), (0.5, -6.0), (0.7, -9.0)]
+    // POL: posterior of the medial epicondyle → the posteromedial rim of the plateau, the
+    // anterior fibre just behind sMCL_Prox_P's tibial end, the others about 8 and 16 mm
+    // further back along the rim (the plateau's ellipse at 16°, 34° and 49° from its medial
+    // end). Seeded 3 mm below the top, they end on the rim: the rule below lifts them to
+    // where the line to the femur leaves the bone.
+    for (n, (a, rim_deg)) in [(0.3, 16.0), (0.5, 34.0), (0.7, 49.0)]
         .into_iter()
         .enumerate()
     {
         let name = ["POL_A", "POL_C", "POL_P"][n];
         rules.push((name, Femur, cm, v(-1.0, -a, 0.4)));
+        let (sin, cos) = f64::to_radians(rim_deg).sin_cos();
+        let (semi_ml, semi_ap) = (d.plateau_semi_ml, d.plateau_semi_ap);
         rules.push((
             name,
             Tibia,
-            v(-28.0, -20.0 + b, top - 8.0),
-            v(-0.6, -1.0, 0.0),
+            v(-0.7 * semi_ml * cos, -0.7 * semi_ap * sin, top - 3.0),
+            v(-cos / semi_ml, -sin / semi_ap, 0.0),
         ));
     }
-    // Lateral side: LCL and ALL from the lateral epicondyle, FFL from behind it.
+    // Lateral side: the LCL from the lateral epicondyle's prominence, the ALL from just
+    // anterior of it, the FFL from behind the condyle. The protocol has the LCL slightly
+    // proximal and posterior of the epicondyle, but from there a straight line to the fibular
+    // head cuts the prominence and the spherical condyle below it, and the rule below moves
+    // the end distal of the epicondyle anyway. The ALL to the lateral rim of the plateau,
+    // between Gerdy's tubercle (anterolateral) and the fibular head, about 22 mm behind the
+    // tubercle (lifted to the rim like the POL's).
     rules.push(("LCL", Femur, bump_l, v(1.0, 0.0, -1.0)));
     rules.push(("LCL", Fibula, v(36.0, -18.0, -42.0), v(0.3, 0.2, 1.0)));
     rules.push(("ALL", Femur, bump_l, v(1.0, 0.3, -1.0)));
-    rules.push(("ALL", Tibia, v(25.0, 12.0, top - 5.0), v(1.0, 0.6, 0.0)));
+    rules.push(("ALL", Tibia, v(25.0, -4.0, top - 5.0), v(1.0, 0.0, 0.0)));
     rules.push(("FFL", Femur, cl, v(0.6, -1.0, -0.3)));
     rules.push(("FFL", Fibula, v(36.0, -18.0, -42.0), v(0.2, -1.0, 0.5)));
     // Posterior capsule: behind each condyle, up the femur → posterior plateau rim.
