@@ -41,7 +41,8 @@ pub struct SimulateOptions {
     pub max_halvings: u32,
     /// Damping of the massless wedges' motion (N·s/mm; see `simulate::flexion`). Default 3,
     /// half the contacts' full IMPACT damping (6 N·s/mm): with 1, lenhart2015's medial
-    /// meniscus stopped converging at 117°.
+    /// meniscus stopped converging at 117°, with 2 at 118.6°. The path depends on it: with 4
+    /// and 6 lenhart2015's moves by up to 1.2° and 2.4° (2026-12-25; the README's table).
     pub wedge_damping_n_s_per_mm: f64,
     /// Contact force above which the assessment acts (N). Default 10.
     pub assessment_force_limit_n: f64,
