@@ -142,8 +142,8 @@ fn outputs_cover_0_to_130_degrees_every_degree() {
     // A fibre pulls exactly while it is longer than its slack length (quasi-static: no
     // damping), the posterior capsule only up to 30°. Over the first 0.1 mm the law's STEP
     // switch makes the toe's force grow as the fourth power of the elongation, so within
-    // 5 µm of l0 it can be below the file's 6 decimals (the demo: sMCL_Prox_A 0.7 µm past
-    // its l0 at 7°, 0 N).
+    // 5 µm of l0 it can be below the file's 6 decimals (the demo: sMCL_Prox_A 1.8 µm past
+    // its l0 at 6°, sMCL_Prox_C 1.9 µm at 51°, both 0 N).
     let (length_header, lengths) = csv(&r.out.join("fiber_lengths.csv"));
     assert_eq!(length_header.len(), 46);
     let slack: Vec<(String, f64)> = std::fs::read_to_string(r.out.join("slack_lengths.csv"))
