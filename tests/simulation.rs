@@ -2271,7 +2271,7 @@ fn a_step_that_cannot_converge_is_an_error_naming_the_angle() {
 /// residual until it reaches that noise, then creeps. A solve whose caller can retry it with
 /// a shorter step gives up there; one that cannot keeps trying to the end. Not every start
 /// creeps to the iteration limit — from some, every variant ends early where no step reduces
-/// the residual any more (the demo at 1° and 2°: 35–38 iterations) — so the test takes the
+/// the residual any more (the demo at 1° and 2°: 30–38 iterations) — so the test takes the
 /// first flexion of 1°, 2°, 3°, 5° and 10° from which the patient solve creeps to the limit.
 /// Measured: at 3°, 40 iterations (the limit) against 7, and 40 with the stall rule off.
 #[test]
